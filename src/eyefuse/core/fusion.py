@@ -1,0 +1,98 @@
+"""The fusion equation z = H ξ (paper eq. 7-9), batch-first.
+
+Shapes: B runs, J cameras. H stacks, camera by camera, the image displacements f_i^j of
+the three test moves d_i as columns: H[b, 2j:2j+2, i] = f_i^j (px). z stacks the image
+errors f_m^j - f_g^j (px). A camera's weight w_j >= 0 multiplies its two rows in the
+normal equations; w_j = 0 removes the camera (no special code path).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = [
+    "conditioning",
+    "image_error",
+    "normal_equations",
+    "row_weights",
+    "stack_H",
+    "weighted_least_squares",
+]
+
+FloatArray = NDArray[np.float64]
+
+
+def stack_H(F: FloatArray) -> FloatArray:
+    """Stack per-camera test-move images into H.
+
+    Args:
+        F: (B, J, 2, 3) image displacement of test move i in camera j, px.
+
+    Returns:
+        (B, 2J, 3) the fusion matrix H of eq. (7).
+    """
+    B, J = F.shape[:2]
+    return F.reshape(B, 2 * J, 3)
+
+
+def image_error(tool_px: FloatArray, goal_px: FloatArray, valid: NDArray[np.bool_]) -> FloatArray:
+    """The stacked image error z = f_m - f_g (eq. 4, 7), zero where a camera is invalid.
+
+    Args:
+        tool_px: (B, J, 2) tool image, px.
+        goal_px: (B, J, 2) goal image, px.
+        valid: (B, J) cameras whose values are usable; the others may hold NaN.
+
+    Returns:
+        (B, 2J) z, px, finite everywhere.
+    """
+    e = np.where(valid[..., None], tool_px - goal_px, 0.0)
+    return e.reshape(e.shape[0], -1)
+
+
+def row_weights(camera_weights: FloatArray) -> FloatArray:
+    """(B, J) weight per camera -> (B, 2J) weight per row of H and z."""
+    return np.repeat(camera_weights, 2, axis=-1)
+
+
+def normal_equations(
+    H: FloatArray, z: FloatArray, camera_weights: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Weighted normal equations A = Hᵀ W H (B, 3, 3) and b = Hᵀ W z (B, 3)."""
+    w = row_weights(camera_weights)
+    Hw = H * w[..., None]
+    A = np.einsum("bri,brk->bik", Hw, H)
+    b = np.einsum("bri,br->bi", Hw, z)
+    return A, b
+
+
+def conditioning(H: FloatArray, camera_weights: FloatArray) -> FloatArray:
+    """How well the weighted H determines ξ: σ_min / σ_max of W^½ H, in [0, 1].
+
+    0 means rank(H) < 3 among the cameras in use (for example a single camera, or two
+    cameras with parallel optical axes): no 3D move is determined.
+
+    Returns:
+        (B,) ratio of the smallest to the largest singular value.
+    """
+    A, _ = normal_equations(H, np.zeros(H.shape[:2]), camera_weights)
+    lam = np.linalg.eigvalsh(A)
+    top = lam[:, -1]
+    ratio = np.sqrt(np.clip(lam[:, 0], 0.0, None) / np.where(top > 0, top, 1.0))
+    return np.where(top > 0, ratio, 0.0)
+
+
+def weighted_least_squares(H: FloatArray, z: FloatArray, camera_weights: FloatArray) -> FloatArray:
+    """ξ minimising ‖W^½ (z - H ξ)‖ (eq. 9 with weights): ξ = (HᵀWH)⁻¹ HᵀWz.
+
+    Runs whose normal matrix is singular get ξ = NaN; check `conditioning` first.
+
+    Returns:
+        (B, 3) ξ.
+    """
+    A, b = normal_equations(H, z, camera_weights)
+    singular = np.abs(np.linalg.det(A)) <= 1e-300
+    A = np.where(singular[:, None, None], np.eye(3), A)
+    xi = np.linalg.solve(A, b[..., None])[..., 0]
+    return np.where(singular[:, None], np.nan, xi)

@@ -1,0 +1,123 @@
+"""Limits on what the servo may command: no move is ever unbounded, NaN or outside the box.
+
+Every correction move passes `bound_move` before it reaches the world:
+1. a non-finite move becomes zero (and the run is aborted by the caller);
+2. a move longer than `max_step_mm` is scaled down to that length (direction kept);
+3. a move that would leave the workspace box is cut at the box wall (per axis).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import ConfigError
+
+__all__ = ["SafetyLimits", "bound_move", "diverging"]
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+
+@dataclass(frozen=True)
+class SafetyLimits:
+    """Bounds that hold for every run, however broken its inputs.
+
+    Attributes:
+        max_step_mm: the longest correction move commanded, mm.
+        workspace_min_mm, workspace_max_mm: (3,) corners of the box, robot base frame, mm,
+            that the commanded tool position never leaves; None for no box.
+        divergence_window: iterations over which the estimated error must stay above
+            the divergence threshold before the run is aborted as DIVERGED.
+        divergence_factor: the threshold is this factor times the smallest estimated
+            error seen so far, plus `divergence_margin_mm`.
+        divergence_margin_mm: absolute slack of the divergence threshold, mm.
+        min_conditioning: σ_min/σ_max of the weighted H below which the cameras in use
+            are taken not to determine a 3D move (status UNDETERMINED).
+    """
+
+    max_step_mm: float = 250.0
+    workspace_min_mm: tuple[float, float, float] | None = None
+    workspace_max_mm: tuple[float, float, float] | None = None
+    divergence_window: int = 5
+    divergence_factor: float = 2.0
+    divergence_margin_mm: float = 50.0
+    min_conditioning: float = 0.1
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.max_step_mm) and self.max_step_mm > 0):
+            raise ConfigError("safety.max_step_mm", self.max_step_mm, "a length in mm > 0")
+        lo, hi = self.workspace_min_mm, self.workspace_max_mm
+        if (lo is None) != (hi is None):
+            raise ConfigError(
+                "safety.workspace_min_mm/workspace_max_mm", (lo, hi), "both set or both None"
+            )
+        if lo is not None and hi is not None:
+            lo_a, hi_a = np.asarray(lo, float), np.asarray(hi, float)
+            if lo_a.shape != (3,) or hi_a.shape != (3,) or not np.all(lo_a < hi_a):
+                raise ConfigError(
+                    "safety.workspace_min_mm/workspace_max_mm",
+                    (lo, hi),
+                    "two 3-vectors (mm) with min < max on every axis",
+                )
+        if self.divergence_window < 1:
+            raise ConfigError("safety.divergence_window", self.divergence_window, "an integer >= 1")
+        if not self.divergence_factor > 1:
+            raise ConfigError("safety.divergence_factor", self.divergence_factor, "a factor > 1")
+        if not self.divergence_margin_mm >= 0:
+            raise ConfigError(
+                "safety.divergence_margin_mm", self.divergence_margin_mm, "a length in mm >= 0"
+            )
+        if not 0 <= self.min_conditioning < 1:
+            raise ConfigError("safety.min_conditioning", self.min_conditioning, "a ratio in [0, 1)")
+
+
+def bound_move(
+    move_mm: FloatArray, position_mm: FloatArray, limits: SafetyLimits
+) -> tuple[FloatArray, BoolArray]:
+    """Bound a batch of correction moves; `position_mm` must lie inside the box.
+
+    Args:
+        move_mm: (B, 3) proposed moves, mm (may hold NaN or inf).
+        position_mm: (B, 3) current commanded tool positions, mm.
+        limits: the safety limits.
+
+    Returns:
+        (B, 3) bounded finite moves and (B,) True where the proposal was not finite.
+    """
+    bad = ~np.all(np.isfinite(move_mm), axis=1)
+    move = np.where(bad[:, None], 0.0, move_mm)
+    if limits.workspace_min_mm is not None and limits.workspace_max_mm is not None:
+        # the box is convex and the position inside it, so every point of the clipped
+        # segment stays inside, and the length bound below keeps that true
+        target = np.clip(position_mm + move, limits.workspace_min_mm, limits.workspace_max_mm)
+        move = target - position_mm
+    length = np.linalg.norm(move, axis=1)
+    move = move * np.minimum(1.0, limits.max_step_mm / np.maximum(length, 1e-300))[:, None]
+    return move, bad
+
+
+def diverging(error_norms_mm: FloatArray, limits: SafetyLimits) -> BoolArray:
+    """Whether the estimated error has grown over the divergence window.
+
+    Runs without a finite estimate in either part of the history never count as diverging.
+
+    Args:
+        error_norms_mm: (K, B) ‖d_e‖ estimated at each of the K iterations so far, mm
+            (NaN where a run made no estimate).
+
+    Returns:
+        (B,) True where the smallest ‖d_e‖ of the last `divergence_window` iterations
+        exceeds `divergence_factor` × the smallest before it + `divergence_margin_mm`.
+    """
+    W = limits.divergence_window
+    K = error_norms_mm.shape[0]
+    if K <= W:
+        return np.zeros(error_norms_mm.shape[1], dtype=bool)
+    norms = np.where(np.isfinite(error_norms_mm), error_norms_mm, np.inf)
+    before = norms[:-W].min(axis=0)
+    recent = norms[-W:].min(axis=0)
+    threshold = limits.divergence_factor * before + limits.divergence_margin_mm
+    return np.isfinite(recent) & np.isfinite(before) & (recent > threshold)

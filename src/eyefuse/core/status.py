@@ -1,0 +1,31 @@
+"""How a run ended."""
+
+from __future__ import annotations
+
+from enum import IntEnum
+
+__all__ = ["Status"]
+
+
+class Status(IntEnum):
+    """The outcome of one run; stored per run as a small integer array."""
+
+    RUNNING = 0
+    IMAGE_STEP = 1
+    """Converged: in every camera the tool moved less than d2 px (criterion d2)."""
+    CARTESIAN_STEP = 2
+    """Converged: the last three correction moves were each shorter than d3 mm (d3)."""
+    MAX_ITERATIONS = 3
+    """Stopped by I_max without a convergence criterion firing."""
+    DIVERGED = 4
+    """Aborted: the estimated error grew over the divergence window."""
+    UNDETERMINED = 5
+    """Stopped safely: the cameras in use no longer determine a 3D move (rank(H) < 3)."""
+    ABORTED = 6
+    """Aborted: the estimate was not finite; no move was commanded."""
+    COVARIANCE = 7
+    """Converged: the estimator's own covariance says the error is small enough."""
+
+    @property
+    def converged(self) -> bool:
+        return self in (Status.IMAGE_STEP, Status.CARTESIAN_STEP, Status.COVARIANCE)

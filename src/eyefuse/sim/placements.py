@@ -1,0 +1,102 @@
+"""Named camera placements.
+
+`paper`: the set-ups of the paper's simulation (Section 3): cameras about 2 m from the
+scene, f = 20 mm, 70 px/mm; camera 1 sees the xz plane (looks along +y), camera 2 the yz
+plane (looks along -x), camera 3 the xy plane (looks down along -z).
+`random`: cameras at random directions on the upper hemisphere around the scene, about
+the same distance, no two optical axes closer than `min_angle_deg`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import ConfigError
+from .camera import PinholeCamera, look_at
+
+__all__ = ["PLACEMENTS", "paper_cameras", "random_cameras"]
+
+FloatArray = NDArray[np.float64]
+
+_PAPER_VIEWS = (
+    (np.array([0.0, -1.0, 0.0]), np.array([0.0, 0.0, 1.0])),  # sees xz
+    (np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0])),  # sees yz
+    (np.array([0.0, 0.0, 1.0]), np.array([0.0, 1.0, 0.0])),  # sees xy
+)
+
+
+def paper_cameras(
+    n_cameras: int = 2,
+    distance_mm: float = 2000.0,
+    centre_mm: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    focal_mm: float = 20.0,
+    px_per_mm: float = 70.0,
+    rng: np.random.Generator | None = None,
+) -> list[PinholeCamera]:
+    """The paper's two (xz, yz) or three (plus xy) cameras looking at `centre_mm`.
+
+    `rng` is accepted for a uniform placement signature and not used: the paper's
+    placement is fixed.
+    """
+    if n_cameras not in (2, 3):
+        raise ConfigError("cameras", n_cameras, "2 or 3 for the paper placement")
+    centre = np.asarray(centre_mm, float)
+    cameras = []
+    for direction, up in _PAPER_VIEWS[:n_cameras]:
+        position = centre + distance_mm * direction
+        cameras.append(PinholeCamera(look_at(position, centre, up), position, focal_mm, px_per_mm))
+    return cameras
+
+
+def random_cameras(
+    n_cameras: int,
+    distance_mm: float = 2000.0,
+    centre_mm: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    focal_mm: float = 20.0,
+    px_per_mm: float = 70.0,
+    rng: np.random.Generator | None = None,
+    min_angle_deg: float = 30.0,
+) -> list[PinholeCamera]:
+    """`n_cameras` cameras on the upper hemisphere (elevation 10°-70°) looking near the centre.
+
+    Distances vary by ±10 %, the look-at point by ±50 mm, and no two optical axes are
+    closer than `min_angle_deg` (drawn again until they are).
+    """
+    if n_cameras < 2:
+        raise ConfigError("cameras", n_cameras, "an integer >= 2")
+    rng = rng if rng is not None else np.random.default_rng(0)
+    centre = np.asarray(centre_mm, float)
+    directions: list[FloatArray] = []
+    for _ in range(10_000):
+        if len(directions) == n_cameras:
+            break
+        azimuth = rng.uniform(0, 2 * np.pi)
+        elevation = np.deg2rad(rng.uniform(10, 70))
+        d = np.array(
+            [
+                np.cos(elevation) * np.cos(azimuth),
+                np.cos(elevation) * np.sin(azimuth),
+                np.sin(elevation),
+            ]
+        )
+        if all(np.degrees(np.arccos(np.clip(d @ e, -1, 1))) >= min_angle_deg for e in directions):
+            directions.append(d)
+    else:
+        raise ConfigError(
+            "min_angle_deg", min_angle_deg, f"an angle that {n_cameras} cameras allow"
+        )
+    cameras = []
+    for d in directions:
+        position = centre + distance_mm * rng.uniform(0.9, 1.1) * d
+        aim = centre + rng.uniform(-50, 50, size=3)
+        cameras.append(PinholeCamera(look_at(position, aim), position, focal_mm, px_per_mm))
+    return cameras
+
+
+PLACEMENTS: dict[str, Callable[..., list[PinholeCamera]]] = {
+    "paper": paper_cameras,
+    "random": random_cameras,
+}
