@@ -1,0 +1,119 @@
+"""The eyefuse command line, generated from the experiment registry.
+
+eyefuse list                      the experiments, one line each
+eyefuse reproduce NAME [options]  run one experiment, print it beside the paper, write files
+eyefuse demo [options]            the main job (see `eyefuse demo --help`)
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+from .errors import EyefuseError
+
+__all__ = ["main"]
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} is not allowed: an integer >= 1")
+    return value
+
+
+def _parser() -> argparse.ArgumentParser:
+    from .experiments import EXPERIMENTS, load_all
+
+    load_all()
+    parser = argparse.ArgumentParser(
+        prog="eyefuse",
+        description="Uncalibrated hand-eye coordination with redundant cameras "
+        "(Scheering & Kersting): position a tool point without calibrating the cameras.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    sub.add_parser("list", help="list the experiments that `reproduce` runs")
+    rep = sub.add_parser(
+        "reproduce",
+        help="run an experiment, print it beside the paper's numbers, write JSON/CSV/PNG",
+        description="Experiments: "
+        + "; ".join(f"{e.name}: {e.summary}" for e in EXPERIMENTS.values()),
+    )
+    rep.add_argument(
+        "name",
+        choices=sorted(EXPERIMENTS),
+        metavar="NAME",
+        help="experiment name (see `eyefuse list`)",
+    )
+    rep.add_argument(
+        "--runs",
+        type=_positive_int,
+        default=None,
+        help="Monte Carlo runs per cell (default: the experiment's own)",
+    )
+    rep.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
+    rep.add_argument(
+        "--out",
+        type=Path,
+        default=Path("out"),
+        help="directory for NAME.json, CSV and PNG files (default ./out)",
+    )
+    rep.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    demo = sub.add_parser("demo", help="the main job: position a tool with uncalibrated cameras")
+    demo.add_argument("--config", type=Path, default=None, help="scene TOML file")
+    demo.add_argument(
+        "--out",
+        type=Path,
+        default=Path("out/demo"),
+        help="directory for the report (default ./out/demo)",
+    )
+    demo.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
+    return parser
+
+
+def _reproduce(args: argparse.Namespace) -> int:
+    from .experiments import Options, get
+
+    experiment = get(args.name)
+    options = Options(runs=args.runs, seed=args.seed, out=args.out, progress=not args.no_progress)
+    start = time.perf_counter()
+    report = experiment.run(options)
+    print(report.text)
+    print(
+        f"\n{experiment.name}: {time.perf_counter() - start:.1f} s; wrote "
+        + ", ".join(str(p) for p in report.files)
+    )
+    return 0
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from .demo import run_demo
+
+    print(run_demo(config=args.config, out=args.out, seed=args.seed))
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the `eyefuse` command."""
+    args = _parser().parse_args(argv)
+    try:
+        if args.command == "list":
+            from .experiments import EXPERIMENTS
+
+            width = max(len(n) for n in EXPERIMENTS)
+            for e in EXPERIMENTS.values():
+                print(f"{e.name.ljust(width)}  {e.summary}  [{e.default_runs} runs]")
+            return 0
+        if args.command == "reproduce":
+            return _reproduce(args)
+        return _demo(args)
+    except EyefuseError as error:
+        print(f"eyefuse: error: {error}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

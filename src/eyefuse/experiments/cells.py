@@ -1,0 +1,90 @@
+"""One Monte Carlo cell of the Section 3 simulation and the statistics the tables show."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..core.estimators import Estimator, KalmanFilter, LeastSquares
+from ..core.status import Status
+from ..servo import ServoResult, servo
+from ..sim import SimWorld
+from .paper_settings import PaperSettings
+
+__all__ = ["Cell", "estimator_for", "run_cell"]
+
+
+def estimator_for(method: str, settings: PaperSettings) -> Estimator:
+    """The paper's estimator called `method` ('LS' or 'KF')."""
+    if method == "LS":
+        return LeastSquares()
+    if method == "KF":
+        return KalmanFilter(settings.kalman)
+    raise ValueError(f"method {method!r}: expected 'LS' or 'KF'")
+
+
+@dataclass(frozen=True)
+class Cell:
+    """The outcome of one table cell: B runs of one method under one criterion.
+
+    Attributes:
+        n_r: runs stopped by the criterion (not by I_max).
+        n_i: mean correction moves of those runs.
+        d: mean 3D residual of those runs, mm.
+        d_m: mean 3D residual of the runs stopped by I_max, mm (None if there are none).
+        n_i_all, d_all: the same means over every run (I_max runs count I_max moves).
+        n_i_se, d_se: standard errors of n_i and d.
+        runs: B.
+        statuses: runs per `Status` name.
+    """
+
+    n_r: int
+    n_i: float | None
+    d: float | None
+    d_m: float | None
+    n_i_all: float
+    d_all: float
+    n_i_se: float | None
+    d_se: float | None
+    runs: int
+    statuses: dict[str, int]
+
+
+def _mean(x: np.ndarray) -> float | None:
+    return float(np.mean(x)) if x.size else None
+
+
+def _se(x: np.ndarray) -> float | None:
+    return float(np.std(x, ddof=1) / np.sqrt(x.size)) if x.size > 1 else None
+
+
+def summarise(result: ServoResult, residual_mm: np.ndarray) -> Cell:
+    """Table statistics of one servo result and the true final residuals (B,), mm."""
+    fired = np.isin(result.status, [s for s in Status if s.converged])
+    capped = result.status == Status.MAX_ITERATIONS
+    n = result.iterations.astype(float)
+    return Cell(
+        n_r=int(fired.sum()),
+        n_i=_mean(n[fired]),
+        d=_mean(residual_mm[fired]),
+        d_m=_mean(residual_mm[capped]),
+        n_i_all=float(n.mean()),
+        d_all=float(residual_mm.mean()),
+        n_i_se=_se(n[fired]),
+        d_se=_se(residual_mm[fired]),
+        runs=int(result.status.size),
+        statuses={
+            s.name: int(np.sum(result.status == s)) for s in Status if np.any(result.status == s)
+        },
+    )
+
+
+def run_cell(
+    settings: PaperSettings, method: str, criterion: str, n_cameras: int, runs: int, seed: int
+) -> tuple[Cell, ServoResult, SimWorld]:
+    """Run one cell. Every cell with the same seed sees the same starts and targets."""
+    rng = np.random.default_rng(seed)
+    world = settings.world(n_cameras, runs, rng)
+    result = servo(world, estimator_for(method, settings), settings.servo_config(criterion))
+    return summarise(result, world.residual_mm()), result, world

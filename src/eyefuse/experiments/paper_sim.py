@@ -1,0 +1,292 @@
+"""The paper's Section 3 simulation: Tables 1-2 and Figures 1-3.
+
+Every table is computed twice: at the `REPRODUCED` reading of the paper's open choices
+(the tables' "cells") and at its `AS_PRINTED` reading ("as_printed"), so that both are
+always on view; docs/reproduction.md gives the evidence for each reading.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+from enum import Enum
+from typing import Any
+
+import numpy as np
+
+from .cells import run_cell
+from .output import compare_table, progress, relative_difference, write_csv, write_json
+from .paper_settings import AS_PRINTED, REPRODUCED, PaperSettings
+from .plots import approach_figure, end_distribution_figure
+from .registry import Options, Report, register
+
+__all__ = ["CRITERIA", "PAPER_TABLE1", "PAPER_TABLE2"]
+
+CRITERIA = ("2p", "5p", "3mm", "5mm", "5p|5mm")
+
+PAPER_TABLE1: dict[tuple[str, str], tuple[int, float, float, float | None]] = {
+    # (method, criterion): (n_r, n_i, d, d_m) as printed in Table 1
+    ("LS", "2p"): (371, 97, 7.2, 8.5),
+    ("LS", "5p"): (1000, 34, 7.1, None),
+    ("LS", "3mm"): (166, 106, 5.5, 8.4),
+    ("LS", "5mm"): (909, 57, 6.8, 10.1),
+    ("LS", "5p|5mm"): (1000, 29, 7.2, None),
+    ("KF", "2p"): (380, 97, 6.4, 7.5),
+    ("KF", "5p"): (1000, 32, 6.9, None),
+    ("KF", "3mm"): (573, 92, 6.0, 8.3),
+    ("KF", "5mm"): (1000, 28, 6.6, None),
+    ("KF", "5p|5mm"): (1000, 22, 6.9, None),
+}
+
+PAPER_TABLE2: dict[tuple[int, str], tuple[float, float]] = {
+    # (cameras, criterion): (n_i, d) as printed in Table 2 (KF)
+    (2, "2p"): (161, 7.1),
+    (2, "5p"): (32, 6.9),
+    (2, "3mm"): (138, 7.0),
+    (2, "5mm"): (28, 6.6),
+    (2, "5p|5mm"): (22, 6.9),
+    (3, "2p"): (196, 6.0),
+    (3, "5p"): (84, 5.4),
+    (3, "3mm"): (78, 5.0),
+    (3, "5mm"): (19, 5.6),
+    (3, "5p|5mm"): (19, 5.7),
+}
+
+
+def settings_dict(settings: PaperSettings) -> dict[str, Any]:
+    return {k: (v.value if isinstance(v, Enum) else v) for k, v in asdict(settings).items()}
+
+
+def _runs(options: Options, default: int = 1000) -> int:
+    return options.runs if options.runs is not None else default
+
+
+def _table1_cells(settings: PaperSettings, options: Options, label: str) -> list[dict[str, Any]]:
+    cells = []
+    grid = [(m, c) for m in ("LS", "KF") for c in CRITERIA]
+    for method, criterion in progress(grid, len(grid), f"table1 {label}", options.progress):
+        cell, _, _ = run_cell(settings, method, criterion, 2, _runs(options), options.seed)
+        cells.append({"method": method, "criterion": criterion, **asdict(cell)})
+    return cells
+
+
+def _difference_rows(cells: list[dict[str, Any]]) -> list[list[Any]]:
+    rows = []
+    for c in cells:
+        n_r, n_i, d, d_m = PAPER_TABLE1[(c["method"], c["criterion"])]
+        rows.append(
+            [
+                c["method"],
+                c["criterion"],
+                c["n_r"],
+                n_r,
+                relative_difference(c["n_r"], n_r),
+                c["n_i"],
+                n_i,
+                relative_difference(c["n_i"], n_i),
+                c["d"],
+                d,
+                relative_difference(c["d"], d),
+                c["d_m"],
+                d_m,
+            ]
+        )
+    return rows
+
+
+_T1_HEADER = [
+    "method",
+    "criterion",
+    "n_r",
+    "paper",
+    "Δ%",
+    "n_i",
+    "paper",
+    "Δ%",
+    "d",
+    "paper",
+    "Δ%",
+    "d_m",
+    "paper",
+]
+
+
+@register(
+    "table1",
+    "Table 1: LS vs KF under five termination criteria (2 cameras)",
+    1000,
+    ("paper", "section3"),
+)
+def table1(options: Options) -> Report:
+    cells = _table1_cells(REPRODUCED, options, "reproduced")
+    printed = _table1_cells(AS_PRINTED, options, "as printed")
+    data = {
+        "cells": cells,
+        "settings": {
+            **settings_dict(REPRODUCED),
+            "runs": _runs(options),
+            "seed": options.seed,
+            "cameras": 2,
+            "reading": "reproduced",
+        },
+        "as_printed": {"cells": printed, "settings": settings_dict(AS_PRINTED)},
+        "paper": [
+            {"method": m, "criterion": c, "n_r": v[0], "n_i": v[1], "d": v[2], "d_m": v[3]}
+            for (m, c), v in PAPER_TABLE1.items()
+        ],
+    }
+    files = (write_json(options.out, "table1", data), write_csv(options.out, "table1", cells))
+    text = (
+        "Table 1 at the reproduced reading (d in mm; Δ% = ours vs paper)\n"
+        + compare_table(_T1_HEADER, _difference_rows(cells))
+        + "\n\nTable 1 at the as-printed reading\n"
+        + compare_table(_T1_HEADER, _difference_rows(printed))
+    )
+    return Report(text, files, data)
+
+
+def _table2_cells(settings: PaperSettings, options: Options, label: str) -> list[dict[str, Any]]:
+    cells = []
+    grid = [(j, c) for j in (2, 3) for c in CRITERIA]
+    for cameras, criterion in progress(grid, len(grid), f"table2 {label}", options.progress):
+        cell, _, _ = run_cell(settings, "KF", criterion, cameras, _runs(options), options.seed)
+        cells.append({"method": "KF", "cameras": cameras, "criterion": criterion, **asdict(cell)})
+    return cells
+
+
+def _table2_rows(cells: list[dict[str, Any]]) -> list[list[Any]]:
+    rows = []
+    for c in cells:
+        n_i, d = PAPER_TABLE2[(c["cameras"], c["criterion"])]
+        rows.append(
+            [
+                c["cameras"],
+                c["criterion"],
+                c["n_i_all"],
+                n_i,
+                relative_difference(c["n_i_all"], n_i),
+                c["d_all"],
+                d,
+                relative_difference(c["d_all"], d),
+            ]
+        )
+    return rows
+
+
+_T2_HEADER = ["cameras", "criterion", "n_i", "paper", "Δ%", "d", "paper", "Δ%"]
+
+
+@register(
+    "table2", "Table 2: KF with 2 vs 3 cameras under five criteria", 1000, ("paper", "section3")
+)
+def table2(options: Options) -> Report:
+    """Table 2 averages n_i and d over all runs (I_max runs included): the paper's
+    2-camera row equals Table 1's KF row averaged that way (2p: 0.38·97 + 0.62·200 = 161)."""
+    cells = _table2_cells(REPRODUCED, options, "reproduced")
+    printed = _table2_cells(AS_PRINTED, options, "as printed")
+    data = {
+        "cells": cells,
+        "settings": {
+            **settings_dict(REPRODUCED),
+            "runs": _runs(options),
+            "seed": options.seed,
+            "reading": "reproduced",
+            "averaged_over": "all runs",
+        },
+        "as_printed": {"cells": printed, "settings": settings_dict(AS_PRINTED)},
+        "paper": [
+            {"cameras": j, "criterion": c, "n_i": v[0], "d": v[1]}
+            for (j, c), v in PAPER_TABLE2.items()
+        ],
+    }
+    files = (write_json(options.out, "table2", data), write_csv(options.out, "table2", cells))
+    text = (
+        "Table 2 at the reproduced reading (KF; n_i and d over all runs)\n"
+        + compare_table(_T2_HEADER, _table2_rows(cells))
+        + "\n\nTable 2 at the as-printed reading\n"
+        + compare_table(_T2_HEADER, _table2_rows(printed))
+    )
+    return Report(text, files, data)
+
+
+@register(
+    "fig1",
+    "Figure 1: one simulated point-to-point approach under noise",
+    1,
+    ("paper", "section3", "figure"),
+)
+def fig1(options: Options) -> Report:
+    cell, result, world = run_cell(REPRODUCED, "KF", "5p|5mm", 2, 1, options.seed)
+    options.out.mkdir(parents=True, exist_ok=True)
+    png = approach_figure(
+        result.trajectory_mm[:, 0],
+        world.target[0],
+        result.log.tool_px[:, 0],
+        result.log.goal_px[:, 0],
+        options.out / "fig1.png",
+        f"KF, 5p|5mm, 2 cameras: {cell.n_i_all:.0f} iterations, residual {cell.d_all:.1f} mm",
+    )
+    data = {
+        "iterations": int(result.iterations[0]),
+        "residual_mm": cell.d_all,
+        "status": result.statuses()[0].name,
+        "trajectory_mm": result.trajectory_mm[:, 0],
+        "target_mm": world.target[0],
+        "settings": {**settings_dict(REPRODUCED), "seed": options.seed},
+    }
+    files = (write_json(options.out, "fig1", data), png)
+    text = (
+        f"one approach: {data['status']} after {data['iterations']} iterations, "
+        f"residual {cell.d_all:.2f} mm"
+    )
+    return Report(text, files, data)
+
+
+def _end_distribution(name: str, cameras: int, options: Options) -> Report:
+    runs = _runs(options)
+    cell, _result, world = run_cell(REPRODUCED, "KF", "5p|5mm", cameras, runs, options.seed)
+    end = world.tool - world.target
+    options.out.mkdir(parents=True, exist_ok=True)
+    png = end_distribution_figure(
+        end,
+        options.out / f"{name}.png",
+        f"End positions, KF, 5p|5mm, {cameras} cameras, {runs} runs (target at origin)",
+    )
+    cov = np.cov(end.T)
+    data = {
+        "cameras": cameras,
+        "runs": runs,
+        "mean_mm": end.mean(axis=0),
+        "covariance_mm2": cov,
+        "std_mm": np.sqrt(np.diag(cov)),
+        "d": cell.d_all,
+        "n_i": cell.n_i_all,
+        "settings": {**settings_dict(REPRODUCED), "seed": options.seed},
+    }
+    rows = [{"x_mm": e[0], "y_mm": e[1], "z_mm": e[2]} for e in end]
+    files = (write_json(options.out, name, data), write_csv(options.out, name, rows), png)
+    std = data["std_mm"]
+    text = (
+        f"{cameras} cameras: std x/y/z = {std[0]:.2f}/{std[1]:.2f}/{std[2]:.2f} mm, "
+        f"mean residual {cell.d_all:.2f} mm, {cell.n_i_all:.1f} iterations"
+    )
+    return Report(text, files, data)
+
+
+@register(
+    "fig2",
+    "Figure 2: end-position distribution with 2 cameras",
+    1000,
+    ("paper", "section3", "figure"),
+)
+def fig2(options: Options) -> Report:
+    return _end_distribution("fig2", 2, options)
+
+
+@register(
+    "fig3",
+    "Figure 3: end-position distribution with 3 cameras",
+    1000,
+    ("paper", "section3", "figure"),
+)
+def fig3(options: Options) -> Report:
+    return _end_distribution("fig3", 3, options)
