@@ -8,14 +8,14 @@ Frames: the camera looks along its +z axis, image u to the right (camera +x), v 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import ConfigError
 
-__all__ = ["PinholeCamera", "look_at"]
+__all__ = ["ParallelCamera", "PinholeCamera", "look_at"]
 
 FloatArray = NDArray[np.float64]
 
@@ -117,3 +117,24 @@ class PinholeCamera:
         x, y, zc = pc
         J = self.focal_px / zc * np.array([[1.0, 0.0, -x / zc], [0.0, 1.0, -y / zc]])
         return J @ np.asarray(self.rotation)
+
+
+@dataclass(frozen=True)
+class ParallelCamera:
+    """A true parallel-projection camera, eq. (2): f = R m + t, exactly the paper's model.
+
+    With these cameras the fusion equation holds exactly, so a noise-free servo must
+    converge to the target exactly (a test of the method, not a model of a lens).
+
+    Attributes:
+        R: (2, 3) px/mm.
+        t: (2,) px.
+    """
+
+    R: FloatArray
+    t: FloatArray = field(default_factory=lambda: np.zeros(2))
+
+    def project(self, points_mm: FloatArray) -> tuple[FloatArray, NDArray[np.bool_]]:
+        """(..., 3) world points -> (..., 2) px, all seen."""
+        px = np.asarray(points_mm) @ np.asarray(self.R).T + np.asarray(self.t)
+        return px, np.ones(px.shape[:-1], dtype=bool)

@@ -9,7 +9,7 @@ from numpy.typing import NDArray
 
 from ..errors import ConfigError
 from ..world import Observation
-from .camera import PinholeCamera
+from .camera import ParallelCamera, PinholeCamera
 from .scenario import Scenario
 
 __all__ = ["SimWorld"]
@@ -34,7 +34,7 @@ class SimWorld:
 
     def __init__(
         self,
-        cameras: Sequence[PinholeCamera],
+        cameras: Sequence[PinholeCamera | ParallelCamera],
         scenario: Scenario,
         noise_px: float,
         rng: np.random.Generator,
