@@ -90,9 +90,9 @@ def _reproduce(args: argparse.Namespace) -> int:
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from .demo import run_demo
+    from .sim_demo import run_sim_demo
 
-    print(run_demo(config=args.config, out=args.out, seed=args.seed))
+    print(run_sim_demo(out=args.out, seed=args.seed))
     return 0
 
 

@@ -11,6 +11,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from .linalg3 import det3, eigvalsh3
+
 __all__ = [
     "conditioning",
     "image_error",
@@ -61,9 +63,9 @@ def normal_equations(
 ) -> tuple[FloatArray, FloatArray]:
     """Weighted normal equations A = Hᵀ W H (B, 3, 3) and b = Hᵀ W z (B, 3)."""
     w = row_weights(camera_weights)
-    Hw = H * w[..., None]
-    A = np.einsum("bri,brk->bik", Hw, H)
-    b = np.einsum("bri,br->bi", Hw, z)
+    Hw_T = np.swapaxes(H * w[..., None], 1, 2)
+    A = Hw_T @ H
+    b = np.einsum("bir,br->bi", Hw_T, z)
     return A, b
 
 
@@ -77,7 +79,7 @@ def conditioning(H: FloatArray, camera_weights: FloatArray) -> FloatArray:
         (B,) ratio of the smallest to the largest singular value.
     """
     A, _ = normal_equations(H, np.zeros(H.shape[:2]), camera_weights)
-    lam = np.linalg.eigvalsh(A)
+    lam = eigvalsh3(A)
     top = lam[:, -1]
     ratio = np.sqrt(np.clip(lam[:, 0], 0.0, None) / np.where(top > 0, top, 1.0))
     return np.where(top > 0, ratio, 0.0)
@@ -92,7 +94,7 @@ def weighted_least_squares(H: FloatArray, z: FloatArray, camera_weights: FloatAr
         (B, 3) ξ.
     """
     A, b = normal_equations(H, z, camera_weights)
-    singular = np.abs(np.linalg.det(A)) <= 1e-300
+    singular = np.abs(det3(A)) <= 1e-300
     A = np.where(singular[:, None, None], np.eye(3), A)
     xi = np.linalg.solve(A, b[..., None])[..., 0]
     return np.where(singular[:, None], np.nan, xi)

@@ -18,6 +18,7 @@ import numpy as np
 
 from ...errors import ConfigError
 from ..fusion import normal_equations
+from ..linalg3 import inv3
 from .base import Estimate, Estimator, Frame
 
 __all__ = ["KalmanFilter", "KalmanSettings"]
@@ -67,8 +68,8 @@ class KalmanFilter(Estimator):
         P_prior = self.P + np.eye(3) * s.q
         innovation = frame.z - np.einsum("bri,bi->br", self.H, self.xi)
         A, b = normal_equations(self.H, innovation, frame.weights)
-        info = np.linalg.inv(P_prior) + A / s.r
-        P = np.linalg.inv(info)
+        info = inv3(P_prior) + A / s.r
+        P = inv3(info)
         self.P = np.asarray(0.5 * (P + np.swapaxes(P, 1, 2)), dtype=float)
         self.xi = self.xi + np.einsum("bik,bk->bi", self.P, b) / s.r
         return self._estimate(self.xi, self.P)
