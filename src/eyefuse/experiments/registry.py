@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from ..errors import ConfigError
 
@@ -34,7 +35,7 @@ class Report:
 
     text: str
     files: tuple[Path, ...]
-    data: dict[str, object]
+    data: Mapping[str, Any]
 
 
 @dataclass(frozen=True)
