@@ -172,6 +172,28 @@ def _table2_rows(cells: list[dict[str, Any]]) -> list[list[Any]]:
     return rows
 
 
+def _camera_diff_rows(cells: list[dict[str, Any]]) -> list[list[Any]]:
+    """The paper's Diff[%] rows: 3 cameras against 2, ours beside the paper's."""
+    by = {(c["cameras"], c["criterion"]): c for c in cells}
+    rows = []
+    for criterion in CRITERIA:
+        two, three = by[(2, criterion)], by[(3, criterion)]
+        (pn2, pd2), (pn3, pd3) = PAPER_TABLE2[(2, criterion)], PAPER_TABLE2[(3, criterion)]
+        rows.append(
+            [
+                criterion,
+                relative_difference(three["n_i_all"], two["n_i_all"]),
+                relative_difference(pn3, pn2),
+                relative_difference(three["d_all"], two["d_all"]),
+                relative_difference(pd3, pd2),
+            ]
+        )
+    return rows
+
+
+_DIFF_HEADER = ["criterion", "n_i Δ% 3 vs 2", "paper", "d Δ% 3 vs 2", "paper"]
+
+
 _T2_HEADER = ["cameras", "criterion", "n_i", "paper", "Δ%", "d", "paper", "Δ%"]
 
 
@@ -202,6 +224,8 @@ def table2(options: Options) -> Report:
     text = (
         "Table 2 at the reproduced reading (KF; n_i and d over all runs)\n"
         + compare_table(_T2_HEADER, _table2_rows(cells))
+        + "\n\nDiff[%] rows: 3 cameras against 2\n"
+        + compare_table(_DIFF_HEADER, _camera_diff_rows(cells), digits=0)
         + "\n\nTable 2 at the as-printed reading\n"
         + compare_table(_T2_HEADER, _table2_rows(printed))
     )
