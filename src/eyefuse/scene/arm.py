@@ -1,0 +1,225 @@
+"""Arm control on the MuJoCo model: inverse kinematics, joint servos, settling, guarded moves.
+
+The controller commands Cartesian moves of the tool point; this module turns them into
+joint set-points. Inverse kinematics is damped least squares on the site Jacobian,
+
+    dq = J^T (J J^T + lambda^2 I)^-1 e,   e = (p* - p, rot(R* R^T)),
+
+iterated on a scratch `MjData` (kinematics only), clamped to the joint limits. The
+orientation of the tool is held fixed (the peg stays vertical).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["Arm", "GuardedMoveResult", "IKError"]
+
+FloatArray = NDArray[np.float64]
+
+
+class IKError(RuntimeError):
+    """The inverse kinematics did not reach the pose (out of reach or at a joint limit)."""
+
+
+@dataclass(frozen=True)
+class GuardedMoveResult:
+    """Outcome of a force-guarded straight move.
+
+    Attributes:
+        travel_m: distance the tool point's set-point travelled, m.
+        force_n: peg contact force when the move stopped, N.
+        stopped_by_contact: True if the force threshold stopped the move.
+    """
+
+    travel_m: float
+    force_n: float
+    stopped_by_contact: bool
+
+
+class Arm:
+    """Joint-servoed arm whose tool point is moved in Cartesian space.
+
+    Args:
+        mujoco: the imported mujoco module.
+        model: compiled scene model (joints j1..j6, actuators a1..a6, site tool_point,
+            geoms peg and peg_shaft).
+        data: its data.
+        waypoint_m: spacing of IK waypoints along a Cartesian move, m.
+        speed_m_s: set-point speed along a move, m/s (simulated time).
+    """
+
+    def __init__(
+        self,
+        mujoco: Any,
+        model: Any,
+        data: Any,
+        waypoint_m: float = 0.01,
+        speed_m_s: float = 0.5,
+    ) -> None:
+        self._mj = mujoco
+        self.model, self.data = model, data
+        self._scratch = mujoco.MjData(model)
+        self._site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "tool_point")
+        self._peg = {
+            mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name)
+            for name in ("peg", "peg_shaft")
+        }
+        self._lo = model.jnt_range[:, 0].copy()
+        self._hi = model.jnt_range[:, 1].copy()
+        self.waypoint_m, self.speed_m_s = waypoint_m, speed_m_s
+        self.orientation: FloatArray = np.eye(3)
+
+    # --- kinematics -------------------------------------------------------------------
+
+    def tool_point_m(self) -> FloatArray:
+        """(3,) tool point in the world frame from the current joint angles, m."""
+        self._mj.mj_kinematics(self.model, self._scratch_at(self.data.qpos))
+        return self._scratch.site_xpos[self._site].copy()
+
+    def _scratch_at(self, q: FloatArray) -> Any:
+        self._scratch.qpos[:] = q
+        return self._scratch
+
+    def ik(
+        self, target_m: FloatArray, q0: FloatArray, tol_m: float = 1e-7, max_iter: int = 200
+    ) -> FloatArray:
+        """Joint angles that put the tool point at `target_m` with `self.orientation`.
+
+        Args:
+            target_m: (3,) world position, m.
+            q0: (6,) starting guess, rad.
+            tol_m: stop when the 6D error norm (m and rad) falls below this.
+            max_iter: iteration limit.
+
+        Returns:
+            (6,) joint angles within the limits, rad.
+
+        Raises:
+            IKError: the pose was not reached.
+        """
+        mj, m, d = self._mj, self.model, self._scratch
+        q = np.array(q0, dtype=float)
+        jac = np.zeros((6, m.nv))
+        quat, quat_des, err, rot = np.zeros(4), np.zeros(4), np.zeros(6), np.zeros(3)
+        mj.mju_mat2Quat(quat_des, self.orientation.ravel())
+        lam2 = 1e-4
+        for _ in range(max_iter):
+            d.qpos[:] = q
+            mj.mj_kinematics(m, d)
+            mj.mj_comPos(m, d)
+            err[:3] = target_m - d.site_xpos[self._site]
+            mj.mju_mat2Quat(quat, d.site_xmat[self._site])
+            mj.mju_subQuat(rot, quat_des, quat)  # in the current site frame
+            err[3:] = d.site_xmat[self._site].reshape(3, 3) @ rot
+            if np.linalg.norm(err) < tol_m:
+                return q
+            mj.mj_jacSite(m, d, jac[:3], jac[3:], self._site)
+            dq = jac.T @ np.linalg.solve(jac @ jac.T + lam2 * np.eye(6), err)
+            step = np.max(np.abs(dq))
+            if step > 0.2:  # keep each step in the region where J is a good model
+                dq *= 0.2 / step
+            q = np.clip(q + dq, self._lo, self._hi)
+        raise IKError(f"IK did not reach {np.round(target_m * 1000, 2)} mm (error {err})")
+
+    # --- servoing ---------------------------------------------------------------------
+
+    def reset(self, q: FloatArray) -> None:
+        """Put the arm at rest at joint angles `q` (set-points equal to positions)."""
+        self.data.qpos[:] = q
+        self.data.qvel[:] = 0.0
+        self.data.ctrl[:] = q
+        self._mj.mj_forward(self.model, self.data)
+
+    def settle(self, max_s: float = 2.0, qvel_tol: float = 1e-4, q_tol: float = 2e-6) -> float:
+        """Step the physics until the joints are still at their set-points.
+
+        Returns:
+            Simulated seconds spent.
+        """
+        mj, m, d = self._mj, self.model, self.data
+        steps = int(max_s / m.opt.timestep)
+        for k in range(steps):
+            mj.mj_step(m, d)
+            if k % 10 == 9 and np.max(np.abs(d.qvel)) < qvel_tol:
+                if np.max(np.abs(d.qpos - d.ctrl)) < q_tol or self.contact_force_n() > 0:
+                    return (k + 1) * m.opt.timestep
+        return steps * m.opt.timestep
+
+    def move_by(self, delta_m: FloatArray) -> None:
+        """Move the tool point's set-point by `delta_m` (3,) along a straight line, then settle.
+
+        The path starts from the current set-point (not the measured pose), so contact
+        deflections do not accumulate into the commanded path.
+
+        Raises:
+            IKError: a waypoint is out of reach.
+        """
+        q_start = self.data.ctrl.copy()
+        self._mj.mj_kinematics(self.model, self._scratch_at(q_start))
+        start = self._scratch.site_xpos[self._site].copy()
+        length = float(np.linalg.norm(delta_m))
+        n = max(1, int(np.ceil(length / self.waypoint_m)))
+        steps_per = max(1, round(length / n / self.speed_m_s / self.model.opt.timestep))
+        q = q_start
+        for i in range(1, n + 1):
+            q_next = self.ik(start + delta_m * (i / n), q)
+            for s in range(1, steps_per + 1):
+                self.data.ctrl[:] = q + (q_next - q) * (s / steps_per)
+                self._mj.mj_step(self.model, self.data)
+            q = q_next
+        self.settle()
+
+    # --- contact ----------------------------------------------------------------------
+
+    def contact_force_n(self) -> float:
+        """Sum of the normal forces on the peg over all its contacts, N."""
+        mj, m, d = self._mj, self.model, self.data
+        total, f6 = 0.0, np.zeros(6)
+        for i in range(d.ncon):
+            con = d.contact[i]
+            if con.geom1 in self._peg or con.geom2 in self._peg:
+                mj.mj_contactForce(m, d, i, f6)
+                total += abs(f6[0])
+        return total
+
+    def guarded_move(
+        self,
+        direction: FloatArray,
+        max_travel_m: float,
+        force_n: float,
+        step_m: float = 0.0005,
+        speed_m_s: float = 0.05,
+    ) -> GuardedMoveResult:
+        """Move the tool point along `direction` until the peg's contact force exceeds `force_n`.
+
+        Args:
+            direction: (3,) world direction (normalised here).
+            max_travel_m: give up after this distance, m.
+            force_n: contact-force threshold, N.
+            step_m: set-point increment, m.
+            speed_m_s: set-point speed, m/s.
+        """
+        mj, m, d = self._mj, self.model, self.data
+        u = np.asarray(direction, dtype=float) / np.linalg.norm(direction)
+        q = d.ctrl.copy()
+        mj.mj_kinematics(m, self._scratch_at(q))
+        start = self._scratch.site_xpos[self._site].copy()
+        steps_per = max(1, round(step_m / speed_m_s / m.opt.timestep))
+        n = int(np.ceil(max_travel_m / step_m))
+        force = 0.0
+        for i in range(1, n + 1):
+            q = self.ik(start + u * step_m * i, q)
+            d.ctrl[:] = q
+            for _ in range(steps_per):
+                mj.mj_step(m, d)
+                force = self.contact_force_n()
+                if force > force_n:
+                    self.settle(max_s=0.3)
+                    return GuardedMoveResult(step_m * i, self.contact_force_n(), True)
+        self.settle()
+        return GuardedMoveResult(step_m * n, self.contact_force_n(), False)

@@ -1,0 +1,131 @@
+"""The scene's cameras: offscreen rendering, lens distortion, blur and sensor noise.
+
+Pixel coordinates follow OpenCV: (u, v) with u to the right, v down, the centre of the
+top-left pixel at (0, 0). The true projection (`project`) exists for evaluation and tests
+only; the controller never sees it.
+
+Radial distortion model: the distorted image shows at pixel p_d the scene the ideal
+pinhole camera sees at p_u = c + (p_d - c)(1 + k1 r_d^2), r_d = |p_d - c| / half-diagonal.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from eyefuse.scene.config import CameraConfig
+from eyefuse.scene.mjcf import HIDDEN_GROUP
+from eyefuse.vision._deps import import_cv2
+
+__all__ = ["CameraRig"]
+
+FloatArray = NDArray[np.float64]
+Image = NDArray[np.uint8]
+
+
+class CameraRig:
+    """Renders the J scene cameras and degrades their images like real lenses and sensors.
+
+    Use as a context manager (it owns OpenGL renderers).
+
+    Args:
+        mujoco: the imported mujoco module.
+        model: compiled scene model with cameras cam0..cam{J-1}.
+        cameras: (J,) their configurations (resolution, distortion, blur, noise).
+    """
+
+    def __init__(self, mujoco: Any, model: Any, cameras: tuple[CameraConfig, ...]) -> None:
+        self._mj, self._cv2 = mujoco, import_cv2()
+        self.model, self.cameras = model, cameras
+        self._renderers: dict[tuple[int, int], Any] = {}
+        for cam in cameras:
+            key = (cam.height, cam.width)
+            if key not in self._renderers:
+                self._renderers[key] = mujoco.Renderer(model, cam.height, cam.width)
+        self._option = mujoco.MjvOption()
+        self._option.geomgroup[HIDDEN_GROUP] = 0
+        self._maps = [self._distortion_map(c) for c in cameras]
+
+    def __enter__(self) -> CameraRig:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Release the renderers."""
+        for renderer in self._renderers.values():
+            renderer.close()
+        self._renderers.clear()
+
+    @property
+    def n_cameras(self) -> int:
+        return len(self.cameras)
+
+    def _distortion_map(self, cam: CameraConfig) -> tuple[Any, Any] | None:
+        if cam.k1 == 0.0:
+            return None
+        h, w = cam.height, cam.width
+        c = np.array([(w - 1) / 2, (h - 1) / 2])
+        half_diag = np.hypot(w / 2, h / 2)
+        v, u = np.mgrid[0:h, 0:w].astype(np.float32)
+        du, dv = u - c[0], v - c[1]
+        scale = 1.0 + cam.k1 * (du * du + dv * dv) / half_diag**2
+        return (c[0] + du * scale).astype(np.float32), (c[1] + dv * scale).astype(np.float32)
+
+    def render(self, data: Any, j: int, rng: np.random.Generator) -> Image:
+        """One image of camera j: (H, W, 3) uint8 RGB, distorted, blurred, with noise.
+
+        Args:
+            data: the MjData to render.
+            j: camera index.
+            rng: source of the sensor noise.
+        """
+        cam = self.cameras[j]
+        renderer = self._renderers[(cam.height, cam.width)]
+        renderer.update_scene(data, camera=f"cam{j}", scene_option=self._option)
+        image: Image = renderer.render()
+        cv2 = self._cv2
+        maps = self._maps[j]
+        if maps is not None:
+            image = cv2.remap(image, maps[0], maps[1], cv2.INTER_LINEAR)
+        if cam.blur_sigma_px > 0:
+            image = cv2.GaussianBlur(image, (0, 0), cam.blur_sigma_px)
+        if cam.noise_sigma > 0:
+            noise = rng.standard_normal((cam.height, cam.width, 1), dtype=np.float32)
+            noisy = image.astype(np.float32) + cam.noise_sigma * noise
+            image = np.clip(noisy, 0, 255).astype(np.uint8)
+        return image
+
+    def project(self, data: Any, j: int, points_w: FloatArray) -> FloatArray:
+        """True image (u, v) of world points in camera j, px (evaluation and tests only).
+
+        Args:
+            data: MjData whose camera poses are current (after mj_forward/kinematics).
+            j: camera index.
+            points_w: (N, 3) world points, m.
+
+        Returns:
+            (N, 2) pixel coordinates, including the camera's lens distortion.
+        """
+        cam = self.cameras[j]
+        rot = data.cam_xmat[j].reshape(3, 3)
+        pc = (np.atleast_2d(points_w) - data.cam_xpos[j]) @ rot
+        f = (cam.height / 2) / np.tan(np.deg2rad(self.model.cam_fovy[j]) / 2)
+        depth = -pc[:, 2]
+        u = cam.width / 2 + f * pc[:, 0] / depth - 0.5
+        v = cam.height / 2 - f * pc[:, 1] / depth - 0.5
+        px = np.stack([u, v], axis=1)
+        if cam.k1 == 0.0:
+            return px
+        c = np.array([(cam.width - 1) / 2, (cam.height - 1) / 2])
+        half_diag = np.hypot(cam.width / 2, cam.height / 2)
+        r_u = np.linalg.norm(px - c, axis=1) / half_diag
+        r_d = r_u.copy()
+        for _ in range(20):  # Newton on r_d (1 + k1 r_d^2) = r_u
+            r_d -= (r_d * (1 + cam.k1 * r_d**2) - r_u) / (1 + 3 * cam.k1 * r_d**2)
+        ratio = np.divide(r_d, r_u, out=np.ones_like(r_u), where=r_u > 0)
+        out: FloatArray = c + (px - c) * ratio[:, None]
+        return out

@@ -1,0 +1,241 @@
+"""SceneWorld: the MuJoCo PUMA with rendered cameras, seen through template trackers.
+
+Implements the `World` protocol with B = 1. The controller gets pixels tracked in
+rendered images and its own commanded moves, nothing else; the ground-truth accessors
+(`tool_true_mm`, `project_true`) serve evaluation and tests only.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from eyefuse.errors import EyefuseError
+from eyefuse.scene._deps import import_mujoco
+from eyefuse.scene.arm import Arm
+from eyefuse.scene.cameras import CameraRig
+from eyefuse.scene.config import SceneConfig
+from eyefuse.scene.frames import R_TASK, task_to_world, world_to_task
+from eyefuse.scene.mjcf import build_mjcf
+from eyefuse.vision.detect import detect_mark
+from eyefuse.vision.features import GREEN_MARK, ORANGE_MARK
+from eyefuse.vision.template import TemplateTracker, TrackerConfig
+from eyefuse.world import Observation
+
+__all__ = ["InsertionResult", "MarkingError", "SceneWorld", "StageTimes"]
+
+FloatArray = NDArray[np.float64]
+Image = NDArray[np.uint8]
+
+# an elbow-up, wrist-down seed for the first inverse kinematics (rad)
+_Q_SEED = np.array([-0.16, 0.83, -3.07, 0.0, -0.9, 0.0])
+# the target does not move: a small search window suffices (and costs little)
+_TARGET_SEARCH_PX = 6
+
+
+class MarkingError(EyefuseError):
+    """The initial marking found no tool or target mark in a camera's first image."""
+
+
+@dataclass
+class StageTimes:
+    """Wall-clock seconds spent per stage, summed over the run."""
+
+    render_s: float = 0.0
+    track_s: float = 0.0
+    control_s: float = 0.0
+    frames: int = 0
+    moves: int = 0
+
+
+@dataclass(frozen=True)
+class InsertionResult:
+    """Outcome of the force-guarded insertion (ground truth, for evaluation).
+
+    Attributes:
+        inserted: the peg's tip went at least half the hole depth into the hole.
+        depth_mm: how far the tool point went below the hole's top face, mm.
+        lateral_mm: horizontal distance of the tool point from the hole axis at the start
+            of the insertion, mm.
+        force_n: contact force when the guarded move stopped, N.
+    """
+
+    inserted: bool
+    depth_mm: float
+    lateral_mm: float
+    force_n: float
+
+
+@dataclass
+class _Frames:
+    first: list[Image] = field(default_factory=list)
+    last: list[Image] = field(default_factory=list)
+
+
+class SceneWorld:
+    """The physics scene as a `World` with one run and J rendered cameras.
+
+    Use as a context manager (it owns OpenGL renderers). On construction the arm goes to
+    `config.start_mm`, each camera takes a first image and the marks are found in it.
+
+    Args:
+        config: the scene.
+        rng: source of the image noise.
+        tracking: tracker parameters.
+
+    Raises:
+        MarkingError: a mark is not visible in some camera's first image.
+    """
+
+    def __init__(
+        self, config: SceneConfig, rng: np.random.Generator, tracking: TrackerConfig | None = None
+    ) -> None:
+        mj = self._mj = import_mujoco()
+        self.config, self._rng = config, rng
+        self.model = mj.MjModel.from_xml_string(build_mjcf(config))
+        self.data = mj.MjData(self.model)
+        self.arm = Arm(mj, self.model, self.data)
+        self.arm.orientation = R_TASK.copy()  # peg down, tool axes along the task axes
+        self.times = StageTimes()
+        t0 = time.perf_counter()
+        start_w = task_to_world(config.start_mm, config.task_origin_mm)
+        self.arm.reset(self.arm.ik(start_w, _Q_SEED))
+        self.arm.settle()
+        self.times.control_s += time.perf_counter() - t0
+        self.rig = CameraRig(mj, self.model, config.cameras)
+        self.frames = _Frames()
+        self.valid_log: list[NDArray[np.bool_]] = []
+        self._tool: list[TemplateTracker] = []
+        self._target: list[TemplateTracker] = []
+        self._mark(tracking or TrackerConfig())
+
+    # --- context --------------------------------------------------------------------
+
+    def __enter__(self) -> SceneWorld:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Release the renderers."""
+        self.rig.close()
+
+    # --- World protocol -------------------------------------------------------------
+
+    @property
+    def n_runs(self) -> int:
+        return 1
+
+    @property
+    def n_cameras(self) -> int:
+        return self.config.n_cameras
+
+    def render_all(self) -> list[Image]:
+        """One image from every camera at the current state."""
+        t0 = time.perf_counter()
+        images = [self.rig.render(self.data, j, self._rng) for j in range(self.n_cameras)]
+        self.times.render_s += time.perf_counter() - t0
+        self.times.frames += 1
+        return images
+
+    def observe(self) -> Observation:
+        """Render every camera and track both marks in each image."""
+        images = self.render_all()
+        self.frames.last = images
+        t0 = time.perf_counter()
+        j_count = self.n_cameras
+        tool = np.full((1, j_count, 2), np.nan)
+        target = np.full((1, j_count, 2), np.nan)
+        valid = np.zeros((1, j_count), dtype=bool)
+        for j, image in enumerate(images):
+            rt = self._tool[j].track(image)
+            rg = self._target[j].track(image)
+            if rt.valid and rg.valid:
+                tool[0, j], target[0, j], valid[0, j] = rt.position_px, rg.position_px, True
+        self.times.track_s += time.perf_counter() - t0
+        self.valid_log.append(valid[0].copy())
+        return Observation(tool_px=tool, target_px=target, valid=valid)
+
+    def move(self, delta_mm: FloatArray, active: NDArray[np.bool_]) -> None:
+        """Move the tool point by `delta_mm` (1, 3), task frame, mm, and settle."""
+        if not bool(np.asarray(active).reshape(-1)[0]):
+            return
+        t0 = time.perf_counter()
+        delta = np.asarray(delta_mm, dtype=float).reshape(3)
+        self.arm.move_by(R_TASK @ delta / 1000.0)
+        self.times.control_s += time.perf_counter() - t0
+        self.times.moves += 1
+
+    def position_mm(self) -> FloatArray:
+        """(1, 3) tool point from the joint encoders (forward kinematics), task frame, mm."""
+        return world_to_task(self.arm.tool_point_m(), self.config.task_origin_mm)[None, :]
+
+    # --- marking ----------------------------------------------------------------------
+
+    def _mark(self, tracking: TrackerConfig) -> None:
+        images = self.render_all()
+        self.frames.first = self.frames.last = images
+        for j, image in enumerate(images):
+            tool = detect_mark(image, ORANGE_MARK)
+            target = detect_mark(image, GREEN_MARK)
+            if tool is None or target is None:
+                which = "tool" if tool is None else "target"
+                raise MarkingError(
+                    f"camera {j}: no {which} mark in the first image; move the camera "
+                    "(azimuth/elevation/lookat) so that the peg tip and the hole are in view"
+                )
+            self._tool.append(
+                TemplateTracker(image, tool.centre_px, tool.size_px, ORANGE_MARK, tracking)
+            )
+            self._target.append(
+                TemplateTracker(
+                    image,
+                    target.centre_px,
+                    target.size_px,
+                    GREEN_MARK,
+                    tracking,
+                    search_px=_TARGET_SEARCH_PX,
+                )
+            )
+
+    # --- evaluation only --------------------------------------------------------------
+
+    def tool_true_mm(self) -> FloatArray:
+        """(3,) ground-truth tool point (ball centre), task frame, mm (evaluation only)."""
+        site = self.data.site("tool_point").xpos
+        return world_to_task(site, self.config.task_origin_mm)
+
+    def project_true(self, j: int, p_task_mm: FloatArray) -> FloatArray:
+        """(N, 2) true pixel positions of task-frame points in camera j (evaluation only)."""
+        self._mj.mj_forward(self.model, self.data)
+        p_w = task_to_world(np.atleast_2d(p_task_mm), self.config.task_origin_mm)
+        return self.rig.project(self.data, j, p_w)
+
+    def insert(self, max_travel_mm: float = 120.0) -> InsertionResult:
+        """Force-guarded move straight down (task +z) until the contact force threshold.
+
+        Returns:
+            The outcome measured from ground truth.
+        """
+        t0 = time.perf_counter()
+        hole = np.asarray(self.config.hole_mm)
+        lateral = float(np.linalg.norm((self.tool_true_mm() - hole)[:2]))
+        down_w = R_TASK @ np.array([0.0, 0.0, 1.0])
+        res = self.arm.guarded_move(down_w, max_travel_mm / 1000.0, self.config.contact_force_n)
+        self.times.control_s += time.perf_counter() - t0
+        depth = float(self.tool_true_mm()[2] - hole[2])
+        inserted = depth >= self.config.hole_depth_mm / 2
+        return InsertionResult(inserted, depth, lateral, res.force_n)
+
+    def true_state(self) -> dict[str, Any]:
+        """Ground truth for logs: tool point, hole, joint angles (evaluation only)."""
+        return {
+            "tool_mm": self.tool_true_mm().tolist(),
+            "hole_mm": list(self.config.hole_mm),
+            "q_rad": self.data.qpos.tolist(),
+        }

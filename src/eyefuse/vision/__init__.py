@@ -1,0 +1,19 @@
+"""Trackers that turn images into points: colour marking, template tracking (extra ``scene``).
+
+Importing this package does not import OpenCV; using a tracker does.
+"""
+
+from eyefuse.vision.detect import Blob, detect_mark
+from eyefuse.vision.features import GREEN_MARK, ORANGE_MARK, MarkColour
+from eyefuse.vision.template import TemplateTracker, TrackerConfig, TrackResult
+
+__all__ = [
+    "GREEN_MARK",
+    "ORANGE_MARK",
+    "Blob",
+    "MarkColour",
+    "TemplateTracker",
+    "TrackResult",
+    "TrackerConfig",
+    "detect_mark",
+]
