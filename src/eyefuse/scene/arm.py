@@ -32,7 +32,7 @@ class GuardedMoveResult:
 
     Attributes:
         travel_m: distance the tool point's set-point travelled, m.
-        force_n: peg contact force when the move stopped, N.
+        force_n: filtered peg contact force when the move stopped, N.
         stopped_by_contact: True if the force threshold stopped the move.
     """
 
@@ -193,9 +193,14 @@ class Arm:
         max_travel_m: float,
         force_n: float,
         step_m: float = 0.0005,
-        speed_m_s: float = 0.05,
+        speed_m_s: float = 0.02,
+        filter_s: float = 0.02,
     ) -> GuardedMoveResult:
         """Move the tool point along `direction` until the peg's contact force exceeds `force_n`.
+
+        The force is low-pass filtered (time constant `filter_s`), as a force sensor's
+        signal would be, so the spike of a glancing touch on the rim does not stop the
+        move while the peg is still sliding into the hole.
 
         Args:
             direction: (3,) world direction (normalised here).
@@ -211,15 +216,18 @@ class Arm:
         start = self._scratch.site_xpos[self._site].copy()
         steps_per = max(1, round(step_m / speed_m_s / m.opt.timestep))
         n = int(np.ceil(max_travel_m / step_m))
+        alpha = min(1.0, m.opt.timestep / filter_s)
         force = 0.0
         for i in range(1, n + 1):
             q = self.ik(start + u * step_m * i, q)
             d.ctrl[:] = q
             for _ in range(steps_per):
                 mj.mj_step(m, d)
-                force = self.contact_force_n()
+                force += alpha * (self.contact_force_n() - force)
                 if force > force_n:
+                    stopped_at = force
+                    d.ctrl[:] = d.qpos  # hold where the peg stopped instead of pressing on
                     self.settle(max_s=0.3)
-                    return GuardedMoveResult(step_m * i, self.contact_force_n(), True)
+                    return GuardedMoveResult(step_m * i, stopped_at, True)
         self.settle()
-        return GuardedMoveResult(step_m * n, self.contact_force_n(), False)
+        return GuardedMoveResult(step_m * n, force, False)

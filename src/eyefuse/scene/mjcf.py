@@ -37,7 +37,10 @@ RING_OUTER_M = 0.020
 CUBE_HALF_M = 0.030
 
 _ARM_KP = (4000.0, 4000.0, 2500.0, 400.0, 400.0, 150.0)
-_ARM_KV = (400.0, 400.0, 200.0, 15.0, 15.0, 5.0)
+# one servo time constant kv/kp for every joint: the lagging joints then stay on the
+# commanded joint path, so a straight Cartesian set-point path stays straight
+_SERVO_TAU_S = 0.05
+_ARM_KV = tuple(_SERVO_TAU_S * kp for kp in _ARM_KP)
 _ARM_MASS = (8.0, 17.4, 4.8, 0.82, 0.34, 0.09)
 HIDDEN_GROUP = 3
 """Geom group of collision-only geoms (the peg's capsule); cameras do not render it."""

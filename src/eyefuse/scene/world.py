@@ -108,7 +108,8 @@ class SceneWorld:
         self.times.control_s += time.perf_counter() - t0
         self.rig = CameraRig(mj, self.model, config.cameras)
         self.frames = _Frames()
-        self.valid_log: list[NDArray[np.bool_]] = []
+        self.observations: list[Observation] = []
+        self.scores: list[FloatArray] = []  # (J, 2) tool and target match scores per frame
         self._tool: list[TemplateTracker] = []
         self._target: list[TemplateTracker] = []
         self._mark(tracking or TrackerConfig())
@@ -152,14 +153,18 @@ class SceneWorld:
         tool = np.full((1, j_count, 2), np.nan)
         target = np.full((1, j_count, 2), np.nan)
         valid = np.zeros((1, j_count), dtype=bool)
+        scores = np.zeros((j_count, 2))
         for j, image in enumerate(images):
             rt = self._tool[j].track(image)
             rg = self._target[j].track(image)
+            scores[j] = rt.score, rg.score
             if rt.valid and rg.valid:
                 tool[0, j], target[0, j], valid[0, j] = rt.position_px, rg.position_px, True
         self.times.track_s += time.perf_counter() - t0
-        self.valid_log.append(valid[0].copy())
-        return Observation(tool_px=tool, target_px=target, valid=valid)
+        obs = Observation(tool_px=tool, target_px=target, valid=valid)
+        self.observations.append(obs)
+        self.scores.append(scores)
+        return obs
 
     def move(self, delta_mm: FloatArray, active: NDArray[np.bool_]) -> None:
         """Move the tool point by `delta_mm` (1, 3), task frame, mm, and settle."""

@@ -4,11 +4,14 @@ The template is cut once, around the initial marking, and never updated (no drif
 Matching runs on the mark's colour feature channel (`eyefuse.vision.features`), so the
 background moving behind a mark barely changes its appearance. Each frame: normalised
 cross-correlation (``cv2.TM_CCOEFF_NORMED``) in a window of
-+-`search_px` around the last position; if the best score is below `min_score`, a coarse
-search over +-`reacquire_px` at half resolution proposes a candidate that is re-checked at
-full resolution. The peak is refined by a parabola through its neighbours in u and in v.
-A best score below `min_score` means lost or occluded: the result is invalid and the
-position is not updated, so a wrong match never steers the arm.
++-`search_px` around the last position; if that fails, the mark's colour blob in a window
+of +-`reacquire_px` proposes a candidate that is re-checked by correlation. The peak is
+refined by a parabola through its neighbours in u and in v. The match-quality test has
+two parts: the correlation must reach `min_score`, and the matched patch's contrast must
+be within a factor `1 / min_contrast` of the template's (correlation alone is blind to
+amplitude: a faint smudge of the right shape would score high). A failed test means lost
+or occluded: the result is invalid and the position is not updated, so a wrong match
+never steers the arm.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from numpy.typing import NDArray
 
 from eyefuse.errors import ConfigError
 from eyefuse.vision._deps import import_cv2
+from eyefuse.vision.detect import detect_mark
 from eyefuse.vision.features import MarkColour
 
 __all__ = ["TemplateTracker", "TrackResult", "TrackerConfig"]
@@ -40,6 +44,8 @@ class TrackerConfig:
         min_score: lowest normalised correlation accepted as the mark, in (0, 1].
         smooth_px: Gaussian pre-smoothing of template and search window, px; makes the
             correlation of a small, sharp mark insensitive to its sub-pixel phase.
+        min_contrast: lowest ratio of the matched patch's standard deviation to the
+            template's (and of the template's to the patch's), in (0, 1].
     """
 
     margin_px: int = 3
@@ -48,10 +54,13 @@ class TrackerConfig:
     reacquire_px: int = 200
     min_score: float = 0.7
     smooth_px: float = 1.0
+    min_contrast: float = 0.5
 
     def __post_init__(self) -> None:
         if not 0.0 < self.min_score <= 1.0:
             raise ConfigError("tracking.min_score", self.min_score, "a number in (0, 1]")
+        if not 0.0 < self.min_contrast <= 1.0:
+            raise ConfigError("tracking.min_contrast", self.min_contrast, "a number in (0, 1]")
         if self.reacquire_px < self.search_px:
             raise ConfigError("tracking.reacquire_px", self.reacquire_px, ">= search_px")
 
@@ -105,7 +114,7 @@ class TemplateTracker:
         config: TrackerConfig | None = None,
         search_px: int | None = None,
     ) -> None:
-        cv2 = self._cv2 = import_cv2()
+        self._cv2 = import_cv2()
         self.config = cfg = config or TrackerConfig()
         self.search_px = cfg.search_px if search_px is None else search_px
         side = int(max(size_px)) + 2 * cfg.margin_px
@@ -118,7 +127,7 @@ class TemplateTracker:
         self.template = self._prepare(image[rows, cols])
         # the tracked point keeps its sub-pixel offset from the template centre
         self._offset = np.asarray(centre_px, dtype=float) - [cu, cv]
-        self._small = cv2.resize(self.template, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA)
+        self._template_std = max(float(np.std(self.template)), 1e-6)
         self.position_px = np.asarray(centre_px, dtype=float).copy()
 
     def _prepare(self, patch: Image) -> Image:
@@ -131,7 +140,12 @@ class TemplateTracker:
         return out
 
     def _match(self, image: Image, centre: FloatArray, radius: int) -> tuple[FloatArray, float]:
-        """Best match of the template centre within +-radius of `centre`: (u, v), score."""
+        """Best match of the template centre within +-radius of `centre`.
+
+        Returns:
+            (u, v) of the template centre, px, and the match score: the correlation, or
+            -1 where the matched patch's contrast fails the test.
+        """
         cv2, half = self._cv2, self._half
         h, w = image.shape[:2]
         c = np.rint(centre).astype(int)
@@ -139,34 +153,28 @@ class TemplateTracker:
         u1, v1 = min(c[0] + radius + half + 1, w), min(c[1] + radius + half + 1, h)
         if u1 - u0 <= 2 * half + 2 or v1 - v0 <= 2 * half + 2:
             return centre, -1.0
-        scores = cv2.matchTemplate(
-            self._prepare(image[v0:v1, u0:u1]), self.template, cv2.TM_CCOEFF_NORMED
-        )
+        window = self._prepare(image[v0:v1, u0:u1])
+        scores = cv2.matchTemplate(window, self.template, cv2.TM_CCOEFF_NORMED)
         np.nan_to_num(scores, copy=False, nan=-1.0, posinf=-1.0, neginf=-1.0)
         _, best, _, (ix, iy) = cv2.minMaxLoc(scores)
+        ratio = float(np.std(window[iy : iy + 2 * half + 1, ix : ix + 2 * half + 1]))
+        ratio /= self._template_std
+        if not self.config.min_contrast <= ratio <= 1.0 / self.config.min_contrast:
+            best = -1.0
         fx, fy = _subpixel(scores, iy, ix)
         return np.array([u0 + fx + half, v0 + fy + half]), float(best)
 
-    def _coarse(self, image: Image, centre: FloatArray, radius: int) -> FloatArray:
-        cv2 = self._cv2
+    def _reacquire(self, image: Image, centre: FloatArray, radius: int) -> FloatArray | None:
+        """Centre of the mark's largest colour blob within +-radius of `centre`, if any."""
         h, w = image.shape[:2]
         c = np.rint(centre).astype(int)
         u0, v0 = max(c[0] - radius, 0), max(c[1] - radius, 0)
         u1, v1 = min(c[0] + radius, w), min(c[1] + radius, h)
-        small = cv2.resize(
-            self.colour.feature(np.ascontiguousarray(image[v0:v1, u0:u1])),
-            None,
-            fx=0.5,
-            fy=0.5,
-            interpolation=cv2.INTER_AREA,
-        )
-        th, tw = self._small.shape[:2]
-        if small.shape[0] <= th or small.shape[1] <= tw:
-            return centre
-        scores = cv2.matchTemplate(small, self._small, cv2.TM_CCOEFF_NORMED)
-        np.nan_to_num(scores, copy=False, nan=-1.0, posinf=-1.0, neginf=-1.0)
-        _, _, _, (ix, iy) = cv2.minMaxLoc(scores)
-        return np.array([u0 + 2 * (ix + tw / 2), v0 + 2 * (iy + th / 2)])
+        blob = detect_mark(np.ascontiguousarray(image[v0:v1, u0:u1]), self.colour)
+        if blob is None:
+            return None
+        found: FloatArray = blob.centre_px + np.array([u0, v0]) - self._offset
+        return found
 
     def track(self, image: Image) -> TrackResult:
         """Find the mark in a new image of the same camera.
@@ -178,10 +186,11 @@ class TemplateTracker:
         centre = self.position_px - self._offset
         found, score = self._match(image, centre, self.search_px)
         if score < cfg.min_score:
-            candidate = self._coarse(image, centre, cfg.reacquire_px)
-            found2, score2 = self._match(image, candidate, 6)
-            if score2 > score:
-                found, score = found2, score2
+            candidate = self._reacquire(image, centre, cfg.reacquire_px)
+            if candidate is not None:
+                found2, score2 = self._match(image, candidate, 6)
+                if score2 > score:
+                    found, score = found2, score2
         if score < cfg.min_score:
             return TrackResult(self.position_px.copy(), score, False)
         self.position_px = found + self._offset
