@@ -1,8 +1,8 @@
-"""A batched simulated world: true pinhole cameras, an exact kinematic tool, pixel noise."""
+"""A batched simulated world: true cameras, an exact kinematic tool, pixel noise, faults."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -10,6 +10,7 @@ from numpy.typing import NDArray
 from ..errors import ConfigError
 from ..world import Observation
 from .camera import ParallelCamera, PinholeCamera
+from .faults import CameraMeasurement, Fault
 from .scenario import Scenario
 
 __all__ = ["SimWorld"]
@@ -23,13 +24,16 @@ class SimWorld:
 
     Every target and tool measurement gets independent Gaussian noise of standard
     deviation `noise_px` per image coordinate (the paper: variance 5 px², σ = √5 px),
-    the test-move frames included. Moves are exact.
+    the test-move frames included. Moves are exact. A camera listed in `faults` fails
+    as its `Fault` says (`sim.faults`): its pose for each frame comes from
+    `Fault.camera`, its report from `Fault.corrupt` applied after the noise.
 
     Args:
         cameras: the J true cameras (the controller never sees them).
         scenario: start and target of every run.
         noise_px: σ of the pixel noise, px.
         rng: the only source of randomness.
+        faults: camera index -> its failure (none by default).
     """
 
     def __init__(
@@ -38,10 +42,18 @@ class SimWorld:
         scenario: Scenario,
         noise_px: float,
         rng: np.random.Generator,
+        faults: Mapping[int, Fault] | None = None,
     ) -> None:
         if not (np.isfinite(noise_px) and noise_px >= 0):
             raise ConfigError("noise_px", noise_px, "a standard deviation in px >= 0")
         self.cameras = list(cameras)
+        self.faults = dict(faults or {})
+        for j, fault in self.faults.items():
+            if not (isinstance(j, int) and 0 <= j < len(self.cameras)):
+                raise ConfigError("faults", j, f"a camera index in 0..{len(self.cameras) - 1}")
+            if not isinstance(fault, Fault):
+                raise ConfigError(f"faults[{j}]", fault, "a Fault from eyefuse.sim.faults")
+        self.frame = 0
         self.tool = np.array(scenario.start, dtype=float)
         self.target = np.array(scenario.target, dtype=float)
         self.noise_px = float(noise_px)
@@ -55,9 +67,22 @@ class SimWorld:
     def n_cameras(self) -> int:
         return len(self.cameras)
 
-    def project(self, points_mm: FloatArray) -> tuple[FloatArray, BoolArray]:
-        """True images (B, J, 2) of points (B, 3) in every camera, and whether seen."""
-        pairs = [camera.project(points_mm) for camera in self.cameras]
+    def cameras_at(self, frame: int) -> list[PinholeCamera | ParallelCamera]:
+        """The true cameras taking frame `frame` (a bumped camera has its new pose)."""
+        return [
+            self.faults[j].camera(camera, frame) if j in self.faults else camera
+            for j, camera in enumerate(self.cameras)
+        ]
+
+    def project(
+        self, points_mm: FloatArray, frame: int | None = None
+    ) -> tuple[FloatArray, BoolArray]:
+        """True images (B, J, 2) of points (B, 3) in every camera, and whether seen.
+
+        `frame` picks the cameras' poses (None: the next frame's).
+        """
+        cameras = self.cameras_at(self.frame if frame is None else frame)
+        pairs = [camera.project(points_mm) for camera in cameras]
         return np.stack([p for p, _ in pairs], axis=1), np.stack([s for _, s in pairs], axis=1)
 
     def observe(self) -> Observation:
@@ -66,7 +91,14 @@ class SimWorld:
         if self.noise_px:
             tool_px = tool_px + self.rng.normal(0.0, self.noise_px, tool_px.shape)
             target_px = target_px + self.rng.normal(0.0, self.noise_px, target_px.shape)
-        return Observation(tool_px, target_px, tool_seen & target_seen)
+        valid = tool_seen & target_seen
+        for j, fault in self.faults.items():
+            m = fault.corrupt(
+                CameraMeasurement(tool_px[:, j], target_px[:, j], valid[:, j]), self.frame, self.rng
+            )
+            tool_px[:, j], target_px[:, j], valid[:, j] = m.tool_px, m.target_px, m.valid
+        self.frame += 1
+        return Observation(tool_px, target_px, valid)
 
     def move(self, delta_mm: FloatArray, active: BoolArray) -> None:
         self.tool += np.where(np.asarray(active)[:, None], delta_mm, 0.0)

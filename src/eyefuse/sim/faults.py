@@ -1,0 +1,273 @@
+"""Camera failures a simulated world can inject, one camera at a time.
+
+The paper's three defects (Section 3.1, Figure 4) and the failures real set-ups add:
+
+- `SamePoint` (a): target and tool always at the same image point;
+- `SameDifferentPoints` (b): target and tool always at the same but different points;
+- `Noisy` (c): very noisy measurements (any σ, on top of the world's own noise);
+- `Dropout`: no measurement in a range of frames (marker occluded);
+- `IntermittentDropout`: each frame lost with some probability;
+- `WrongMatches`: a tracked point replaced now and then by one far away (outliers);
+- `Bumped`: the camera's pose changes at some frame and stays changed.
+
+`SimWorld` applies a camera's fault through one hook, in two steps per frame: the pose
+`Fault.camera(camera, frame)` projects the true points, the world adds its noise, then
+`Fault.corrupt(measurement, frame, rng)` changes what the camera reports. Frames count
+every `observe` call of the world from 0 (test-move frames included). Faults are frozen
+settings; their randomness comes from the world's generator.
+"""
+
+from __future__ import annotations
+
+from abc import ABC
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import ConfigError
+from .camera import ParallelCamera, PinholeCamera
+
+__all__ = [
+    "FAULTS",
+    "Bumped",
+    "CameraMeasurement",
+    "Dropout",
+    "Fault",
+    "IntermittentDropout",
+    "Noisy",
+    "SameDifferentPoints",
+    "SamePoint",
+    "WrongMatches",
+]
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+TrueCamera = PinholeCamera | ParallelCamera
+
+
+@dataclass(frozen=True)
+class CameraMeasurement:
+    """What one camera reports in one frame for B runs.
+
+    Attributes:
+        tool_px: (B, 2) tool image, px.
+        target_px: (B, 2) target image, px.
+        valid: (B,) whether the camera reports a measurement.
+    """
+
+    tool_px: FloatArray
+    target_px: FloatArray
+    valid: BoolArray
+
+
+class Fault(ABC):  # noqa: B024 - both hooks have a harmless default; subclasses pick one
+    """A failure of one camera. Both hooks default to "no change"."""
+
+    def camera(self, camera: TrueCamera, frame: int) -> TrueCamera:
+        """The true camera that takes frame `frame` (a bumped camera changes pose)."""
+        return camera
+
+    def corrupt(
+        self, measurement: CameraMeasurement, frame: int, rng: np.random.Generator
+    ) -> CameraMeasurement:
+        """What the camera reports instead of `measurement` (noise already added)."""
+        return measurement
+
+
+def _pixel_pair(key: str, value: tuple[float, float]) -> None:
+    if len(value) != 2 or not np.all(np.isfinite(value)):
+        raise ConfigError(key, value, "an image point (u, v) in px")
+
+
+@dataclass(frozen=True)
+class SamePoint(Fault):
+    """(a) Target and tool are always reported at `point_px`: z = 0, no test-move signal."""
+
+    point_px: tuple[float, float] = (320.0, 240.0)
+
+    def __post_init__(self) -> None:
+        _pixel_pair("fault.point_px", self.point_px)
+
+    def corrupt(
+        self, measurement: CameraMeasurement, frame: int, rng: np.random.Generator
+    ) -> CameraMeasurement:
+        p = np.broadcast_to(np.asarray(self.point_px, float), measurement.tool_px.shape)
+        return CameraMeasurement(p.copy(), p.copy(), np.ones_like(measurement.valid))
+
+
+@dataclass(frozen=True)
+class SameDifferentPoints(Fault):
+    """(b) Tool always at `tool_px`, target always at `target_px`: a constant z != 0."""
+
+    tool_px: tuple[float, float] = (300.0, 200.0)
+    target_px: tuple[float, float] = (420.0, 290.0)
+
+    def __post_init__(self) -> None:
+        _pixel_pair("fault.tool_px", self.tool_px)
+        _pixel_pair("fault.target_px", self.target_px)
+
+    def corrupt(
+        self, measurement: CameraMeasurement, frame: int, rng: np.random.Generator
+    ) -> CameraMeasurement:
+        shape = measurement.tool_px.shape
+        tool = np.broadcast_to(np.asarray(self.tool_px, float), shape).copy()
+        target = np.broadcast_to(np.asarray(self.target_px, float), shape).copy()
+        return CameraMeasurement(tool, target, np.ones_like(measurement.valid))
+
+
+@dataclass(frozen=True)
+class Noisy(Fault):
+    """(c) Extra Gaussian noise of σ = `sigma_px` per coordinate on both points."""
+
+    sigma_px: float = float(np.sqrt(500.0))
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.sigma_px) and self.sigma_px >= 0):
+            raise ConfigError("fault.sigma_px", self.sigma_px, "a standard deviation in px >= 0")
+
+    def corrupt(
+        self, measurement: CameraMeasurement, frame: int, rng: np.random.Generator
+    ) -> CameraMeasurement:
+        shape = measurement.tool_px.shape
+        return replace(
+            measurement,
+            tool_px=measurement.tool_px + rng.normal(0.0, self.sigma_px, shape),
+            target_px=measurement.target_px + rng.normal(0.0, self.sigma_px, shape),
+        )
+
+
+def _lost(measurement: CameraMeasurement, lost: BoolArray) -> CameraMeasurement:
+    """Frames the camera did not deliver: invalid, pixels NaN (as a broken driver might)."""
+    nan = np.where(lost[:, None], np.nan, 0.0)
+    return CameraMeasurement(
+        measurement.tool_px + nan, measurement.target_px + nan, measurement.valid & ~lost
+    )
+
+
+@dataclass(frozen=True)
+class Dropout(Fault):
+    """No measurement in frames `start_frame` <= frame < `end_frame` (None: to the end)."""
+
+    start_frame: int = 0
+    end_frame: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.start_frame < 0 or (
+            self.end_frame is not None and self.end_frame <= self.start_frame
+        ):
+            raise ConfigError(
+                "fault.start_frame/end_frame",
+                (self.start_frame, self.end_frame),
+                "0 <= start_frame < end_frame (or end_frame None)",
+            )
+
+    def corrupt(
+        self, measurement: CameraMeasurement, frame: int, rng: np.random.Generator
+    ) -> CameraMeasurement:
+        off = frame >= self.start_frame and (self.end_frame is None or frame < self.end_frame)
+        return _lost(measurement, np.full(measurement.valid.shape, off))
+
+
+@dataclass(frozen=True)
+class IntermittentDropout(Fault):
+    """Each frame of each run is lost with probability `probability`."""
+
+    probability: float = 0.3
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.probability <= 1:
+            raise ConfigError("fault.probability", self.probability, "a probability in [0, 1]")
+
+    def corrupt(
+        self, measurement: CameraMeasurement, frame: int, rng: np.random.Generator
+    ) -> CameraMeasurement:
+        return _lost(measurement, rng.random(measurement.valid.shape) < self.probability)
+
+
+@dataclass(frozen=True)
+class WrongMatches(Fault):
+    """Each point of each frame is, with `probability`, a wrong match: the true image
+    displaced in a random direction by a distance uniform in `distance_px` (px)."""
+
+    probability: float = 0.2
+    distance_px: tuple[float, float] = (50.0, 300.0)
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.probability <= 1:
+            raise ConfigError("fault.probability", self.probability, "a probability in [0, 1]")
+        lo, hi = self.distance_px
+        if not (np.isfinite(hi) and 0 <= lo <= hi):
+            raise ConfigError(
+                "fault.distance_px", self.distance_px, "(min, max) px, 0 <= min <= max"
+            )
+
+    def _outliers(self, points: FloatArray, rng: np.random.Generator) -> FloatArray:
+        B = points.shape[0]
+        hit = np.asarray(rng.random(B) < self.probability)
+        angle = np.asarray(rng.uniform(0.0, 2 * np.pi, size=B), dtype=float)
+        r = np.asarray(rng.uniform(self.distance_px[0], self.distance_px[1], size=B), dtype=float)
+        jump = r[:, None] * np.stack([np.cos(angle), np.sin(angle)], axis=1)
+        return points + np.where(hit[:, None], jump, 0.0)
+
+    def corrupt(
+        self, measurement: CameraMeasurement, frame: int, rng: np.random.Generator
+    ) -> CameraMeasurement:
+        return replace(
+            measurement,
+            tool_px=self._outliers(measurement.tool_px, rng),
+            target_px=self._outliers(measurement.target_px, rng),
+        )
+
+
+def _rotation(rotvec: FloatArray) -> FloatArray:
+    """Rodrigues: the rotation by |rotvec| rad about rotvec."""
+    angle = float(np.linalg.norm(rotvec))
+    if angle == 0:
+        return np.eye(3)
+    k = rotvec / angle
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+
+
+@dataclass(frozen=True)
+class Bumped(Fault):
+    """From frame `frame` on the camera is rotated by `rotation_deg` (a rotation vector in
+    the camera's own axes: tilt about x, pan about y, roll about the optical axis z, deg)
+    and its centre shifted by `shift_mm` (world, mm). The controller is not told."""
+
+    frame: int = 10
+    rotation_deg: tuple[float, float, float] = (1.0, 1.5, 6.0)
+    shift_mm: tuple[float, float, float] = (20.0, -20.0, 10.0)
+
+    def __post_init__(self) -> None:
+        if self.frame < 0:
+            raise ConfigError("fault.frame", self.frame, "a frame index >= 0")
+        for key in ("rotation_deg", "shift_mm"):
+            value = getattr(self, key)
+            if len(value) != 3 or not np.all(np.isfinite(value)):
+                raise ConfigError(f"fault.{key}", value, "a finite 3-vector")
+
+    def camera(self, camera: TrueCamera, frame: int) -> TrueCamera:
+        if frame < self.frame:
+            return camera
+        if not isinstance(camera, PinholeCamera):
+            raise ConfigError("fault", self, "a bumped camera must be a PinholeCamera")
+        turn = _rotation(np.deg2rad(np.asarray(self.rotation_deg, float)))
+        return replace(
+            camera,
+            rotation=turn @ np.asarray(camera.rotation),
+            centre_mm=np.asarray(camera.centre_mm) + np.asarray(self.shift_mm, float),
+        )
+
+
+FAULTS: dict[str, Fault] = {
+    "same_point": SamePoint(),
+    "same_different_points": SameDifferentPoints(),
+    "noisy": Noisy(),
+    "dropout": Dropout(start_frame=8),
+    "intermittent_dropout": IntermittentDropout(),
+    "wrong_matches": WrongMatches(),
+    "bumped": Bumped(),
+}
+"""One representative setting of every failure mode, by name (the faults experiment)."""
