@@ -1,15 +1,17 @@
 """THE servo loop (paper Section 2.2), one implementation for every world.
 
-1. Make the three Cartesian test moves d_i and measure their images: H (eq. 7).
+1. Make the three Cartesian test moves d_i and measure their images: H (eq. 7), each
+   test move made `test_repeats` times (there and back) and averaged (Section 3.1).
 2. Repeat: observe; build z = f_m - f_g (the goal image carries the relative goal
-   offset Δc through R̂^j = F^j D⁻¹); estimate ξ; move by -s·D ξ, bounded by the safety
-   limits; until a termination criterion fires.
+   offset Δc through R̂^j = F^j D⁻¹); let the camera monitor weigh the cameras; estimate
+   ξ; move by -s·D ξ, bounded by the safety limits; until a termination criterion fires.
 Optionally a new set of test moves is made near the target after `retest_after`
 iterations (paper Section 4, Table 3).
 
 The loop sees only the world's image measurements, its own commanded moves and the
 robot's encoder reading of its position (for the workspace box); B runs go through it at
-once, and a run that stops simply stops moving.
+once, and a run that stops simply stops moving. Cameras enter the fusion only through
+their weights (B, J): invalid, rejected and isolated cameras weigh 0, no special path.
 """
 
 from __future__ import annotations
@@ -19,13 +21,16 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from ._servo_world import ServoWorld
 from .core.affine import affine_from_test_moves, project_displacement
 from .core.estimators.base import Estimate, Estimator, Frame
-from .core.fusion import conditioning, image_error, stack_H
+from .core.fusion import image_error
+from .core.health import CameraMonitor, Evidence, HealthEvents, HealthSettings
+from .core.rank import determinacy
 from .core.safety import SafetyLimits, bound_move, diverging
 from .core.status import Status
 from .core.termination import Progress, Termination
-from .errors import ConfigError, MeasurementError, RankDeficientError
+from .errors import ConfigError, RankDeficientError
 from .world import Observation, World
 
 __all__ = ["IterationLog", "ServoConfig", "ServoResult", "servo"]
@@ -40,14 +45,21 @@ class ServoConfig:
 
     Attributes:
         test_moves_mm: the three test moves d_1, d_2, d_3 (one per row), mm; they must be
-            linearly independent. The paper uses 50 mm along x, y and z.
+            linearly independent; one longer than `safety.max_step_mm` is made in equal
+            pieces no longer than that. The paper uses 50 mm along x, y and z.
         gain: s, the down-scaling of each correction move, 0 < s <= 1.
         termination: when to stop.
-        goal_offset_mm: Δc, the goal relative to the target, mm (the paper's insertion
-            uses (0, 0, -50): a point above the hole).
-        test_repeats: frames averaged at each test-move pose (paper Section 3.1 remedy).
+        goal_offset_mm: Δc, the goal relative to the target, mm (goal = target + Δc).
+        test_repeats: each test move is made this many times, there and back, and its
+            image displacement averaged over the 2k - 1 measured moves (the paper's
+            remedy for a noisy camera, Section 3.1, Fig. 4(d)).
+        frames_per_pose: frames averaged at every test-move pose.
         retest_after: make new test moves after this many iterations (None: never).
+            Until then only I_max stops a run: the approach has a coarse phase of exactly
+            `retest_after` iterations and a fine phase after the new test moves.
         safety: limits every commanded move obeys.
+        health: how the camera monitor judges cameras (`core.health`); None: the
+            paper's loop, every valid camera with weight 1.
     """
 
     test_moves_mm: tuple[tuple[float, float, float], ...] = (
@@ -59,8 +71,10 @@ class ServoConfig:
     termination: Termination = field(default_factory=lambda: Termination.parse("5p|5mm"))
     goal_offset_mm: tuple[float, float, float] = (0.0, 0.0, 0.0)
     test_repeats: int = 1
+    frames_per_pose: int = 1
     retest_after: int | None = None
     safety: SafetyLimits = field(default_factory=SafetyLimits)
+    health: HealthSettings | None = None
 
     def __post_init__(self) -> None:
         D = np.asarray(self.test_moves_mm, dtype=float)
@@ -76,8 +90,10 @@ class ServoConfig:
         offset = np.asarray(self.goal_offset_mm, dtype=float)
         if offset.shape != (3,) or not np.all(np.isfinite(offset)):
             raise ConfigError("goal_offset_mm", self.goal_offset_mm, "a 3-vector in mm")
-        if not (isinstance(self.test_repeats, int) and self.test_repeats >= 1):
-            raise ConfigError("test_repeats", self.test_repeats, "an integer >= 1")
+        for key in ("test_repeats", "frames_per_pose"):
+            value = getattr(self, key)
+            if not (isinstance(value, int) and value >= 1):
+                raise ConfigError(key, value, "an integer >= 1")
         if self.retest_after is not None and not (
             isinstance(self.retest_after, int) and self.retest_after >= 1
         ):
@@ -88,6 +104,11 @@ class ServoConfig:
         """(3, 3) the test moves as columns, mm."""
         return np.asarray(self.test_moves_mm, dtype=float).T
 
+    @property
+    def h_noise(self) -> float:
+        """Variance of one entry of H in units of one frame-pair difference's (2σ²)."""
+        return 1.0 / (self.frames_per_pose * (2 * self.test_repeats - 1))
+
 
 @dataclass(frozen=True)
 class IterationLog:
@@ -96,7 +117,7 @@ class IterationLog:
     Rows after a run stopped repeat nothing: its move there is zero and `active` False.
 
     Attributes:
-        z: (K, B, 2J) image error, px.
+        z: (K, B, 2J) image error of the cameras in use, px.
         xi: (K, B, 3) fusion coefficients.
         error_mm: (K, B, 3) estimated Cartesian error d_e, mm.
         move_mm: (K, B, 3) commanded correction move, mm.
@@ -104,6 +125,10 @@ class IterationLog:
         tool_px: (K, B, J, 2) observed tool image, px.
         goal_px: (K, B, J, 2) goal image, px.
         active: (K, B) whether the run was still running at that iteration.
+        camera_state: (K, B, J) `core.health.CameraState` codes.
+        flags: (K, B, J) `core.health.Check` bits raised by the monitor.
+        sigma_px: (K, B, J) the monitor's noise estimate σ̂ per camera, px.
+        held: (K, B) the run held still because its cameras did not determine a move.
     """
 
     z: FloatArray
@@ -114,6 +139,10 @@ class IterationLog:
     tool_px: FloatArray
     goal_px: FloatArray
     active: BoolArray
+    camera_state: NDArray[np.int8]
+    flags: NDArray[np.int8]
+    sigma_px: FloatArray
+    held: BoolArray
 
 
 @dataclass(frozen=True)
@@ -122,12 +151,15 @@ class ServoResult:
 
     Attributes:
         status: (B,) `Status` codes (int8).
-        iterations: (B,) correction moves made (test moves not counted).
+        iterations: (B,) correction moves made (test moves and iterations held still
+            waiting for a camera not counted; I_max counts both).
         trajectory_mm: (T, B, 3) commanded tool positions after every move, the start
             first and the test moves included, base frame, mm (from the encoders and
             commanded moves, not vision).
         H: (B, 2J, 3) the fusion matrix in use at the end, px.
         log: the per-iteration record.
+        camera_state: (B, J) each camera's `CameraState` at the run's last iteration.
+        events: every ISOLATE / READMIT / BLIND decision of the camera monitor.
     """
 
     status: NDArray[np.int8]
@@ -135,6 +167,8 @@ class ServoResult:
     trajectory_mm: FloatArray
     H: FloatArray
     log: IterationLog
+    camera_state: NDArray[np.int8]
+    events: HealthEvents
 
     def statuses(self) -> list[Status]:
         return [Status(int(s)) for s in self.status]
@@ -142,86 +176,26 @@ class ServoResult:
     def count(self, status: Status) -> int:
         return int(np.sum(self.status == status))
 
+    def isolated_at(self) -> NDArray[np.int64]:
+        """(B, J) iteration at which each camera was first isolated or found blind, -1 never."""
+        from .core.health import Decision
 
-def _checked(obs: Observation, B: int, J: int) -> Observation:
-    """Refuse malformed observations; mark non-finite pixels invalid."""
-    for name, arr, shape in (
-        ("tool_px", obs.tool_px, (B, J, 2)),
-        ("target_px", obs.target_px, (B, J, 2)),
-        ("valid", obs.valid, (B, J)),
-    ):
-        if np.shape(arr) != shape:
-            raise MeasurementError(
-                f"observation {name} has shape {np.shape(arr)}, expected {shape} "
-                f"(B={B} runs, J={J} cameras)"
-            )
-    finite = np.all(np.isfinite(obs.tool_px), axis=-1) & np.all(np.isfinite(obs.target_px), axis=-1)
-    return Observation(obs.tool_px, obs.target_px, np.asarray(obs.valid, bool) & finite)
+        B, J = self.camera_state.shape
+        return self.events.first((Decision.ISOLATE, Decision.BLIND), B, J)
 
 
-class _Loop:
-    """State of one servo call; keeps `servo` itself readable."""
-
-    def __init__(self, world: World, config: ServoConfig) -> None:
-        self.world, self.config = world, config
-        self.B, self.J = world.n_runs, world.n_cameras
-        if self.J < 2:
-            raise RankDeficientError(
-                f"{self.J} camera(s): one camera gives 2 equations for 3 unknowns "
-                "(eq. 6 is under-determined); use at least two cameras"
-            )
-        self.position = np.array(world.position_mm(), dtype=float)
-        lo, hi = config.safety.workspace_min_mm, config.safety.workspace_max_mm
-        if lo is not None and hi is not None:
-            outside = np.any((self.position < lo) | (self.position > hi), axis=1)
-            if outside.any():
-                raise ConfigError(
-                    "safety.workspace_min_mm/workspace_max_mm",
-                    (lo, hi),
-                    f"a box containing the start position; run {int(np.argmax(outside))} "
-                    f"starts at {self.position[np.argmax(outside)].round(1).tolist()} mm",
-                )
-        self.trajectory = [self.position.copy()]
-
-    def observe(self) -> Observation:
-        """One observation, averaged over `test_repeats` frames when asked."""
-        return _checked(self.world.observe(), self.B, self.J)
-
-    def observe_averaged(self) -> Observation:
-        frames = [self.observe() for _ in range(self.config.test_repeats)]
-        if len(frames) == 1:
-            return frames[0]
-        valid = np.stack([f.valid for f in frames])
-        n = valid.sum(axis=0)
-
-        def mean(name: str) -> FloatArray:
-            values = np.stack([np.where(f.valid[..., None], getattr(f, name), 0.0) for f in frames])
-            return values.sum(axis=0) / np.maximum(n, 1)[..., None]
-
-        return Observation(mean("tool_px"), mean("target_px"), n > 0)
-
-    def move(self, delta: FloatArray, active: BoolArray) -> None:
-        delta = np.where(active[:, None], delta, 0.0)
-        self.world.move(delta, active)
-        self.position = self.position + delta
-        self.trajectory.append(self.position.copy())
-
-    def test_moves(self, active: BoolArray) -> tuple[FloatArray, BoolArray, Observation]:
-        """Make the three test moves; return H (B, 2J, 3), its valid cameras, last frame."""
-        before = self.observe_averaged()
-        valid = before.valid.copy()
-        F = np.zeros((self.B, self.J, 2, 3))
-        for i, d in enumerate(self.config.D.T):
-            self.move(np.broadcast_to(d, (self.B, 3)), active)
-            after = self.observe_averaged()
-            F[..., i] = np.where(
-                after.valid[..., None] & before.valid[..., None],
-                after.tool_px - before.tool_px,
-                0.0,
-            )
-            valid &= after.valid
-            before = after
-        return stack_H(F), valid, before
+def _check_test_moves(H: FloatArray, valid: BoolArray, safety: SafetyLimits) -> FloatArray:
+    """(B,) conditioning of the test moves' H; refuse if no run determines a 3D move."""
+    cond = determinacy(H, valid.astype(float))
+    if np.all(cond < safety.min_conditioning):
+        raise RankDeficientError(
+            f"the test moves give a fusion matrix H that does not determine a 3D move "
+            f"(σ_min/σ_max = {float(np.max(cond)):.3g} < {safety.min_conditioning} in every "
+            f"run, cameras seen in all test frames: {int(valid.sum(axis=1).max())} of "
+            f"{valid.shape[1]}); the cameras must see three independent directions: are two "
+            "optical axes parallel, or is a camera not seeing the tool? Add or move a camera."
+        )
+    return cond
 
 
 def servo(world: World, estimator: Estimator, config: ServoConfig | None = None) -> ServoResult:
@@ -233,7 +207,7 @@ def servo(world: World, estimator: Estimator, config: ServoConfig | None = None)
         config: the approach's settings.
 
     Returns:
-        A `ServoResult` with a status per run.
+        A `ServoResult` with a status per run and the camera monitor's record.
 
     Raises:
         RankDeficientError: fewer than two cameras, or in no run do the test moves give
@@ -242,67 +216,98 @@ def servo(world: World, estimator: Estimator, config: ServoConfig | None = None)
         ConfigError: the start lies outside the workspace box.
     """
     config = config or ServoConfig()
-    loop = _Loop(world, config)
-    B, J = loop.B, loop.J
+    with np.errstate(all="ignore"):  # garbage pixels are handled explicitly, not warned
+        return _servo(world, estimator, config)
+
+
+def _servo(world: World, estimator: Estimator, config: ServoConfig) -> ServoResult:
+    robot = ServoWorld(world, config.safety)
+    B, J, D = robot.B, robot.J, config.D
     safety, termination = config.safety, config.termination
+    monitor = CameraMonitor(
+        config.health or HealthSettings(detect=False),
+        B,
+        J,
+        D,
+        config.h_noise,
+        safety.min_conditioning,
+    )
     status = np.full(B, Status.RUNNING, dtype=np.int8)
     iterations = np.zeros(B, dtype=np.int64)
     offset = np.asarray(config.goal_offset_mm, dtype=float)
 
-    H, h_valid, previous = loop.test_moves(np.ones(B, dtype=bool))
-    cond = conditioning(H, h_valid.astype(float))
-    if np.all(cond < safety.min_conditioning):
-        raise RankDeficientError(
-            f"the test moves give a fusion matrix H that does not determine a 3D move "
-            f"(σ_min/σ_max = {float(np.max(cond)):.3g} < {safety.min_conditioning} in every "
-            f"run, cameras seen in all test frames: {int(h_valid.sum(axis=1).max())} of {J}); "
-            "the cameras must see three independent directions: are two optical axes "
-            "parallel, or is a camera not seeing the tool? Add or move a camera."
-        )
-    status[cond < safety.min_conditioning] = Status.UNDETERMINED
-    affine = affine_from_test_moves(H, config.D)
+    def test_moves(runs: BoolArray, k: int) -> tuple[FloatArray, BoolArray, Observation]:
+        t = robot.test_moves(D, runs, config.test_repeats, config.frames_per_pose)
+        monitor.calibrate(t.target_px, t.frame_valid, t.H, t.valid, runs, k)
+        status[runs & t.failed] = Status.ABORTED
+        return t.H, t.valid, t.last
+
+    H, h_valid, previous = test_moves(np.ones(B, dtype=bool), 0)
+    cond = _check_test_moves(H, h_valid, safety)
+    status[(cond < safety.min_conditioning) & (status == Status.RUNNING)] = Status.UNDETERMINED
+    affine = affine_from_test_moves(H, D)
     estimator.reset(B)
-    estimator.set_jacobian(H, config.D)
+    estimator.set_jacobian(H, D)
 
     K = termination.max_iterations
-    moves = np.zeros((K, B, 3))
+    steps = np.full((K, B, 3), np.nan)  # correction moves for d3; NaN where a run held
     norms = np.full((K, B), np.nan)
     records: dict[str, list[FloatArray]] = {k: [] for k in IterationLog.__dataclass_fields__}
     estimate: Estimate | None = None
     last_move = np.zeros((B, 3))
+    held = np.zeros(B, dtype=bool)
+    no_step = np.zeros(B, dtype=bool)  # no correction step since the previous frame
+    holding_for = np.zeros(B, dtype=np.int64)
+    camera_state = np.zeros((B, J), dtype=np.int8)
     k = 0
     while True:
-        obs = loop.observe()
-        in_use = obs.valid & h_valid
+        obs = robot.observe()
+        seen = obs.valid & h_valid
+        goal_px = obs.target_px + project_displacement(affine, offset)
+        health = monitor.assess(
+            Evidence(
+                k, obs.tool_px, obs.target_px, seen, previous.tool_px, previous.target_px,
+                previous.valid & h_valid, last_move, affine, H,
+                image_error(obs.tool_px, goal_px, seen),
+            )
+        )  # fmt: skip
+        weights = health.weights
+        in_use = weights > 0
+        # the divergence window compares estimates made with the same cameras only
+        norms[:k, health.changed] = np.nan
         progress = Progress(
-            k, obs.tool_px, previous.tool_px, in_use & previous.valid, moves[:k], affine, estimate
+            k, obs.tool_px, previous.tool_px, in_use & previous.valid, steps[:k], affine, estimate
         )
         stop = termination.check(progress)
+        # only I_max ends a coarse phase before new test moves, or a run without a step
+        coarse = config.retest_after is not None and k < config.retest_after
+        stop[(no_step | coarse) & (stop != Status.MAX_ITERATIONS)] = Status.RUNNING
         newly = (status == Status.RUNNING) & (stop != Status.RUNNING)
         status[newly] = stop[newly]
         active = status == Status.RUNNING
+        camera_state = np.where(active[:, None], health.state, camera_state)
         if not active.any():
             break
 
-        weights = in_use.astype(float)
-        undetermined = active & (conditioning(H, weights) < safety.min_conditioning)
-        goal_px = obs.target_px + project_displacement(affine, offset)
+        # rank watch: hold still while the cameras in use do not determine a 3D move
+        held = active & (determinacy(H, weights) < safety.min_conditioning)
+        holding_for = np.where(held, holding_for + 1, 0)
         z = image_error(obs.tool_px, goal_px, in_use)
         estimate = estimator.update(Frame(z, obs.tool_px, goal_px, weights, last_move))
-        proposal = np.where(undetermined[:, None], 0.0, -config.gain * estimate.error_mm)
-        move, bad = bound_move(proposal, loop.position, safety)
-        error_norm = np.linalg.norm(estimate.error_mm, axis=1)
-        norms[k] = np.where(undetermined | ~active, np.nan, error_norm)
-        status[active & bad & ~undetermined] = Status.ABORTED
+        proposal = np.where(held[:, None], 0.0, -config.gain * estimate.error_mm)
+        move, bad = bound_move(proposal, robot.position, safety)
+        norms[k] = np.where(held | ~active, np.nan, np.linalg.norm(estimate.error_mm, axis=1))
+        status[active & bad & ~held] = Status.ABORTED
         status[active & diverging(norms[: k + 1], safety)] = Status.DIVERGED
-        # a run whose cameras no longer determine a move stops safely where it is
-        status[undetermined & (status == Status.RUNNING)] = Status.UNDETERMINED
+        gave_up = held & (holding_for > safety.hold_iterations) & (status == Status.RUNNING)
+        status[gave_up] = Status.UNDETERMINED
         moving = status == Status.RUNNING
-        move = np.where(moving[:, None], move, 0.0)
-        loop.move(move, moving)
-        moves[k] = move
+        move = np.where((moving & ~held)[:, None], move, 0.0)
+        robot.move(move, moving)
+        steps[k] = np.where(held[:, None], np.nan, move)
         last_move = move
-        iterations += moving
+        no_step = held.copy()
+        iterations += moving & ~held
         for name, value in (
             ("z", z),
             ("xi", estimate.xi),
@@ -312,17 +317,32 @@ def servo(world: World, estimator: Estimator, config: ServoConfig | None = None)
             ("tool_px", obs.tool_px),
             ("goal_px", goal_px),
             ("active", moving),
+            ("camera_state", health.state),
+            ("flags", health.flags),
+            ("sigma_px", health.sigma_px),
+            ("held", held & moving),
         ):
             records[name].append(np.array(value))
         previous = obs
         k += 1
         if config.retest_after is not None and k == config.retest_after and moving.any():
-            H_new, valid_new, previous = loop.test_moves(moving)
+            H_new, valid_new, previous = test_moves(moving, k)
             H = np.where(moving[:, None, None], H_new, H)
             h_valid = np.where(moving[:, None], valid_new, h_valid)
-            affine = affine_from_test_moves(H, config.D)
-            estimator.set_jacobian(H, config.D)
+            affine = affine_from_test_moves(H, D)
+            estimator.set_jacobian(H, D)
             last_move = np.zeros((B, 3))
+            # d2 and d3 judge correction steps made with the new test moves only
+            no_step[:] = True
+            steps[:k] = np.nan
 
     log = IterationLog(**{name: np.stack(v) for name, v in records.items()})  # type: ignore[arg-type]
-    return ServoResult(status, iterations, np.stack(loop.trajectory), H, log)
+    return ServoResult(
+        status,
+        iterations,
+        np.stack(robot.trajectory),
+        H,
+        log,
+        camera_state,
+        monitor.events(),
+    )

@@ -4,6 +4,9 @@ Every correction move passes `bound_move` before it reaches the world:
 1. a non-finite move becomes zero (and the run is aborted by the caller);
 2. a move longer than `max_step_mm` is scaled down to that length (direction kept);
 3. a move that would leave the workspace box is cut at the box wall (per axis).
+Every test move passes `orient_test_move`: it is made backwards (-d_i) where +d_i would
+leave the box, and not at all where neither fits (the run is aborted by the caller).
+A test move longer than `max_step_mm` is made in pieces no longer than that.
 """
 
 from __future__ import annotations
@@ -15,7 +18,7 @@ from numpy.typing import NDArray
 
 from ..errors import ConfigError
 
-__all__ = ["SafetyLimits", "bound_move", "diverging"]
+__all__ = ["SafetyLimits", "bound_move", "diverging", "inside_box", "orient_test_move"]
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -34,8 +37,12 @@ class SafetyLimits:
         divergence_factor: the threshold is this factor times the smallest estimated
             error seen so far, plus `divergence_margin_mm`.
         divergence_margin_mm: absolute slack of the divergence threshold, mm.
-        min_conditioning: σ_min/σ_max of the weighted H below which the cameras in use
-            are taken not to determine a 3D move (status UNDETERMINED).
+        min_conditioning: σ_min/σ_max of H (each camera's rows scaled to unit norm,
+            `core.rank.determinacy`) below which the cameras in use are taken not to
+            determine a 3D move.
+        hold_iterations: a run whose cameras do not determine a move holds still for up
+            to this many iterations, waiting for a camera to come back, before it stops
+            with status UNDETERMINED (0: stop at once).
     """
 
     max_step_mm: float = 250.0
@@ -45,6 +52,7 @@ class SafetyLimits:
     divergence_factor: float = 2.0
     divergence_margin_mm: float = 50.0
     min_conditioning: float = 0.1
+    hold_iterations: int = 10
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.max_step_mm) and self.max_step_mm > 0):
@@ -72,6 +80,38 @@ class SafetyLimits:
             )
         if not 0 <= self.min_conditioning < 1:
             raise ConfigError("safety.min_conditioning", self.min_conditioning, "a ratio in [0, 1)")
+        if not (isinstance(self.hold_iterations, int) and self.hold_iterations >= 0):
+            raise ConfigError("safety.hold_iterations", self.hold_iterations, "an integer >= 0")
+
+    @property
+    def has_box(self) -> bool:
+        return self.workspace_min_mm is not None and self.workspace_max_mm is not None
+
+
+def inside_box(position_mm: FloatArray, limits: SafetyLimits) -> BoolArray:
+    """(B,) whether each position (B, 3), mm, lies in the workspace box (True: no box)."""
+    if limits.workspace_min_mm is None or limits.workspace_max_mm is None:
+        return np.ones(position_mm.shape[0], dtype=bool)
+    lo, hi = np.asarray(limits.workspace_min_mm), np.asarray(limits.workspace_max_mm)
+    return np.all((position_mm >= lo) & (position_mm <= hi), axis=1)
+
+
+def orient_test_move(
+    move_mm: FloatArray, position_mm: FloatArray, limits: SafetyLimits
+) -> FloatArray:
+    """The sign each run makes a test move with: +1, -1 where only -d fits the box, 0 where
+    neither does.
+
+    Args:
+        move_mm: (3,) the test move d_i, mm.
+        position_mm: (B, 3) current commanded positions, mm.
+
+    Returns:
+        (B,) signs.
+    """
+    forward = inside_box(position_mm + move_mm, limits)
+    backward = inside_box(position_mm - move_mm, limits)
+    return np.where(forward, 1.0, np.where(backward, -1.0, 0.0))
 
 
 def bound_move(
@@ -102,22 +142,27 @@ def bound_move(
 def diverging(error_norms_mm: FloatArray, limits: SafetyLimits) -> BoolArray:
     """Whether the estimated error has grown over the divergence window.
 
-    Runs without a finite estimate in either part of the history never count as diverging.
+    Only finite estimates count (a run that held still or had its camera set changed
+    made none): the window is each run's last `divergence_window` finite estimates, and
+    a run with no finite estimate before them is never diverging.
 
     Args:
         error_norms_mm: (K, B) ‖d_e‖ estimated at each of the K iterations so far, mm
             (NaN where a run made no estimate).
 
     Returns:
-        (B,) True where the smallest ‖d_e‖ of the last `divergence_window` iterations
-        exceeds `divergence_factor` × the smallest before it + `divergence_margin_mm`.
+        (B,) True where the smallest ‖d_e‖ of the window exceeds `divergence_factor` ×
+        the smallest before it + `divergence_margin_mm`.
     """
     W = limits.divergence_window
-    K = error_norms_mm.shape[0]
-    if K <= W:
-        return np.zeros(error_norms_mm.shape[1], dtype=bool)
-    norms = np.where(np.isfinite(error_norms_mm), error_norms_mm, np.inf)
-    before = norms[:-W].min(axis=0)
-    recent = norms[-W:].min(axis=0)
-    threshold = limits.divergence_factor * before + limits.divergence_margin_mm
-    return np.isfinite(recent) & np.isfinite(before) & (recent > threshold)
+    finite = np.isfinite(error_norms_mm)
+    # rank of each finite entry counted from the newest: 1 = the last estimate
+    from_end = np.cumsum(finite[::-1], axis=0)[::-1]
+    recent = finite & (from_end <= W)
+    before = finite & (from_end > W)
+    norms = np.where(finite, error_norms_mm, np.inf)
+    recent_min = np.where(recent, norms, np.inf).min(axis=0, initial=np.inf)
+    before_min = np.where(before, norms, np.inf).min(axis=0, initial=np.inf)
+    threshold = limits.divergence_factor * before_min + limits.divergence_margin_mm
+    full = recent.sum(axis=0) == W
+    return full & np.isfinite(before_min) & (recent_min > threshold)

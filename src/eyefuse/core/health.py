@@ -1,0 +1,366 @@
+"""Camera health: turn per-camera evidence into weights, states and logged decisions.
+
+The servo loop asks a `CameraMonitor` twice: `calibrate` after every set of test moves
+and `assess` every iteration; both return a `CameraHealth` whose weights go straight into
+the fusion (0 = camera not used, no special code path). Every run and camera moves
+through these states (`CameraState`):
+
+    IN_USE ──(flagged this frame)──> REJECTED (weight 0 for this frame only)
+    IN_USE ──(flagged in `isolate_after` of the last `isolate_window` frames)──> ISOLATED
+    ISOLATED ──(`readmit_after` clean, cross-checked frames in a row)──> IN_USE
+    any ──(test-move images lost in its noise)──> BLIND ──(good new test moves)──> IN_USE
+
+Flags (`Check`) come from `core.checks`: the fixed target's image jumped, the tool's
+image step disagrees with the step its own affine model predicts for the commanded move,
+or its image error disagrees with the ξ the other cameras determine (only the worst such
+camera of a run is flagged per frame, since one bad camera spoils every leave-one-out fit
+that includes it). Each camera's noise σ is estimated online from the fixed target's
+image steps; a camera much noisier than the best one in use is down-weighted by
+(κ σ_best / σ)². ISOLATE, READMIT and BLIND decisions are recorded as `HealthEvents`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import ConfigError
+from . import checks
+from .health_state import CameraHealth, CameraState, Check, Decision, HealthEvents
+from .rank import determinacy
+
+__all__ = [
+    "CameraHealth",
+    "CameraMonitor",
+    "CameraState",
+    "Check",
+    "Decision",
+    "HealthEvents",
+    "HealthSettings",
+]
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+IntArray = NDArray[np.int64]
+
+
+@dataclass(frozen=True)
+class HealthSettings:
+    """How the monitor judges cameras.
+
+    Attributes:
+        detect: False: the paper's loop (every valid camera has weight 1, nothing is
+            isolated); the monitor still estimates σ for the record.
+        chi2: threshold on every χ²₂ statistic (13.8: a 0.1 % false alarm per check).
+        model_tolerance: α, relative error of the parallel-projection model allowed in
+            the checks that use it.
+        noise_window: frames of target steps the σ estimate uses.
+        noise_floor_px: smallest σ believed, px (a frozen tracker reports no noise).
+        prior_steps: weight, in target steps, of the run's pooled σ̂² in each camera's σ̂²;
+            the self-check thresholds are also widened by (1 + 8 / steps) while a camera
+            has few steps (its σ̂ is uncertain).
+        weight_ratio: κ; cameras with σ <= κ σ_best keep weight 1, noisier ones
+            (κ σ_best / σ)².
+        noise_ratio: a camera with σ̂ above this many times the best camera's is flagged
+            NOISE (its test-move images are as noisy, and that error does not average out
+            over iterations as its frame noise does).
+        isolate_after, isolate_window: isolate after this many flagged frames among the
+            last `isolate_window`.
+        readmit_after: clean cross-checked frames in a row that re-admit a camera.
+        test_snr: a camera whose test-move images F^j have a smaller singular value below
+            this many noise σ is BLIND.
+        min_test_px: ... and also below this many px.
+    """
+
+    detect: bool = True
+    chi2: float = 13.8
+    model_tolerance: float = 0.25
+    noise_window: int = 30
+    noise_floor_px: float = 0.5
+    prior_steps: float = 3.0
+    weight_ratio: float = 2.0
+    noise_ratio: float = 5.0
+    isolate_after: int = 3
+    isolate_window: int = 5
+    readmit_after: int = 5
+    test_snr: float = 3.0
+    min_test_px: float = 2.0
+
+    def __post_init__(self) -> None:
+        positive = (
+            "chi2",
+            "noise_floor_px",
+            "prior_steps",
+            "min_test_px",
+            "test_snr",
+        )
+        for key in positive:
+            value = getattr(self, key)
+            if not (np.isfinite(value) and value > 0):
+                raise ConfigError(f"health.{key}", value, "a finite number > 0")
+        if not (np.isfinite(self.model_tolerance) and self.model_tolerance >= 0):
+            raise ConfigError("health.model_tolerance", self.model_tolerance, "a ratio >= 0")
+        if not self.weight_ratio >= 1:
+            raise ConfigError("health.weight_ratio", self.weight_ratio, "a factor >= 1")
+        if not self.noise_ratio >= self.weight_ratio:
+            raise ConfigError("health.noise_ratio", self.noise_ratio, "a factor >= weight_ratio")
+        for key in ("noise_window", "isolate_window", "readmit_after"):
+            value = getattr(self, key)
+            if not (isinstance(value, int) and value >= 1):
+                raise ConfigError(f"health.{key}", value, "an integer >= 1")
+        n = self.isolate_after
+        if not (isinstance(n, int) and 1 <= n <= self.isolate_window):
+            raise ConfigError(
+                "health.isolate_after", self.isolate_after, "an integer in 1..isolate_window"
+            )
+
+
+@dataclass(frozen=True)
+class Evidence:
+    """What the servo shows the monitor after each observation (B runs, J cameras).
+
+    Attributes:
+        iteration: correction moves made so far.
+        tool_px, target_px: (B, J, 2) this frame, px.
+        valid: (B, J) usable this frame (and during the test moves that built H).
+        previous_tool_px, previous_target_px: (B, J, 2) the frame before, px.
+        previous_valid: (B, J).
+        moved_mm: (B, 3) move commanded between the two frames, mm.
+        affine: (B, J, 2, 3) R̂^j from the test moves, px/mm.
+        H: (B, 2J, 3) fusion matrix, px.
+        z: (B, 2J) image error, px, of every camera with a measurement.
+    """
+
+    iteration: int
+    tool_px: FloatArray
+    target_px: FloatArray
+    valid: BoolArray
+    previous_tool_px: FloatArray
+    previous_target_px: FloatArray
+    previous_valid: BoolArray
+    moved_mm: FloatArray
+    affine: FloatArray
+    H: FloatArray
+    z: FloatArray
+
+
+class CameraMonitor:
+    """Per-camera noise estimates, checks, isolation and re-admission for B runs.
+
+    Args:
+        settings: thresholds; `detect=False` gives the paper's loop.
+        n_runs, n_cameras: B and J.
+        test_moves_mm: (3, 3) D, mm (columns).
+        h_noise: variance of one test-move image entry in units of 2σ² (1 for single
+            frames; smaller when test moves are repeated or frames averaged).
+        min_determinacy: `core.rank.determinacy` below which cameras do not determine a
+            3D move (the servo's `safety.min_conditioning`): the others cannot cross-check
+            a camera then, and no camera is rejected, isolated or found blind if the
+            rest would fall below it (quorum).
+    """
+
+    def __init__(
+        self,
+        settings: HealthSettings,
+        n_runs: int,
+        n_cameras: int,
+        test_moves_mm: FloatArray,
+        h_noise: float = 1.0,
+        min_determinacy: float = 0.1,
+    ) -> None:
+        self.settings, self.D, self.h_noise = settings, test_moves_mm, h_noise
+        self.min_determinacy = min_determinacy
+        B, J = n_runs, n_cameras
+        self.steps2 = np.full((settings.noise_window, B, J), np.nan)
+        self._step = 0
+        self.history = np.full((settings.isolate_window, B, J), -1, dtype=np.int8)
+        self._k = 0
+        self.admitted = np.ones((B, J), dtype=bool)
+        self.blind = np.zeros((B, J), dtype=bool)
+        self.streak = np.zeros((B, J), dtype=np.int64)
+        self._calibrated = np.zeros(B, dtype=bool)
+        self.reasons = np.zeros((B, J), dtype=np.int8)
+        self._events: list[tuple[int, IntArray, IntArray, Decision, NDArray[np.int8]]] = []
+
+    # -- noise ---------------------------------------------------------------------------
+    def _push_steps(self, target: FloatArray, previous: FloatArray, both: BoolArray) -> None:
+        step2 = np.sum((target - previous) ** 2, axis=-1)
+        self.steps2[self._step % self.steps2.shape[0]] = np.where(both, step2, np.nan)
+        self._step += 1
+
+    @property
+    def sigma_px(self) -> FloatArray:
+        """(B, J) current σ̂ per coordinate, px."""
+        return self._noise()[0]
+
+    def _noise(self) -> tuple[FloatArray, FloatArray]:
+        s = self.settings
+        return checks.noise_from_target_steps(self.steps2, s.noise_floor_px, s.prior_steps)
+
+    # -- decisions -----------------------------------------------------------------------
+    def _record(self, iteration: int, where: BoolArray, decision: Decision, reason: object) -> None:
+        if where.any():
+            runs, cams = np.nonzero(where)
+            why = np.broadcast_to(np.asarray(reason, dtype=np.int8), where.shape)[runs, cams]
+            self._events.append((iteration, runs, cams, decision, why.copy()))
+
+    def events(self) -> HealthEvents:
+        """Every decision so far, in the order taken."""
+        if not self._events:
+            empty = np.zeros(0, dtype=np.int64)
+            return HealthEvents(empty, empty, empty, empty.astype(np.int8), empty.astype(np.int8))
+        return HealthEvents(
+            iteration=np.concatenate([np.full(len(r), it) for it, r, _, _, _ in self._events]),
+            run=np.concatenate([r for _, r, _, _, _ in self._events]),
+            camera=np.concatenate([c for _, _, c, _, _ in self._events]),
+            decision=np.concatenate(
+                [np.full(len(r), d, dtype=np.int8) for _, r, _, d, _ in self._events]
+            ),
+            reason=np.concatenate([w for *_, w in self._events]),
+        )
+
+    def calibrate(
+        self,
+        target_px: FloatArray,
+        valid: BoolArray,
+        H: FloatArray,
+        seen: BoolArray,
+        runs: BoolArray,
+        iteration: int,
+    ) -> None:
+        """Take in a set of test moves: their frames seed σ̂, their images decide BLIND.
+
+        Args:
+            target_px: (F, B, J, 2) target image in each of the F test-move frames, px.
+            valid: (F, B, J) whether each was measured.
+            H: (B, 2J, 3) the fusion matrix they gave, px.
+            seen: (B, J) cameras that measured every test move.
+            runs: (B,) runs that made these test moves.
+            iteration: correction moves made before them.
+        """
+        for f in range(1, target_px.shape[0]):
+            both = valid[f] & valid[f - 1] & runs[:, None]
+            self._push_steps(target_px[f], target_px[f - 1], both)
+        if not self.settings.detect:
+            return
+        s = self.settings
+        noise = self.sigma_px * np.sqrt(2.0 * self.h_noise)
+        strength = checks.test_move_strength(H)
+        weak = seen & runs[:, None] & (strength < np.maximum(s.test_snr * noise, s.min_test_px))
+        # weakest first, and never so many that the rest cannot determine a move
+        blind = np.zeros_like(weak)
+        for j in np.argsort(strength / noise, axis=1).T:
+            candidate = blind.copy()
+            candidate[np.arange(len(j)), j] = True
+            candidate &= weak
+            rest = (seen & ~candidate).astype(float)
+            blind = np.where(
+                (determinacy(H, rest) >= self.min_determinacy)[:, None], candidate, blind
+            )
+        was_blind = self.blind.copy()
+        back = runs[:, None] & seen & ~blind & (self.blind | ~self.admitted)
+        self._record(iteration, blind & ~self.blind, Decision.BLIND, Check.TEST_MOVES)
+        self._record(iteration, back, Decision.READMIT, Check.TEST_MOVES)
+        self.blind = np.where(runs[:, None], blind, self.blind)
+        self.admitted |= back
+        self.history[:, back] = -1
+        self.streak[back] = 0
+        self._calibrated = np.any(back | (blind & ~was_blind), axis=1)
+
+    def _noise_weights(self, usable: BoolArray, sigma: FloatArray) -> FloatArray:
+        """(κ σ_best / σ)² capped at 1 for usable cameras, 0 for the others."""
+        best = np.min(np.where(usable, sigma, np.inf), axis=1, keepdims=True)
+        ratio = np.where(usable, self.settings.weight_ratio * best / sigma, 0.0)
+        return np.minimum(1.0, ratio**2)
+
+    def assess(self, ev: Evidence) -> CameraHealth:
+        """Judge one frame: update σ̂, run the checks, isolate or re-admit, weigh."""
+        s = self.settings
+        both = ev.valid & ev.previous_valid
+        self._push_steps(ev.target_px, ev.previous_target_px, both)
+        sigma, n_steps = self._noise()
+        chi2 = s.chi2 * (1.0 + 8.0 / n_steps)  # σ̂ from few steps: an F, not a χ², quantile
+        if not s.detect:
+            state = np.where(ev.valid, CameraState.IN_USE, CameraState.UNSEEN).astype(np.int8)
+            unchanged = np.zeros(state.shape[0], dtype=bool)
+            return CameraHealth(
+                ev.valid.astype(float), state, np.zeros_like(state), sigma, unchanged
+            )
+
+        # self-checks: the camera against its own past frame and its own affine model
+        flags = np.zeros(ev.valid.shape, dtype=np.int8)
+        t_target = checks.target_step(ev.target_px, ev.previous_target_px, both, sigma)
+        t_tool = checks.tool_motion(
+            ev.tool_px, ev.previous_tool_px, both, ev.moved_mm, ev.affine, self.D,
+            sigma, self.h_noise, s.model_tolerance,
+        )  # fmt: skip
+        flags |= np.where(t_target > chi2, Check.TARGET_STEP, 0).astype(np.int8)
+        flags |= np.where(t_tool > chi2, Check.TOOL_MOTION, 0).astype(np.int8)
+        admitted = self.admitted & ~self.blind
+        best = np.min(np.where(ev.valid & admitted & (flags == 0), sigma, np.inf), axis=1)
+        noisy = ev.valid & (sigma > s.noise_ratio * best[:, None])
+        flags |= np.where(noisy, Check.NOISE, 0).astype(np.int8)
+        usable = ev.valid & admitted & (flags == 0)
+
+        # cross-check: the camera against the ξ of the others
+        t_cross = checks.cross_check(
+            ev.H, ev.z, self._noise_weights(usable, sigma), ev.valid, sigma,
+            self.h_noise, s.model_tolerance, self.min_determinacy,
+        )  # fmt: skip
+        over = np.where(np.isfinite(t_cross), t_cross, 0.0) > chi2
+        worst = np.argmax(np.where(usable & over, t_cross, -np.inf), axis=1)
+        is_worst = np.any(usable & over, axis=1)[:, None] & (
+            np.arange(ev.valid.shape[1]) == worst[:, None]
+        )
+        # quorum: a disagreement the rest cannot settle without this camera is no verdict
+        is_worst &= (determinacy(ev.H, (usable & ~is_worst).astype(float)) >= self.min_determinacy)[
+            :, None
+        ]
+        cross = (~admitted & over) | is_worst
+        flags |= np.where(cross, Check.CROSS_CHECK, 0).astype(np.int8)
+        flagged = ev.valid & (flags != 0)
+        usable &= ~flagged
+
+        # isolation of admitted cameras flagged too often (history: flag bits, -1 unseen)
+        self.history[self._k % self.history.shape[0]] = np.where(ev.valid, flags, -1)
+        self._k += 1
+        recent = self.history > 0
+        isolate = admitted & (recent.sum(axis=0) >= s.isolate_after)
+        # quorum: never isolate a camera the remaining ones cannot do without (a run
+        # whose cameras all fail is held and stopped by the servo's rank watch instead)
+        rest = (admitted & ~isolate).astype(float)
+        isolate &= (determinacy(ev.H, rest) >= self.min_determinacy)[:, None]
+        why = np.bitwise_or.reduce(np.where(recent, self.history, 0), axis=0).astype(np.int8)
+        self._record(ev.iteration, isolate, Decision.ISOLATE, why)
+        self.admitted &= ~isolate
+        self.reasons = np.where(isolate, why, self.reasons).astype(np.int8)
+        self.streak[isolate] = 0
+
+        # re-admission of isolated cameras that agree again: cross-checked; or on the
+        # self-checks alone where the others cannot cross-check, if the cross-check did
+        # not isolate it or the run is starving (a disagreement between two cameras that
+        # no third one sees is ambiguous: the self-checks get the last word)
+        waiting = ~self.admitted & ~self.blind & ~isolate
+        starving = determinacy(ev.H, usable.astype(float)) < self.min_determinacy
+        judged = (
+            np.isfinite(t_cross) | ((self.reasons & Check.CROSS_CHECK) == 0) | starving[:, None]
+        )
+        clean = waiting & ev.valid & ~flagged & judged
+        self.streak = np.where(clean, self.streak + 1, np.where(flagged, 0, self.streak))
+        readmit = waiting & (self.streak >= s.readmit_after)
+        self._record(ev.iteration, readmit, Decision.READMIT, Check.NONE)
+        self.admitted |= readmit
+        self.history[:, readmit] = -1
+        self.reasons[readmit] = 0
+        self.streak[readmit] = 0
+
+        state = np.select(
+            [~ev.valid, self.blind, ~admitted | isolate, flagged],
+            [CameraState.UNSEEN, CameraState.BLIND, CameraState.ISOLATED, CameraState.REJECTED],
+            CameraState.IN_USE,
+        ).astype(np.int8)
+        changed = np.any(isolate | readmit, axis=1) | self._calibrated
+        self._calibrated = np.zeros_like(changed)
+        return CameraHealth(self._noise_weights(usable, sigma), state, flags, sigma, changed)

@@ -1,0 +1,101 @@
+"""What the camera monitor says: states, flags, decisions, per-frame verdicts, the event log."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from enum import IntEnum
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["CameraHealth", "CameraState", "Check", "Decision", "HealthEvents"]
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+
+class CameraState(IntEnum):
+    """One camera in one run at one iteration."""
+
+    IN_USE = 0
+    UNSEEN = 1
+    """No valid measurement this frame (or none during the test moves)."""
+    REJECTED = 2
+    """This frame failed a check; the camera stays admitted."""
+    ISOLATED = 3
+    """Failed repeatedly; weight 0 until it agrees with the others again."""
+    BLIND = 4
+    """Its test-move images are lost in its noise; weight 0 until new test moves."""
+
+
+class Check(IntEnum):
+    """Why a camera was flagged (bit flags, combined with |)."""
+
+    NONE = 0
+    TARGET_STEP = 1
+    TOOL_MOTION = 2
+    CROSS_CHECK = 4
+    TEST_MOVES = 8
+    NOISE = 16
+    """Its σ̂ is more than `noise_ratio` times the best camera's in use."""
+
+
+class Decision(IntEnum):
+    ISOLATE = 1
+    READMIT = 2
+    BLIND = 3
+
+
+@dataclass(frozen=True)
+class CameraHealth:
+    """The monitor's verdict on one frame.
+
+    Attributes:
+        weights: (B, J) weights for the fusion, 0 = not used.
+        state: (B, J) `CameraState` codes (int8).
+        flags: (B, J) `Check` bits raised this frame (int8).
+        sigma_px: (B, J) estimated noise σ per coordinate, px.
+        changed: (B,) a camera of the run was isolated, re-admitted or found blind: the
+            estimates before and after come from different cameras.
+    """
+
+    weights: FloatArray
+    state: NDArray[np.int8]
+    flags: NDArray[np.int8]
+    sigma_px: FloatArray
+    changed: NDArray[np.bool_]
+
+
+@dataclass(frozen=True)
+class HealthEvents:
+    """Every ISOLATE / READMIT / BLIND decision of a servo call, N events.
+
+    Attributes:
+        iteration: (N,) correction iteration at which it was taken (0 = after the first
+            test moves; a decision at new test moves carries the iteration they follow).
+        run: (N,) run index b.
+        camera: (N,) camera index j.
+        decision: (N,) `Decision` codes.
+        reason: (N,) `Check` bits behind it (NONE for READMIT).
+    """
+
+    iteration: IntArray
+    run: IntArray
+    camera: IntArray
+    decision: NDArray[np.int8]
+    reason: NDArray[np.int8]
+
+    def first(self, decisions: Sequence[Decision], n_runs: int, n_cameras: int) -> IntArray:
+        """(B, J) iteration of the first of `decisions` per run and camera, -1 if none."""
+        out = np.full((n_runs, n_cameras), -1, dtype=np.int64)
+        pick = np.isin(self.decision, [int(d) for d in decisions])
+        # reversed, so the earliest event is written last
+        for it, b, j in zip(
+            self.iteration[pick][::-1], self.run[pick][::-1], self.camera[pick][::-1], strict=True
+        ):
+            out[b, j] = it
+        return out
+
+    def __len__(self) -> int:
+        return int(self.iteration.shape[0])

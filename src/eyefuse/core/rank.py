@@ -1,0 +1,39 @@
+"""Whether the cameras in use determine a 3D move, whatever each camera's pixel scale.
+
+`fusion.conditioning` (σ_min/σ_max of W^½ H) mixes two things: the geometry of the
+views and each camera's scale. One camera with huge rows (a wrong match during a test
+move, a close-up view) makes the ratio small although the others determine ξ well. Here
+each camera's two rows are first scaled to unit Frobenius norm, so only the directions
+the cameras see count: 0 still means rank(H) < 3 among the cameras in use (a single
+camera, two cameras with parallel optical axes), and two orthogonal paper cameras give
+1/√2.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .fusion import conditioning
+
+__all__ = ["determinacy"]
+
+FloatArray = NDArray[np.float64]
+
+
+def determinacy(H: FloatArray, camera_weights: FloatArray) -> FloatArray:
+    """σ_min/σ_max of the weight-masked, per-camera normalised H, in [0, 1].
+
+    Args:
+        H: (B, 2J, 3) fusion matrix, px.
+        camera_weights: (B, J) weights; only whether each is > 0 matters.
+
+    Returns:
+        (B,) the ratio (0 where fewer than three directions are seen).
+    """
+    B = H.shape[0]
+    F = H.reshape(B, -1, 6)
+    norm = np.linalg.norm(F, axis=-1)
+    usable = (camera_weights > 0) & (norm > 0) & np.isfinite(norm)
+    scaled = np.where(usable[..., None], F / np.where(usable, norm, 1.0)[..., None], 0.0)
+    return conditioning(scaled.reshape(H.shape), usable.astype(float))
