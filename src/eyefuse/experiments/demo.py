@@ -50,8 +50,12 @@ class ProcedureConfig:
         termination: combined criterion, e.g. "2p|1mm" (d2 = 2 px or d3 = 1 mm).
         max_iterations: I_max.
         goal_offset_mm: dc, the goal relative to the target, task frame (z down), mm.
-        test_move_mm: length of each test move, mm; along +x, +y and -z (up, away from
-            the hole, so the test moves near the target never touch the cube).
+        test_move_mm: length of each test move, mm, along the paper's axes, z first:
+            +z (down), then +x, then +y. Near the target the z move then starts at the
+            goal and spans most of the depth interval dc spans, which is what R^j dc must
+            carry into the images (the test moves do not return, so a z move made last
+            would be measured 1.4 test-move lengths to the side). 35 mm leaves the ball
+            8.5 mm above the cube for the x and y moves that follow.
         retest_after: new test moves after this many iterations (0: never).
         workspace_min_mm: (3,) corner of the safety box for the commanded tool point.
         workspace_max_mm: (3,) opposite corner; its z keeps the ball above the cube top.
@@ -62,7 +66,7 @@ class ProcedureConfig:
     termination: str = "2p|1mm"
     max_iterations: int = 60
     goal_offset_mm: tuple[float, float, float] = (0.0, 0.0, -50.0)
-    test_move_mm: float = 50.0
+    test_move_mm: float = 35.0
     retest_after: int = 9
     workspace_min_mm: tuple[float, float, float] = (-250.0, 100.0, -200.0)
     workspace_max_mm: tuple[float, float, float] = (400.0, 550.0, 140.0)
@@ -71,7 +75,7 @@ class ProcedureConfig:
         """The servo settings this procedure implies."""
         t = self.test_move_mm
         return ServoConfig(
-            test_moves_mm=((t, 0.0, 0.0), (0.0, t, 0.0), (0.0, 0.0, -t)),
+            test_moves_mm=((0.0, 0.0, t), (t, 0.0, 0.0), (0.0, t, 0.0)),
             gain=self.gain,
             termination=Termination.parse(self.termination, self.max_iterations),
             goal_offset_mm=self.goal_offset_mm,

@@ -17,12 +17,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from eyefuse.errors import EyefuseError
+
 __all__ = ["Arm", "GuardedMoveResult", "IKError"]
 
 FloatArray = NDArray[np.float64]
 
 
-class IKError(RuntimeError):
+class IKError(EyefuseError):
     """The inverse kinematics did not reach the pose (out of reach or at a joint limit)."""
 
 
