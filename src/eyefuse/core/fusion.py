@@ -94,7 +94,11 @@ def weighted_least_squares(H: FloatArray, z: FloatArray, camera_weights: FloatAr
         (B, 3) ξ.
     """
     A, b = normal_equations(H, z, camera_weights)
-    singular = np.abs(det3(A)) <= 1e-300
+    # relative test: with huge (garbage) pixels an exactly singular A has a rounding-
+    # sized det far above any absolute threshold, and LAPACK refuses it
+    scale = np.max(np.abs(A), axis=(1, 2))
+    det = det3(A)
+    singular = ~np.isfinite(det) | ~np.isfinite(scale) | (np.abs(det) <= 1e-12 * scale**3)
     A = np.where(singular[:, None, None], np.eye(3), A)
     xi = np.linalg.solve(A, b[..., None])[..., 0]
     return np.where(singular[:, None], np.nan, xi)
