@@ -69,7 +69,7 @@ class ProcedureConfig:
     test_move_mm: float = 35.0
     retest_after: int = 9
     workspace_min_mm: tuple[float, float, float] = (-250.0, 100.0, -200.0)
-    workspace_max_mm: tuple[float, float, float] = (400.0, 550.0, 140.0)
+    workspace_max_mm: tuple[float, float, float] = (400.0, 550.0, 150.0)
 
     def servo_config(self) -> ServoConfig:
         """The servo settings this procedure implies."""

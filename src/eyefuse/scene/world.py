@@ -211,9 +211,12 @@ class SceneWorld:
     # --- evaluation only --------------------------------------------------------------
 
     def tool_true_mm(self) -> FloatArray:
-        """(3,) ground-truth tool point (ball centre), task frame, mm (evaluation only)."""
-        site = self.data.site("tool_point").xpos
-        return world_to_task(site, self.config.task_origin_mm)
+        """(3,) ground-truth tool point (ball centre), task frame, mm (evaluation only).
+
+        The simulated encoders are exact, so this equals `position_mm`; a model of encoder
+        or calibration error would make them differ.
+        """
+        return world_to_task(self.arm.tool_point_m(), self.config.task_origin_mm)
 
     def project_true(self, j: int, p_task_mm: FloatArray) -> FloatArray:
         """(N, 2) true pixel positions of task-frame points in camera j (evaluation only)."""

@@ -139,7 +139,9 @@ class TemplateTracker:
         out: Image = self._cv2.GaussianBlur(feature, (0, 0), sigma)
         return out
 
-    def _match(self, image: Image, centre: FloatArray, radius: int) -> tuple[FloatArray, float]:
+    def _match(
+        self, image: Image, centre: FloatArray, radius: int, recentre: bool = True
+    ) -> tuple[FloatArray, float]:
         """Best match of the template centre within +-radius of `centre`.
 
         Returns:
@@ -161,6 +163,12 @@ class TemplateTracker:
         ratio /= self._template_std
         if not self.config.min_contrast <= ratio <= 1.0 / self.config.min_contrast:
             best = -1.0
+        found = np.array([u0 + ix + half, v0 + iy + half], dtype=float)
+        rows, cols = scores.shape
+        on_border = ix in (0, cols - 1) or iy in (0, rows - 1)
+        if on_border and best > -1.0 and recentre:
+            # the peak may lie beyond the window: look again around it (and refine there)
+            return self._match(image, found, 3, recentre=False)
         fx, fy = _subpixel(scores, iy, ix)
         return np.array([u0 + fx + half, v0 + fy + half]), float(best)
 

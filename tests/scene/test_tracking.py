@@ -1,0 +1,101 @@
+"""Vision in the scene: marking and tracking against the true projection of the marks.
+
+The true projection (`project_true`) is used here, in the test, and nowhere in the loop.
+"""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from eyefuse.scene.config import SceneConfig
+from eyefuse.scene.world import SceneWorld
+from eyefuse.world import World
+
+pytestmark = pytest.mark.scene
+
+
+def _clean_config() -> SceneConfig:
+    base = SceneConfig()
+    cams = tuple(dataclasses.replace(c, k1=0.0, blur_sigma_px=0.0) for c in base.cameras)
+    return dataclasses.replace(base, cameras=cams)
+
+
+def test_scene_world_is_a_world(world):
+    assert isinstance(world, World)
+    obs = world.observe()
+    assert obs.tool_px.shape == (1, 3, 2) and obs.valid.shape == (1, 3)
+    assert obs.valid.all()
+
+
+def test_tracking_follows_the_true_projection_sub_pixel():
+    with SceneWorld(_clean_config(), np.random.default_rng(3)) as w:
+        hole = np.asarray(w.config.hole_mm)
+        first = w.observe()
+        true0 = np.stack([w.project_true(j, w.tool_true_mm())[0] for j in range(3)])
+        # the initial marking finds the ball's and the hole's image without a camera model
+        np.testing.assert_array_less(np.abs(first.tool_px[0] - true0), 1.0)
+        for j in range(3):
+            np.testing.assert_array_less(
+                np.abs(first.target_px[0, j] - w.project_true(j, hole)[0]), 0.6
+            )
+        errors = []
+        for delta in ([15.0, 0, 0], [0, 12.5, 0], [0, 0, 17.3], [-20.0, -7.0, 9.0]):
+            w.move(np.array([delta]), np.array([True]))
+            obs = w.observe()
+            assert obs.valid.all()
+            true = np.stack([w.project_true(j, w.tool_true_mm())[0] for j in range(3)])
+            # displacements from the first frame: the template keeps its offset
+            errors.append((obs.tool_px[0] - first.tool_px[0]) - (true - true0))
+        assert np.max(np.abs(errors)) < 0.5
+        assert np.sqrt(np.mean(np.square(errors))) < 0.25
+
+
+def test_same_seed_same_images():
+    a = SceneWorld(SceneConfig(), np.random.default_rng(11))
+    b = SceneWorld(SceneConfig(), np.random.default_rng(11))
+    with a, b:
+        for w in (a, b):
+            w.move(np.array([[4.0, -3.0, 2.0]]), np.array([True]))
+        oa, ob = a.observe(), b.observe()
+        np.testing.assert_array_equal(oa.tool_px, ob.tool_px)
+        np.testing.assert_array_equal(a.frames.last[1], b.frames.last[1])
+
+
+def test_occluded_mark_makes_the_camera_invalid_not_a_wrong_match(world):
+    """Hide the ball in camera 1 and paint a faint orange smudge of its shape nearby.
+
+    A tracker that trusted correlation alone would lock onto the smudge (normalised
+    correlation ignores amplitude); ours must report the camera invalid, keep the other
+    cameras, and come back once the ball is visible again.
+    """
+    rig = world.rig
+    render = rig.render
+    j_bad = 1
+    p = world.project_true(j_bad, world.tool_true_mm())[0]
+
+    def occluding(data, j, rng):
+        image = render(data, j, rng)
+        if j != j_bad:
+            return image
+        u, v = int(p[0]), int(p[1])
+        patch = image[v - 12 : v + 13, u - 12 : u + 13].copy()
+        background = image[v - 12 : v + 13, u + 40 : u + 65].copy()
+        image[v - 12 : v + 13, u - 12 : u + 13] = background  # the ball is hidden
+        smudge = (0.35 * patch.astype(float) + 0.65 * background.astype(float)).astype(np.uint8)
+        image[v + 20 : v + 45, u - 30 : u - 5] = smudge  # a faint look-alike
+        return image
+
+    before = world.observe()
+    rig.render = occluding
+    try:
+        obs = world.observe()
+    finally:
+        rig.render = render
+    assert not obs.valid[0, j_bad]
+    assert np.all(np.isnan(obs.tool_px[0, j_bad]))
+    assert obs.valid[0, [0, 2]].all()
+    np.testing.assert_allclose(obs.tool_px[0, [0, 2]], before.tool_px[0, [0, 2]], atol=0.3)
+    again = world.observe()
+    assert again.valid.all()
+    np.testing.assert_allclose(again.tool_px, before.tool_px, atol=0.3)
