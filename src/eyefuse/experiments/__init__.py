@@ -19,4 +19,5 @@ def load_all() -> None:
 # one line per experiment module; a module that needs an extra imports it lazily
 _MODULES: list[str] = [
     "paper_sim",
+    "table4",
 ]
