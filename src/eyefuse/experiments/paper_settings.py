@@ -1,7 +1,9 @@
 """Every setting of the paper's Section 3 simulation, in one place.
 
-PROVISIONAL: the fitted reading (`REPRODUCED`) is being determined by the sweep in
-`scripts/fit_paper.py`; see docs/reproduction.md for the evidence behind each number.
+Two readings of the paper's open choices: `AS_PRINTED` (the numbers the paper states, open
+choices at their most literal) and `REPRODUCED` (the reading that best reproduces Tables 1
+and 2, fitted by `scripts/fit_paper.py`). docs/reproduction.md gives the evidence behind
+every number.
 """
 
 from __future__ import annotations
@@ -9,13 +11,25 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from numpy.typing import NDArray
 
 from ..core.estimators import KalmanSettings
+from ..core.safety import SafetyLimits
 from ..core.termination import StepMeasure, Termination
+from ..errors import ConfigError
 from ..servo import ServoConfig
 from ..sim import SimWorld, paper_cameras, sample_scenario
 
-__all__ = ["AS_PRINTED", "REPRODUCED", "PaperSettings"]
+__all__ = ["AS_PRINTED", "AVERAGES", "PAPER_SAFETY", "REPRODUCED", "PaperSettings"]
+
+AVERAGES = ("fired", "all")
+"""What a table's n_i and d average over: the runs the criterion stopped ('fired'), or
+every run, a run stopped by I_max counting I_max iterations ('all')."""
+
+PAPER_SAFETY = SafetyLimits(min_conditioning=0.0, divergence_factor=1e12)
+"""The paper's algorithm (Section 2.2) has no safety stops besides I_max: no run is stopped
+for an ill-conditioned H (status UNDETERMINED) or a growing error (DIVERGED). Moves stay
+bounded (250 mm, longer than any correction at s <= 0.6) and a NaN move still aborts."""
 
 
 @dataclass(frozen=True)
@@ -25,13 +39,20 @@ class PaperSettings:
     Attributes:
         gain: s, the down-scaling of each correction (the paper: 0 < s < 1, no value).
         step_measure: what d2 measures (the paper: "the projection of the moved distance").
-        noise_px: σ of the pixel noise per coordinate (the paper: "a variance of 5").
-        travel_mm: start-target distance (the paper: "about 375 mm").
-        target_spread_mm: half-width of the cube targets are drawn from.
-        camera_distance_mm: camera to scene (the paper: "approximately 2 m").
+        noise_px: σ of the pixel noise per image coordinate of every tool and target
+            measurement, px (the paper: "a variance of 5").
+        travel_mm: start-target distance, mm (the paper: "about 375 mm").
+        target_spread_mm: half-width of the cube around the scene centre that targets are
+            drawn from, mm (the paper: not stated).
+        camera_distance_mm: camera to scene centre, mm (the paper: "approximately 2 m").
         kalman: P0, Q, R, ξ0 of eq. (11).
         max_iterations: I_max (the paper: 200).
-        test_move_mm: length of each axis-aligned test move (the paper: 50 mm).
+        test_move_mm: length of each axis-aligned test move, mm (the paper: 50 mm).
+        safety: the servo's safety limits (the paper has none; see `PAPER_SAFETY`).
+        count_test_moves: whether the reported n_i includes the three test moves.
+        table1_average: what Table 1's n_i and d average over, one of `AVERAGES`
+            (d_m always averages over the runs stopped by I_max).
+        table2_average: the same for Table 2.
     """
 
     gain: float = 0.3
@@ -43,6 +64,30 @@ class PaperSettings:
     kalman: KalmanSettings = field(default_factory=KalmanSettings)
     max_iterations: int = 200
     test_move_mm: float = 50.0
+    safety: SafetyLimits = PAPER_SAFETY
+    count_test_moves: bool = False
+    table1_average: str = "fired"
+    table2_average: str = "fired"
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.gain) and 0 < self.gain <= 1):
+            raise ConfigError("gain", self.gain, "the down-scaling s with 0 < s <= 1")
+        if not isinstance(self.step_measure, StepMeasure):
+            allowed = ", ".join(m.value for m in StepMeasure)
+            raise ConfigError("step_measure", self.step_measure, f"one of {allowed}")
+        for key in ("noise_px", "travel_mm", "target_spread_mm"):
+            value = getattr(self, key)
+            if not (np.isfinite(value) and value >= 0):
+                raise ConfigError(key, value, "a finite number >= 0")
+        for key in ("camera_distance_mm", "test_move_mm"):
+            value = getattr(self, key)
+            if not (np.isfinite(value) and value > 0):
+                raise ConfigError(key, value, "a length in mm > 0")
+        if not (isinstance(self.max_iterations, int) and self.max_iterations >= 1):
+            raise ConfigError("max_iterations", self.max_iterations, "an integer >= 1")
+        for key in ("table1_average", "table2_average"):
+            if getattr(self, key) not in AVERAGES:
+                raise ConfigError(key, getattr(self, key), "one of " + ", ".join(AVERAGES))
 
     def servo_config(self, criterion: str) -> ServoConfig:
         """The servo settings for one termination criterion such as '5p|5mm'."""
@@ -51,6 +96,7 @@ class PaperSettings:
             test_moves_mm=((d, 0.0, 0.0), (0.0, d, 0.0), (0.0, 0.0, d)),
             gain=self.gain,
             termination=Termination.parse(criterion, self.max_iterations, self.step_measure),
+            safety=self.safety,
         )
 
     def world(self, n_cameras: int, n_runs: int, rng: np.random.Generator) -> SimWorld:
@@ -59,13 +105,17 @@ class PaperSettings:
         scenario = sample_scenario(n_runs, rng, self.travel_mm, self.target_spread_mm)
         return SimWorld(cameras, scenario, self.noise_px, rng)
 
+    def reported_iterations(self, iterations: NDArray[np.int64]) -> NDArray[np.int64]:
+        """(B,) correction moves made -> the n_i the tables count (+3 with test moves)."""
+        return np.asarray(iterations) + (3 if self.count_test_moves else 0)
+
     def but(self, **changes: object) -> PaperSettings:
         """A copy with some settings changed."""
         return replace(self, **changes)  # type: ignore[arg-type]
 
 
 AS_PRINTED = PaperSettings()
-"""The paper's stated values; open choices at their most literal reading."""
+"""The paper's stated values; open choices at their most literal reading. PROVISIONAL."""
 
-REPRODUCED = PaperSettings()
-"""The reading that best reproduces Tables 1 and 2 (provisional until fitted)."""
+REPRODUCED = PaperSettings(gain=0.45, noise_px=4.5, table2_average="all")
+"""The reading that best reproduces Tables 1 and 2. PROVISIONAL until fitted."""
