@@ -71,6 +71,11 @@ def _parser() -> argparse.ArgumentParser:
         help="directory for the report (default ./out/demo)",
     )
     demo.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
+    demo.add_argument(
+        "--sim",
+        action="store_true",
+        help="the pinhole simulation instead of the MuJoCo scene (no scene extra needed)",
+    )
     return parser
 
 
@@ -90,9 +95,14 @@ def _reproduce(args: argparse.Namespace) -> int:
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from .sim_demo import run_sim_demo
+    if args.sim:
+        from .sim_demo import run_sim_demo
 
-    print(run_sim_demo(out=args.out, seed=args.seed))
+        print(run_sim_demo(out=args.out, seed=args.seed))
+        return 0
+    from .experiments.demo import run_demo
+
+    print(run_demo(args.config, args.out, args.seed).text())
     return 0
 
 
