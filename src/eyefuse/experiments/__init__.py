@@ -20,4 +20,5 @@ def load_all() -> None:
 _MODULES: list[str] = [
     "paper_sim",
     "table4",
+    "compare",
 ]

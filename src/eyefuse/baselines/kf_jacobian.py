@@ -1,0 +1,77 @@
+"""Baseline: Kalman-filter estimation of the image Jacobian (Qian & Su 2002).
+
+The state is the image Jacobian, row by row (r_ρ ∈ R³ px/mm for each of the 2J image
+rows), a random walk observed through every move:
+
+    r_ρ(k+1) = r_ρ(k) + η,  η ~ N(0, q I) per move;    Δf_ρ(k) = Δm(k)ᵀ r_ρ(k) + v,  v ~ N(0, ρ_v).
+
+Started from the test moves, r̂ = rows of H D⁻¹ with covariance `p0` I. The error
+estimate is the image-based least-squares step p̂ = Ĵ⁺ z.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..core.estimators.base import Estimate, Estimator, Frame
+from ..errors import ConfigError
+from ._jacobian_servo import image_based_estimate, secant_pair
+
+__all__ = ["KalmanJacobianBaseline", "KalmanJacobianSettings"]
+
+
+@dataclass(frozen=True)
+class KalmanJacobianSettings:
+    """Attributes:
+    p0: initial variance of each Jacobian entry, (px/mm)².
+    q: plant noise variance per move and entry, (px/mm)².
+    r: ρ_v, variance of one observed image step, px² (two frames' noise: 2σ²).
+    """
+
+    p0: float = 0.01
+    q: float = 1e-5
+    r: float = 10.0
+
+    def __post_init__(self) -> None:
+        for key in ("p0", "q", "r"):
+            value = getattr(self, key)
+            if not (np.isfinite(value) and value > 0):
+                raise ConfigError(f"kf_jacobian.{key}", value, "a finite variance > 0")
+
+
+class KalmanJacobianBaseline(Estimator):
+    """Image Jacobian as the state of a per-row Kalman filter; image-based step."""
+
+    name = "kf-jacobian"
+
+    def __init__(self, settings: KalmanJacobianSettings | None = None) -> None:
+        self.settings = settings or KalmanJacobianSettings()
+
+    def reset(self, n_runs: int) -> None:
+        super().reset(n_runs)
+        self._previous: tuple[np.ndarray, np.ndarray] | None = None
+
+    def set_jacobian(self, H: np.ndarray, test_moves: np.ndarray) -> None:
+        super().set_jacobian(H, test_moves)
+        self.jacobian = H @ np.linalg.inv(test_moves)
+        B, M = H.shape[:2]
+        self.P = np.tile(np.eye(3) * self.settings.p0, (B, M, 1, 1))
+        self._previous = None
+
+    def update(self, frame: Frame) -> Estimate:
+        s = self.settings
+        prev_px, prev_w = self._previous if self._previous else (None, None)
+        step, valid = secant_pair(frame.tool_px, prev_px, frame.weights, prev_w)
+        move = frame.moved_mm
+        moved = np.any(move != 0.0, axis=1)  # the Jacobian drifts only when the robot moves
+        self.P = self.P + np.eye(3) * (s.q * moved)[:, None, None, None]
+        Pm = np.einsum("brij,bj->bri", self.P, move)  # (B, 2J, 3)
+        S = np.einsum("bi,bri->br", move, Pm) + s.r
+        gain = np.where(valid[..., None], Pm / S[..., None], 0.0)
+        innovation = step - np.einsum("bri,bi->br", self.jacobian, move)
+        self.jacobian = self.jacobian + gain * innovation[..., None]
+        self.P = self.P - gain[..., :, None] * Pm[..., None, :]
+        self._previous = (frame.tool_px, frame.weights)
+        return image_based_estimate(self.jacobian, frame.z, frame.weights, self.test_moves)

@@ -1,0 +1,152 @@
+"""Cramér–Rao lower bounds on the 3D position error after n frames (evaluation only).
+
+Both bounds take the true geometry as arrays (built from the simulator's cameras by the
+caller); nothing here is available to a controller. Derivation: docs/estimators.md.
+
+Affine model (what an uncalibrated method can know): image row ρ (one coordinate of one
+camera, 2J rows) sees the tool at offset p_k = e + c_k from the target (c_k known moves)
+and the target itself, with independent noise N(0, σ²):
+
+    tool:  y_ρk = b_ρ + r_ρᵀ p_k,      target: t_ρk = b_ρ,
+
+unknowns θ = (e ∈ R³ shared; r_ρ ∈ R³, b_ρ per row). The Fisher information of the
+Gaussian model is Gᵀ G / σ² with G = ∂(mean)/∂θ. Per row the tool rows of G are
+(p_kᵀ, 1, r_ρᵀ) in (r_ρ, b_ρ, e) and the target rows (0, 1, 0); the nuisance (r_ρ, b_ρ) of
+different rows is disjoint, so the information on e is the sum over rows of the Schur
+complements
+
+    I_e = (1/σ²) Σ_ρ [ n_m r r ᵀ − Cᵀ N⁻¹ C ],
+    N = [[Σ p pᵀ, Σ p], [Σ pᵀ, n_m + n_t]],   C = [Σ p rᵀ; n_m rᵀ],
+
+(n_m tool frames, n_t target frames) and Cov(ê) ⪰ I_e⁻¹. The final position error
+m_n − g = e + c_n differs from e by a known vector: it has the same bound.
+
+Calibrated cameras (the oracle): the true projections π_j are known; only the tool's
+offset o (m_k = o + c_k) and the target g are unknown; they share no frame noise, so
+
+    Cov(m̂_n − ĝ) ⪰ σ² [ (Σ_k Σ_j A_jᵀ(m_k) A_j(m_k))⁻¹ + (n_t Σ_j A_jᵀ(g) A_j(g))⁻¹ ],
+
+A_j(x) = ∂π_j/∂x (2×3, px/mm), the true local Jacobian.
+
+A covariance bound C becomes a bound on the mean distance through the Gaussian it
+implies: E‖x‖ for x ~ N(0, C) (`mean_distance`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["affine_bound", "calibrated_bound", "mean_distance", "nominal_offsets"]
+
+FloatArray = NDArray[np.float64]
+
+
+def nominal_offsets(
+    after_tests_mm: FloatArray, test_moves: FloatArray, gain: float, n_frames: int
+) -> tuple[FloatArray, FloatArray]:
+    """Tool offsets from the target along the noise-free approach.
+
+    Args:
+        after_tests_mm: (B, 3) m − g when the test moves are done, mm.
+        test_moves: (3, 3) D, columns, mm (made one after the other).
+        gain: s; the noise-free loop contracts the error by (1 − s) per move.
+        n_frames: iteration frames K.
+
+    Returns:
+        (B, 4, 3) the offsets at the four test-move frames (tool seen only) and
+        (B, K, 3) at the iteration frames p_k = (1 − s)^k p_0 (tool and target seen).
+    """
+    cumulative = np.cumsum(test_moves.T, axis=0)  # P_1 − P_0, ..., P_3 − P_0
+    start = after_tests_mm - cumulative[-1]
+    tests = start[:, None, :] + np.concatenate([np.zeros((1, 3)), cumulative])[None]
+    decay = (1.0 - gain) ** np.arange(n_frames)
+    return tests, after_tests_mm[:, None, :] * decay[None, :, None]
+
+
+def affine_bound(
+    R: FloatArray, test_offsets: FloatArray, offsets: FloatArray, noise_px: float
+) -> FloatArray:
+    """Affine-model CRB on the position error for every n = 1..K iteration frames.
+
+    Args:
+        R: (B, J, 2, 3) the true affine parts (local Jacobians at the target), px/mm.
+        test_offsets: (B, T, 3) tool offsets of frames where only the tool is seen, mm.
+        offsets: (B, K, 3) tool offsets of the iteration frames (tool and target), mm.
+        noise_px: σ, px.
+
+    Returns:
+        (B, K, 3, 3) the bound after n = 1..K iteration frames, mm².
+    """
+    B, K = offsets.shape[:2]
+    r = R.reshape(B, -1, 3)  # (B, M, 3) rows
+    M = r.shape[1]
+
+    def sums(p: FloatArray) -> tuple[FloatArray, FloatArray]:
+        return np.einsum("bki,bkj->bkij", p, p), p
+
+    ppT_t, p_t = sums(test_offsets)
+    ppT, p = sums(offsets)
+    S_pp = ppT_t.sum(1)[:, None] + np.cumsum(ppT, axis=1)  # (B, K, 3, 3)
+    S_p = p_t.sum(1)[:, None] + np.cumsum(p, axis=1)  # (B, K, 3)
+    n_t = np.arange(1, K + 1, dtype=float)  # target frames
+    n_m = test_offsets.shape[1] + n_t  # tool frames
+    N = np.zeros((B, K, 4, 4))
+    N[..., :3, :3] = S_pp
+    N[..., :3, 3] = S_p
+    N[..., 3, :3] = S_p
+    N[..., 3, 3] = n_m + n_t
+    N = np.broadcast_to(N[:, :, None], (B, K, M, 4, 4))
+    C = np.zeros((B, K, M, 4, 3))
+    C[..., :3, :] = np.einsum("bki,bmj->bkmij", S_p, r)
+    C[..., 3, :] = n_m[None, :, None, None] * r[:, None]
+    direct = n_m[None, :, None, None, None] * np.einsum("bmi,bmj->bmij", r, r)[:, None]
+    schur = direct - np.swapaxes(C, -1, -2) @ np.linalg.solve(N, C)
+    info = schur.sum(axis=2)  # per unit pixel variance
+    return np.asarray(np.linalg.inv(info) * noise_px**2, dtype=float)
+
+
+def calibrated_bound(
+    jacobian_at: FloatArray,
+    tool_jacobians: FloatArray,
+    target_frames: FloatArray,
+    noise_px: float,
+) -> FloatArray:
+    """Calibrated-camera CRB on the position error.
+
+    Args:
+        jacobian_at: (B, J, 2, 3) true local Jacobians at the target, px/mm.
+        tool_jacobians: (B, T + K, J, 2, 3) true Jacobians at each tool frame (the T
+            tool-only frames first), px/mm.
+        target_frames: (K,) frame counts n_t of target frames to evaluate at.
+        noise_px: σ, px.
+
+    Returns:
+        (B, K', 3, 3) mm², for each entry of `target_frames` (K' of them), using the
+        first T + n_t tool frames.
+    """
+    n_targets = np.asarray(target_frames, dtype=int)
+    T = tool_jacobians.shape[1] - int(n_targets.max())
+    A_g = np.einsum("bjui,bjuk->bik", jacobian_at, jacobian_at)
+    per_frame = np.einsum("btjui,btjuk->btik", tool_jacobians, tool_jacobians)
+    cumulative = np.cumsum(per_frame, axis=1)
+    info_m = cumulative[:, T + n_targets - 1]
+    info_g = n_targets[None, :, None, None] * A_g[:, None]
+    cov = np.linalg.inv(info_m) + np.linalg.inv(info_g)
+    return np.asarray(cov * noise_px**2, dtype=float)
+
+
+def mean_distance(cov: FloatArray, rng: np.random.Generator, samples: int = 4096) -> FloatArray:
+    """E‖x‖ for x ~ N(0, cov), by Monte Carlo over the eigenvalues (same draws for all).
+
+    Args:
+        cov: (..., 3, 3) covariances, mm².
+        rng: source of the standard normal draws.
+        samples: number of draws (relative error about 0.5/√samples).
+
+    Returns:
+        (...) mean distances, mm.
+    """
+    lam = np.clip(np.linalg.eigvalsh(cov), 0.0, None)
+    z2 = rng.standard_normal((samples, 3)) ** 2
+    return np.asarray(np.sqrt(np.einsum("...i,si->...s", lam, z2)).mean(axis=-1), dtype=float)

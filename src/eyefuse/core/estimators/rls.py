@@ -1,0 +1,179 @@
+"""Known motion, a filtered target and an image Jacobian refined by every correction move.
+
+Each image row (one coordinate u or v of one camera, 2J rows) is a linear function of
+the commanded tool position c near the current pose: f(c) = f + rᵀ (c − c_k). Its state
+x = (f, r) (px, px/mm) is tracked by a small Kalman filter with the known move Δm as
+the plant input:
+
+    predict:  f ← f + rᵀ Δm,   r ← r,   Q = diag((½ κ ‖Δm‖²)², (κ ‖Δm‖)² I₃)
+    measure:  y = f_m(k) = f + w,   w ~ N(0, σ²)
+
+(κ, px/mm², is how fast the true local Jacobian changes along the path: the pinhole's
+curvature that the affine model ignores). Every correction move is thus a measurement of
+r along Δm — recursive least squares on the Jacobian, started from the test moves'
+R̂ = H D⁻¹ with its covariance σ² C_r (`jacobian_prior`), so no new test moves are
+needed. The goal rows b are the static target's running mean (`StaticTarget`).
+
+The Cartesian error p = m − g follows from f − b = R p (eq. 4) by errors-in-variables
+weighted least squares, iterated (IRLS) because the weights depend on p:
+
+    ρ_row(p) = (f̂ − b̂) − r̂ᵀ p,   v_row(p) = [1, −pᵀ] P [1, −pᵀ]ᵀ + 1/N_row + (½κ‖p‖²)²/σ²,
+    p̂ = (Σ w r̂ r̂ᵀ / v)⁻¹ Σ w r̂ (f̂ − b̂) / v,    Cov(p̂) ≈ σ̂² (Σ w r̂ r̂ᵀ / v)⁻¹.
+
+With κ = 0 this is the maximum-likelihood estimate of the affine model (the rows' (f, r)
+profiled out exactly), i.e. the estimator the affine Cramér–Rao bound is written for.
+P is kept in units of σ² and rescaled by the target-scatter estimate σ̂².
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ...errors import ConfigError
+from ..fusion import row_weights
+from ..linalg3 import inv3
+from .base import Estimate, Estimator, Frame
+from .jacobian_prior import jacobian_prior
+from .target_filter import StaticTarget
+
+__all__ = ["KnownMotionRLS", "RLSSettings"]
+
+
+@dataclass(frozen=True)
+class RLSSettings:
+    """Settings of `KnownMotionRLS`.
+
+    Attributes:
+        curvature_px_per_mm2: κ, px/mm² (a pinhole at distance Z whose Jacobian has
+            scale ‖r‖ has second derivatives of order ‖r‖/Z: 0.7 px/mm at 2 m gives 3.5e-4).
+        prior_noise_px: σ₀, the pixel noise assumed before the target scatter tells, px.
+        irls_iterations: re-weightings of the errors-in-variables solve for p.
+    """
+
+    curvature_px_per_mm2: float = 3e-4
+    prior_noise_px: float = 2.0
+    irls_iterations: int = 3
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.curvature_px_per_mm2) and self.curvature_px_per_mm2 >= 0):
+            raise ConfigError(
+                "rls.curvature_px_per_mm2", self.curvature_px_per_mm2, "a number >= 0"
+            )
+        if not (np.isfinite(self.prior_noise_px) and self.prior_noise_px > 0):
+            raise ConfigError("rls.prior_noise_px", self.prior_noise_px, "a pixel σ > 0")
+        if not (isinstance(self.irls_iterations, int) and self.irls_iterations >= 1):
+            raise ConfigError("rls.irls_iterations", self.irls_iterations, "an integer >= 1")
+
+
+class KnownMotionRLS(Estimator):
+    """Per-row Kalman filters on (f, r) with known motion, a filtered target and EIV fusion."""
+
+    name = "km-rls"
+    x: np.ndarray
+    """(B, 2J, 4) per image row (f px, r px/mm)."""
+    P: np.ndarray
+    """(B, 2J, 4, 4) covariance of x in units of σ²."""
+
+    def __init__(self, settings: RLSSettings | None = None) -> None:
+        self.settings = settings or RLSSettings()
+
+    def reset(self, n_runs: int) -> None:
+        super().reset(n_runs)
+        self._started = False
+
+    def set_jacobian(self, H: np.ndarray, test_moves: np.ndarray) -> None:
+        if getattr(self, "_started", False):
+            # new test moves: the tool moved by Σ d_i, unseen by `moved_mm`; take the new R̂
+            changed = np.any(H != self.H, axis=(1, 2))
+            shift = np.where(changed[:, None], test_moves.sum(axis=1), 0.0)
+            self._predict(shift)
+            R, C_r = jacobian_prior(H, test_moves)
+            fresh = self._prior_cov(C_r, test_moves)
+            self.x[..., 1:] = np.where(changed[:, None, None], R, self.x[..., 1:])
+            keep = self.P.copy()
+            keep[..., 1:, :] = 0.0
+            keep[..., :, 1:] = 0.0
+            keep[..., 1:, 1:] = fresh
+            self.P = np.where(changed[:, None, None, None], keep, self.P)
+        super().set_jacobian(H, test_moves)
+
+    def _prior_cov(self, C_r: np.ndarray, test_moves: np.ndarray) -> np.ndarray:
+        """C_r inflated by the Jacobian change between the test moves' centre and here."""
+        positions = np.cumsum(np.concatenate([np.zeros((3, 1)), test_moves], axis=1), axis=1)
+        offset = np.linalg.norm(positions[:, -1] - positions.mean(axis=1))
+        drift = (self.settings.curvature_px_per_mm2 * offset) ** 2 / self.settings.prior_noise_px**2
+        return C_r + drift * np.eye(3)
+
+    def _start(self, frame: Frame) -> None:
+        B, J = frame.weights.shape
+        R, C_r = jacobian_prior(self.H, self.test_moves)
+        self.x = np.concatenate([np.zeros((B, 2 * J, 1)), R], axis=2)
+        self.P = np.zeros((B, 2 * J, 4, 4))
+        self.P[..., 0, 0] = 1e8  # the tool image at the first pose is not yet known
+        self.P[..., 1:, 1:] = self._prior_cov(C_r, self.test_moves)
+        self.target = StaticTarget(B, J, self.settings.prior_noise_px)
+        self.p = np.zeros((B, 3))
+        self._started = True
+
+    def _predict(self, move: np.ndarray) -> None:
+        """Carry every row's (f, r) along the known move (B, 3) mm."""
+        kappa = self.settings.curvature_px_per_mm2
+        var = self.target.noise_var_px2[:, None] if hasattr(self, "target") else 1.0
+        step = np.linalg.norm(move, axis=1)[:, None]
+        self.x[..., 0] += np.einsum("bri,bi->br", self.x[..., 1:], move)
+        F = np.broadcast_to(np.eye(4), (*self.x.shape[:2], 4, 4)).copy()
+        F[..., 0, 1:] = move[:, None, :]
+        self.P = F @ self.P @ np.swapaxes(F, -1, -2)
+        q_r = (kappa * step) ** 2 / var
+        q_f = (0.5 * kappa * step**2) ** 2 / var
+        self.P[..., 0, 0] += q_f
+        for i in range(1, 4):
+            self.P[..., i, i] += q_r
+
+    def update(self, frame: Frame) -> Estimate:
+        if not self._started:
+            self._start(frame)
+        B = frame.weights.shape[0]
+        self.target.add(frame.goal_px, frame.weights)
+        self._predict(frame.moved_mm)
+        self.p = self.p + frame.moved_mm
+        w = row_weights(frame.weights)
+        y = np.where(w > 0, frame.tool_px.reshape(B, -1), 0.0)
+        Pf = self.P[..., :, 0]  # (B, 2J, 4)
+        gain = np.where(w[..., None] > 0, Pf / (Pf[..., :1] + 1.0), 0.0)
+        innovation = y - self.x[..., 0]
+        self.x = self.x + gain * innovation[..., None]
+        self.P = self.P - gain[..., :, None] * Pf[..., None, :]
+        self.P = 0.5 * (self.P + np.swapaxes(self.P, -1, -2))
+        return self._fuse(w)
+
+    def _fuse(self, w: np.ndarray) -> Estimate:
+        """Errors-in-variables solve of f − b = R p over the rows in use."""
+        var = self.target.noise_var_px2
+        kappa = self.settings.curvature_px_per_mm2
+        r = self.x[..., 1:]
+        lhs = self.x[..., 0] - self.target.stacked_mean_px
+        inv_n = self.target.stacked_inverse_count
+        seen = (w > 0) & np.isfinite(inv_n)
+        lhs = np.where(seen, lhs, 0.0)
+        inv_n = np.where(seen, inv_n, 0.0)
+        p = self.p
+        for _ in range(self.settings.irls_iterations):
+            a = np.concatenate([np.ones((*p.shape[:1], 1)), -p], axis=1)  # (B, 4)
+            v = np.einsum("bi,brij,bj->br", a, self.P, a) + inv_n
+            v = v + ((0.5 * kappa * np.sum(p**2, axis=1)) ** 2 / var)[:, None]
+            weight = np.where(seen, w / v, 0.0)
+            A = np.einsum("br,bri,brk->bik", weight, r, r)
+            c = np.einsum("br,bri,br->bi", weight, r, lhs)
+            A_inv = inv3(A)
+            p = np.einsum("bik,bk->bi", A_inv, c)
+        self.p = p
+        xi = p @ np.linalg.inv(self.test_moves).T
+        return Estimate(xi=xi, error_mm=p.copy(), covariance_mm2=A_inv * var[:, None, None])
+
+    @property
+    def jacobian_px_per_mm(self) -> np.ndarray:
+        """(B, 2J, 3) the refined image Jacobian R̂ at the current pose, px/mm."""
+        return self.x[..., 1:].copy()

@@ -1,0 +1,78 @@
+"""Filtering of the static target's image over frames, and the pixel noise it reveals.
+
+The target does not move, so every frame measures the same goal image b^j (px) with
+fresh noise: after N_j frames in which camera j saw it, the mean
+
+    b̂^j = (1/N_j) Σ_k f_g^j(k),    Var(b̂^j) = σ² / N_j   (per coordinate),
+
+replaces the single noisy f_g^j(k) the paper's z uses. The scatter around that mean is
+also the only honest estimate of the pixel noise σ that an uncalibrated system has:
+
+    σ̂² = (S + ν₀ σ₀²) / (ν + ν₀),   S = Σ_{j,k} w ‖f_g^j(k) − b̂^j‖²,  ν = Σ_j 2 (N_j − 1),
+
+(Welford's update; ν₀ pseudo-observations of the prior guess σ₀ keep the first frames sane).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ...errors import ConfigError
+
+__all__ = ["StaticTarget"]
+
+FloatArray = NDArray[np.float64]
+
+
+class StaticTarget:
+    """Running mean of the goal image and running estimate of σ², for B runs.
+
+    Args:
+        n_runs: B.
+        n_cameras: J.
+        prior_noise_px: σ₀, the guess used before frames have been seen, px.
+        prior_dof: ν₀, how many scalar observations that guess is worth.
+    """
+
+    def __init__(
+        self, n_runs: int, n_cameras: int, prior_noise_px: float = 2.0, prior_dof: float = 2.0
+    ) -> None:
+        if not (np.isfinite(prior_noise_px) and prior_noise_px > 0):
+            raise ConfigError("prior_noise_px", prior_noise_px, "a pixel σ > 0")
+        if not prior_dof > 0:
+            raise ConfigError("prior_dof", prior_dof, "a number of observations > 0")
+        self.count = np.zeros((n_runs, n_cameras))
+        self.mean_px = np.zeros((n_runs, n_cameras, 2))
+        self._scatter = np.zeros(n_runs)
+        self._dof = np.zeros(n_runs)
+        self._prior = (prior_noise_px**2, prior_dof)
+
+    def add(self, goal_px: FloatArray, weights: FloatArray) -> None:
+        """Fold in one frame: goal image (B, J, 2) px where `weights` (B, J) > 0."""
+        seen = weights > 0
+        n = self.count + seen
+        g = np.where(seen[..., None], goal_px, 0.0)
+        delta = np.where(seen[..., None], g - self.mean_px, 0.0)
+        self.mean_px = self.mean_px + delta / np.maximum(n, 1)[..., None]
+        second = np.where(seen[..., None], g - self.mean_px, 0.0)
+        self._scatter = self._scatter + np.einsum("bjc,bjc->b", delta, second)
+        self._dof = self._dof + 2.0 * np.sum(seen & (self.count > 0), axis=1)
+        self.count = n
+
+    @property
+    def noise_var_px2(self) -> FloatArray:
+        """(B,) σ̂², px² per image coordinate."""
+        prior_var, prior_dof = self._prior
+        return (self._scatter + prior_dof * prior_var) / (self._dof + prior_dof)
+
+    @property
+    def stacked_mean_px(self) -> FloatArray:
+        """(B, 2J) b̂ stacked like z (zero where a camera has never seen the target)."""
+        return self.mean_px.reshape(self.mean_px.shape[0], -1)
+
+    @property
+    def stacked_inverse_count(self) -> FloatArray:
+        """(B, 2J) 1/N_j per row (Var(b̂) = σ²/N_j); inf where a camera saw nothing yet."""
+        inv = np.where(self.count > 0, 1.0 / np.maximum(self.count, 1), np.inf)
+        return np.repeat(inv, 2, axis=1)

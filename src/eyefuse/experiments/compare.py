@@ -1,0 +1,311 @@
+"""`eyefuse reproduce compare`: every method against the Cramér–Rao bounds.
+
+Cells: cameras J ∈ {2, 3, 6} × placement {paper, random} × pixel noise σ ∈ {1, 2.2, 5} px.
+In a cell every method sees the same starts, targets, cameras and pixel noise draws
+(common random numbers: the same seed, and every method draws the same arrays), runs
+`MOVES` correction moves in the servo loop at the reproduced gain s with no early
+termination, and is scored by the TRUE residual ‖m − g‖ after n moves (from
+`ServoResult.trajectory_mm`). Runs whose test moves give an undetermined H (status
+UNDETERMINED before any correction, identical for every method) are left out of every
+statistic and counted in `undetermined`.
+
+Statistics per method and cell: mean and 95th percentile residual after 10, 20, 50 moves;
+`moves_to_2mm`, the median over runs of the first move count after which the residual is
+below 2 mm (null when more than half the runs never get there within 50); `diverged`, runs
+stopped as DIVERGED or ABORTED. Bounds: the mean distance E‖x‖, x ~ N(0, CRB), averaged
+over the same runs, for the affine model and for calibrated cameras, along the noise-free
+approach (`bounds.nominal_offsets`).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..baselines.calibrated import CameraRig
+from ..bounds import affine_bound, calibrated_bound, nominal_offsets
+from ..core.status import Status
+from ..core.termination import Termination
+from ..servo import ServoConfig, servo
+from ..sim import SimWorld, sample_scenario
+from .compare_methods import METHODS, OURS, PLACEMENT_NAMES, cameras_for, make_estimator
+from .compare_plot import residual_figure
+from .output import compare_table, progress, write_csv, write_json
+from .paper_settings import REPRODUCED, PaperSettings
+from .registry import Options, Report, register
+
+__all__ = ["CAMERAS", "MOVES", "NOISES", "CellResult", "run_cell"]
+
+CAMERAS = (2, 3, 6)
+NOISES = (1.0, 2.2, 5.0)
+MOVES = 50
+CHECKPOINTS = (10, 20, 50)
+GOAL_MM = 2.0
+RANDOM_GROUPS = 10
+"""Random placements: runs are split into this many groups, each with its own cameras."""
+
+
+@dataclass(frozen=True)
+class CellResult:
+    """One cell: per method the residual after n = 0..MOVES moves and the statuses.
+
+    Attributes:
+        residual_mm: method -> (MOVES + 1, B) true residual after n moves, mm.
+        status: method -> (B,) final `Status` codes.
+        included: (B,) runs in the statistics (H determined by the test moves).
+        affine_mm, calibrated_mm: (MOVES, B) mean-distance bound after n = 1..MOVES frames.
+        seconds: method -> wall time of its servo calls, s.
+    """
+
+    residual_mm: dict[str, np.ndarray]
+    status: dict[str, np.ndarray]
+    included: np.ndarray
+    affine_mm: np.ndarray
+    calibrated_mm: np.ndarray
+    seconds: dict[str, float]
+
+
+def _bounds(
+    cameras: list[Any],
+    start: np.ndarray,
+    target: np.ndarray,
+    noise: float,
+    settings: PaperSettings,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(MOVES, B) affine and calibrated mean-distance bounds for one group of runs."""
+    rig = CameraRig(cameras)
+    D = np.eye(3) * settings.test_move_mm
+    B = start.shape[0]
+    after = start + D.sum(axis=1) - target
+    tests, offsets = nominal_offsets(after, D, settings.gain, MOVES)
+    _, A = rig.project(target)
+    cov_a = affine_bound(A, tests, offsets, noise)
+    positions = target[:, None] + np.concatenate([tests, offsets], axis=1)
+    _, TJ = rig.project(positions.reshape(-1, 3))
+    TJ = TJ.reshape(B, positions.shape[1], *A.shape[1:])
+    cov_c = calibrated_bound(A, TJ, np.arange(1.0, MOVES + 1), noise)
+    draws = rng.standard_normal((1024, 3))
+
+    def distance(cov: np.ndarray) -> np.ndarray:
+        lam = np.clip(np.linalg.eigvalsh(cov), 0.0, None)
+        return np.asarray(np.sqrt(np.einsum("bki,si->kbs", lam, draws**2)).mean(axis=-1))
+
+    return distance(cov_a), distance(cov_c)
+
+
+def run_cell(
+    placement: str,
+    n_cameras: int,
+    noise: float,
+    runs: int,
+    seed: int,
+    settings: PaperSettings = REPRODUCED,
+    methods: tuple[str, ...] = METHODS,
+) -> CellResult:
+    """Run every method on one cell of `runs` runs."""
+    groups = min(RANDOM_GROUPS, runs) if placement == "random" else 1
+    sizes = np.diff(np.linspace(0, runs, groups + 1).astype(int))
+    D = settings.test_move_mm * np.eye(3)
+    config = ServoConfig(
+        test_moves_mm=tuple(tuple(float(v) for v in row) for row in D.T),  # type: ignore[misc]
+        gain=settings.gain,
+        termination=Termination((), MOVES),
+    )
+    residual: dict[str, list[np.ndarray]] = {m: [] for m in methods}
+    status: dict[str, list[np.ndarray]] = {m: [] for m in methods}
+    seconds = dict.fromkeys(methods, 0.0)
+    affine, calibrated = [], []
+    for g, size in enumerate(sizes):
+        rng = np.random.default_rng([seed, g])
+        cameras = cameras_for(placement, n_cameras, settings.camera_distance_mm, rng)
+        scenario = sample_scenario(int(size), rng, settings.travel_mm, settings.target_spread_mm)
+        world_seed = int(rng.integers(2**63))
+        for method in methods:
+            world = SimWorld(cameras, scenario, noise, np.random.default_rng(world_seed))
+            t0 = time.perf_counter()
+            result = servo(world, make_estimator(method, cameras, settings), config)
+            seconds[method] += time.perf_counter() - t0
+            traj = result.trajectory_mm
+            if traj.shape[0] < MOVES + 4:  # every run stopped early: it stays where it is
+                pad = np.repeat(traj[-1:], MOVES + 4 - traj.shape[0], axis=0)
+                traj = np.concatenate([traj, pad])
+            residual[method].append(np.linalg.norm(traj[3:] - scenario.target, axis=2))
+            status[method].append(result.status)
+        a, c = _bounds(cameras, scenario.start, scenario.target, noise, settings, rng)
+        affine.append(a)
+        calibrated.append(c)
+    res = {m: np.concatenate(v, axis=1) for m, v in residual.items()}
+    st = {m: np.concatenate(v) for m, v in status.items()}
+    first = res[methods[0]]
+    included = ~((st[methods[0]] == Status.UNDETERMINED) & np.all(first == first[:1], axis=0))
+    return CellResult(
+        res, st, included, np.concatenate(affine, 1), np.concatenate(calibrated, 1), seconds
+    )
+
+
+def _moves_to(residual: np.ndarray, mm: float) -> float | None:
+    """Median over runs of the first n with residual < mm (None if that is never)."""
+    below = residual < mm
+    first = np.where(below.any(axis=0), below.argmax(axis=0), np.iinfo(np.int64).max)
+    median = float(np.median(first))
+    return median if median <= residual.shape[0] - 1 else None
+
+
+def cell_rows(
+    cell: CellResult, meta: dict[str, Any]
+) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """The compare.json rows of one cell and its bounds entry."""
+    keep = cell.included
+    rows = []
+    for method, residual in cell.residual_mm.items():
+        r = residual[:, keep]
+        bad = np.isin(cell.status[method][keep], [Status.DIVERGED, Status.ABORTED])
+        rows.append(
+            {
+                "method": method,
+                **meta,
+                "d_mean": {str(n): float(r[n].mean()) for n in CHECKPOINTS},
+                "d_p95": {str(n): float(np.percentile(r[n], 95)) for n in CHECKPOINTS},
+                "d_se": {
+                    str(n): float(r[n].std(ddof=1) / np.sqrt(r.shape[1])) for n in CHECKPOINTS
+                },
+                "moves_to_2mm": _moves_to(r, GOAL_MM),
+                "diverged": int(bad.sum()),
+                "runs": int(keep.sum()),
+                "undetermined": int((~keep).sum()),
+                "seconds": round(cell.seconds[method], 3),
+            }
+        )
+    bounds = {
+        **meta,
+        "affine": {str(n): float(cell.affine_mm[n - 1, keep].mean()) for n in CHECKPOINTS},
+        "calibrated": {str(n): float(cell.calibrated_mm[n - 1, keep].mean()) for n in CHECKPOINTS},
+    }
+    return rows, bounds
+
+
+def done_check(rows: list[dict[str, Any]], bounds: list[dict[str, Any]]) -> dict[str, Any]:
+    """Issue 5's criteria in the paper's two-camera set-up at σ = 5 px."""
+
+    def pick(items: list[dict[str, Any]]) -> list[dict[str, Any]]:
+        return [
+            x
+            for x in items
+            if x["cameras"] == 2 and x["placement"] == "paper" and x["noise_px"] == 5.0
+        ]
+
+    cell, bound = pick(rows), pick(bounds)
+    if not cell or not bound:
+        return {}
+    ours = [r for r in cell if r["method"] in OURS]
+    best = min(ours, key=lambda r: r["d_mean"]["50"])
+    kf = next(r for r in cell if r["method"] == "paper-kf")
+    ratio_bound = best["d_mean"]["50"] / bound[0]["affine"]["50"]
+    ratio_kf = kf["d_mean"]["20"] / best["d_mean"]["20"]
+    return {
+        "best": best["method"],
+        "d50_over_affine_bound": ratio_bound,
+        "within_15_percent": ratio_bound <= 1.15,
+        "paper_kf_d20_over_best_d20": ratio_kf,
+        "twice_as_close": ratio_kf >= 2.0,
+        "affine_bound_d20": bound[0]["affine"]["20"],
+        "paper_kf_d20": kf["d_mean"]["20"],
+    }
+
+
+@register(
+    "compare",
+    "paper LS/KF, baselines and eyefuse's estimators against the Cramér–Rao bounds",
+    1000,
+    ("beyond", "bounds"),
+)
+def compare(options: Options) -> Report:
+    runs = options.runs if options.runs is not None else 1000
+    grid = [(p, J, s) for J in CAMERAS for p in PLACEMENT_NAMES for s in NOISES]
+    rows: list[dict[str, Any]] = []
+    bounds: list[dict[str, Any]] = []
+    curves: dict[int, dict[str, Any]] = {}
+    t0 = time.perf_counter()
+    for i, (placement, J, noise) in enumerate(
+        progress(grid, len(grid), "compare", options.progress)
+    ):
+        cell = run_cell(placement, J, noise, runs, options.seed * 1000 + i)
+        meta = {"cameras": J, "placement": placement, "noise_px": noise}
+        r, b = cell_rows(cell, meta)
+        rows += r
+        bounds.append(b)
+        if placement == "paper" and noise == 5.0:
+            keep = cell.included
+            curves[J] = {
+                "methods": {m: v[:, keep].mean(axis=1) for m, v in cell.residual_mm.items()},
+                "affine": cell.affine_mm[:, keep].mean(axis=1),
+                "calibrated": cell.calibrated_mm[:, keep].mean(axis=1),
+            }
+    elapsed = time.perf_counter() - t0
+    done = done_check(rows, bounds)
+    data = {
+        "rows": rows,
+        "bounds": bounds,
+        "done": done,
+        "settings": {
+            "runs": runs,
+            "seed": options.seed,
+            "moves": MOVES,
+            "gain": REPRODUCED.gain,
+            "travel_mm": REPRODUCED.travel_mm,
+            "test_move_mm": REPRODUCED.test_move_mm,
+            "camera_distance_mm": REPRODUCED.camera_distance_mm,
+            "seconds": round(elapsed, 1),
+        },
+    }
+    flat = [
+        {k: v for k, v in r.items() if not isinstance(v, dict)}
+        | {f"d_mean_{n}": r["d_mean"][str(n)] for n in CHECKPOINTS}
+        | {f"d_p95_{n}": r["d_p95"][str(n)] for n in CHECKPOINTS}
+        for r in rows
+    ]
+    files = [write_json(options.out, "compare", data), write_csv(options.out, "compare", flat)]
+    if curves:
+        files.append(residual_figure(curves, options.out / "compare.png"))
+    return Report(_text(rows, bounds, done, elapsed), tuple(files), data)
+
+
+def _text(
+    rows: list[dict[str, Any]], bounds: list[dict[str, Any]], done: dict[str, Any], elapsed: float
+) -> str:
+    header = ["J", "placement", "σ", "method", "d10", "d20", "d50", "p95@50", "to2mm", "div"]
+    table = []
+    for b in bounds:
+        key = (b["cameras"], b["placement"], b["noise_px"])
+        for r in rows:
+            if (r["cameras"], r["placement"], r["noise_px"]) == key:
+                d, p = r["d_mean"], r["d_p95"]
+                table.append(
+                    [
+                        *key,
+                        r["method"],
+                        d["10"],
+                        d["20"],
+                        d["50"],
+                        p["50"],
+                        r["moves_to_2mm"],
+                        r["diverged"],
+                    ]
+                )
+        for name in ("affine", "calibrated"):
+            a = b[name]
+            table.append([*key, f"bound:{name}", a["10"], a["20"], a["50"], None, None, None])
+    lines = [compare_table(header, table, digits=2), f"({elapsed:.0f} s)"]
+    if done:
+        lines.append(
+            f"Done check (paper J=2, σ=5): best {done['best']} d50/affine bound = "
+            f"{done['d50_over_affine_bound']:.3f} (≤ 1.15: {done['within_15_percent']}); "
+            f"paper-kf d20 / best d20 = {done['paper_kf_d20_over_best_d20']:.2f} "
+            f"(≥ 2: {done['twice_as_close']}; "
+            f"affine bound at 20 = {done['affine_bound_d20']:.2f} mm)"
+        )
+    return "\n".join(lines)

@@ -1,0 +1,137 @@
+"""The Cramér–Rao bounds against a brute-force Fisher information, and against methods."""
+
+import numpy as np
+import pytest
+
+from eyefuse.baselines.calibrated import CameraRig
+from eyefuse.bounds import affine_bound, calibrated_bound, mean_distance, nominal_offsets
+from eyefuse.sim import paper_cameras
+
+
+def _fisher(mean, theta, eps=1e-6):
+    """Gᵀ G for unit noise, G by central differences of mean(θ)."""
+    G = np.stack(
+        [(mean(theta + eps * e) - mean(theta - eps * e)) / (2 * eps) for e in np.eye(len(theta))],
+        axis=1,
+    )
+    return G.T @ G
+
+
+def test_affine_bound_equals_brute_force_fisher(rng):
+    B, J, T, K = 2, 2, 3, 4
+    R = rng.normal(0, 0.7, (B, J, 2, 3))
+    tests = rng.normal(0, 100, (B, T, 3))
+    offsets = rng.normal(0, 30, (B, K, 3))
+    sigma = 2.5
+    bound = affine_bound(R, tests, offsets, sigma)
+    M = 2 * J
+    for b in range(B):
+        for n in range(1, K + 1):
+            c = np.concatenate([tests[b], offsets[b, :n]]) - offsets[b, 0]
+
+            def mean(theta, c=c, n=n):
+                e, r, t = theta[:3], theta[3 : 3 + 3 * M].reshape(M, 3), theta[3 + 3 * M :]
+                tool = t[None] + (e[None] + c) @ r.T  # (T + n, M)
+                goal = np.repeat(t[None], n, axis=0)  # target seen in the n iteration frames
+                return np.concatenate([tool.ravel(), goal.ravel()])
+
+            theta = np.concatenate([offsets[b, 0], R[b].reshape(-1), rng.normal(size=M)])
+            F = _fisher(mean, theta) / sigma**2
+            np.testing.assert_allclose(bound[b, n - 1], np.linalg.inv(F)[:3, :3], rtol=1e-5)
+
+
+def test_calibrated_bound_equals_brute_force_fisher(rng):
+    cameras = paper_cameras(3)
+    rig = CameraRig(cameras)
+    g = rng.uniform(-50, 50, 3)
+    c = np.cumsum(rng.normal(0, 60, (6, 3)), axis=0)  # 2 tool-only frames, then 4
+    sigma = 1.7
+
+    def mean(theta):
+        o, t = theta[:3], theta[3:]
+        tool, _ = rig.project(o + c)
+        goal, _ = rig.project(np.repeat(t[None], 4, axis=0))
+        return np.concatenate([tool.ravel(), goal.ravel()])
+
+    o = g + np.array([200.0, -100.0, 50.0])
+    F = _fisher(mean, np.concatenate([o, g])) / sigma**2
+    L = np.hstack([np.eye(3), -np.eye(3)])
+    expected = L @ np.linalg.inv(F) @ L.T
+    _, A_g = rig.project(g[None])
+    _, TJ = rig.project(o + c)
+    got = calibrated_bound(A_g, TJ[None], np.array([4]), sigma)[0, 0]
+    np.testing.assert_allclose(got, expected, rtol=1e-5)
+
+
+def test_affine_model_knows_less_than_calibrated_cameras(rng):
+    """With the same (constant) Jacobians, the affine bound is the larger one."""
+    B, J, K = 5, 3, 20
+    R = rng.normal(0, 0.7, (B, J, 2, 3))
+    tests, offsets = nominal_offsets(rng.normal(0, 200, (B, 3)), 50 * np.eye(3), 0.3, K)
+    aff = affine_bound(R, tests, offsets, 2.0)
+    TJ = np.broadcast_to(R[:, None], (B, 4 + K, J, 2, 3))
+    cal = calibrated_bound(R, TJ, np.arange(1, K + 1), 2.0)
+    assert np.all(np.linalg.eigvalsh(aff - cal) > -1e-9)
+    # and both shrink with every frame
+    assert np.all(np.diff(np.trace(aff, axis1=2, axis2=3), axis=1) < 0)
+
+
+def test_nominal_offsets_follow_the_loop():
+    tests, offsets = nominal_offsets(np.array([[100.0, 0, 0]]), 50 * np.eye(3), 0.5, 3)
+    np.testing.assert_allclose(tests[0, 0], [100.0 - 50, -50, -50])
+    np.testing.assert_allclose(tests[0, -1], [100.0, 0, 0])
+    np.testing.assert_allclose(offsets[0, :, 0], [100.0, 50.0, 25.0])
+
+
+def test_mean_distance_of_an_isotropic_gaussian():
+    # E‖x‖ for x ~ N(0, s² I₃) is s · 2√2/√π (the chi distribution with 3 degrees)
+    got = mean_distance(np.eye(3)[None] * 4.0, np.random.default_rng(0), samples=200_000)
+    assert got[0] == pytest.approx(2.0 * 2 * np.sqrt(2 / np.pi), rel=5e-3)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("noise", [2.2, 5.0])
+def test_no_method_beats_the_calibrated_bound(noise):
+    """Every method's mean residual after n moves stays above the calibrated bound on the
+    mean distance, up to three standard errors (a check on the methods and the bound)."""
+    from eyefuse.experiments.compare import cell_rows, run_cell
+
+    cell = run_cell("paper", 2, noise, 300, seed=11)
+    rows, bounds = cell_rows(cell, {"cameras": 2, "placement": "paper", "noise_px": noise})
+    for row in rows:
+        for n in ("10", "20", "50"):
+            floor = bounds["calibrated"][n]
+            assert row["d_mean"][n] + 3 * row["d_se"][n] >= floor, (row["method"], n)
+    # and the best eyefuse estimator is close to the affine bound (efficiency)
+    rls = next(r for r in rows if r["method"] == "km-rls")
+    assert rls["d_mean"]["50"] < 1.15 * bounds["affine"]["50"]
+
+
+@pytest.mark.slow
+def test_km_rls_attains_the_affine_bound_in_an_affine_world():
+    """Where the affine model is exact, km-rls (κ = 0) is efficient: its mean error is
+    within sampling error of the bound along its own trajectory, and never below it."""
+    from eyefuse.core.estimators.rls import KnownMotionRLS, RLSSettings
+    from eyefuse.core.termination import Termination
+    from eyefuse.servo import ServoConfig, servo
+    from eyefuse.sim import SimWorld, sample_scenario
+    from eyefuse.sim.camera import ParallelCamera
+
+    pinholes = paper_cameras(2)
+    cameras = [ParallelCamera(c.affine_at(np.zeros(3))) for c in pinholes]
+    rng = np.random.default_rng(5)
+    scenario = sample_scenario(600, rng)
+    world = SimWorld(cameras, scenario, 5.0, rng)
+    config = ServoConfig(gain=1.0, termination=Termination((), 30))
+    result = servo(world, KnownMotionRLS(RLSSettings(curvature_px_per_mm2=0.0)), config)
+    true = result.trajectory_mm[3:33] - scenario.target  # p_k at iteration frames
+    err = np.linalg.norm(result.log.error_mm - true, axis=2)  # (K, B)
+    start = result.trajectory_mm[0] - scenario.target
+    tests = start[:, None] + np.cumsum(np.concatenate([np.zeros((1, 3)), 50 * np.eye(3)]), axis=0)
+    R = np.broadcast_to(np.stack([c.R for c in cameras]), (600, 2, 2, 3))
+    bound = affine_bound(R, tests, np.swapaxes(true, 0, 1), 5.0)
+    for n in (5, 15, 30):
+        floor = mean_distance(bound[:, n - 1], np.random.default_rng(0)).mean()
+        se = err[n - 1].std(ddof=1) / np.sqrt(err.shape[1])
+        assert err[n - 1].mean() > floor - 3 * se
+        assert err[n - 1].mean() < 1.05 * floor + 3 * se

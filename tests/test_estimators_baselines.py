@@ -1,0 +1,94 @@
+"""The baselines against their defining equations."""
+
+import numpy as np
+import pytest
+
+from _linear_cases import D, linear_case
+from eyefuse.baselines import (
+    BroydenBaseline,
+    BroydenSettings,
+    CalibratedTriangulation,
+    KalmanJacobianBaseline,
+    KalmanJacobianSettings,
+)
+from eyefuse.baselines.calibrated import CameraRig, triangulate
+from eyefuse.errors import ConfigError
+from eyefuse.sim import PinholeCamera, paper_cameras, random_cameras
+
+
+def _two_frames(est, case):
+    est.reset(case.e.shape[0])
+    est.set_jacobian(case.H, D)
+    est.update(case.frames[0])
+    est.update(case.frames[1])
+
+
+def test_broyden_update_is_the_secant_condition(rng):
+    """α = 1: after the update Ĵ reproduces the observed step exactly (Ĵ Δm = Δf)."""
+    case = linear_case(rng, noise=1.0, test_noise=5.0)
+    est = BroydenBaseline(BroydenSettings(alpha=1.0, min_move_mm=0.0))
+    _two_frames(est, case)
+    step = (case.frames[1].tool_px - case.frames[0].tool_px).reshape(len(case.e), -1)
+    np.testing.assert_allclose(
+        np.einsum("bri,bi->br", est.jacobian, case.moves[1]), step, atol=1e-9
+    )
+    # and it changed Ĵ only along Δm: directions orthogonal to the move are untouched
+    before = case.H @ np.linalg.inv(D)
+    ortho = np.cross(case.moves[1], np.array([1.0, 0.0, 0.0]))
+    np.testing.assert_allclose(
+        np.einsum("bri,bi->br", est.jacobian - before, ortho), 0.0, atol=1e-9
+    )
+
+
+def test_kf_jacobian_matches_a_textbook_kalman_step(rng):
+    case = linear_case(rng, noise=1.0, test_noise=5.0)
+    s = KalmanJacobianSettings(p0=0.02, q=1e-4, r=3.0)
+    est = KalmanJacobianBaseline(s)
+    _two_frames(est, case)
+    dm = case.moves[1]
+    step = (case.frames[1].tool_px - case.frames[0].tool_px).reshape(len(case.e), -1)
+    J0 = case.H @ np.linalg.inv(D)
+    for i in range(len(dm)):
+        P = np.eye(3) * (s.p0 + s.q)
+        for row in range(J0.shape[1]):
+            Hm = dm[i][None, :]
+            K = P @ Hm.T / (Hm @ P @ Hm.T + s.r)
+            expected = J0[i, row] + (K * (step[i, row] - Hm @ J0[i, row])).ravel()
+            np.testing.assert_allclose(est.jacobian[i, row], expected, atol=1e-10)
+            np.testing.assert_allclose(est.P[i, row], (np.eye(3) - K @ Hm) @ P, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "cameras", [paper_cameras(2), random_cameras(4, rng=np.random.default_rng(2))]
+)
+def test_triangulation_is_exact_without_noise(rng, cameras):
+    rig = CameraRig(cameras)
+    X = rng.uniform(-300, 300, (50, 3))
+    px, _ = rig.project(X)
+    for start in (None, X + 30.0):
+        X_hat, info = triangulate(rig, px, np.ones((50, len(cameras))), start_mm=start)
+        np.testing.assert_allclose(X_hat, X, atol=1e-6)
+    assert np.all(np.linalg.eigvalsh(info) > 0)
+
+
+def test_rig_jacobian_is_the_camera_affine_at(rng):
+    cameras = paper_cameras(3)
+    X = rng.uniform(-200, 200, (5, 3))
+    _, A = CameraRig(cameras).project(X)
+    for b in range(5):
+        for j, cam in enumerate(cameras):
+            np.testing.assert_allclose(A[b, j], cam.affine_at(X[b]), rtol=1e-10)
+
+
+def test_calibrated_refuses_distorted_cameras():
+    cam = paper_cameras(2)[0]
+    bent = PinholeCamera(cam.rotation, cam.centre_mm, k1=0.1)
+    with pytest.raises(ConfigError, match="k1"):
+        CalibratedTriangulation([cam, bent])
+
+
+def test_bad_baseline_settings_are_refused():
+    with pytest.raises(ConfigError, match="alpha"):
+        BroydenSettings(alpha=0.0)
+    with pytest.raises(ConfigError, match=r"kf_jacobian\.q"):
+        KalmanJacobianSettings(q=-1.0)

@@ -1,0 +1,75 @@
+"""The online Jacobian refinement (km-rls) against closed-form regression."""
+
+import numpy as np
+import pytest
+
+from _linear_cases import D, linear_case
+from eyefuse.core.estimators.jacobian_prior import TEST_MOVE_NOISE, jacobian_prior
+from eyefuse.core.estimators.rls import KnownMotionRLS, RLSSettings
+from eyefuse.errors import ConfigError
+
+
+def run(estimator, case, n=None):
+    estimator.reset(case.e.shape[0])
+    estimator.set_jacobian(case.H, D)
+    return [estimator.update(f) for f in case.frames[:n]]
+
+
+def test_jacobian_prior_matches_definition(rng):
+    H = rng.normal(size=(2, 4, 3))
+    Dm = np.diag([50.0, 40.0, 30.0]) + 5.0
+    R, C_r = jacobian_prior(H, Dm)
+    np.testing.assert_allclose(R @ Dm, H, atol=1e-12)
+    # Monte Carlo of r̂ = D⁻ᵀ h with h noise of covariance T
+    noise = rng.multivariate_normal(np.zeros(3), TEST_MOVE_NOISE, 200_000)
+    r_hat = noise @ np.linalg.inv(Dm)
+    np.testing.assert_allclose(np.cov(r_hat.T), C_r, atol=3e-2 * np.abs(C_r).max())
+
+
+def test_row_filters_equal_batch_regression(rng):
+    """With κ = 0 each row's (f, r) is the regression of the tool image on the known
+    position, with the test moves' R̂ as a Gaussian prior (closed form)."""
+    case = linear_case(rng, noise=1.5, test_noise=3.0, K=10)
+    est = KnownMotionRLS(RLSSettings(curvature_px_per_mm2=0.0))
+    run(est, case)
+    R0, C_r = jacobian_prior(case.H, D)
+    prior_info = np.linalg.inv(C_r)
+    c = case.c
+    n = len(case.frames) - 1
+    B, M = case.b.shape
+    for i in range(B):
+        for row in range(M):
+            # unknowns θ = (f_n, r): y_k = f_n + rᵀ(c_k − c_n); prior r ~ N(r̂₀, C_r);
+            # prior f_0 = f_n − rᵀ(c_n − c_0) ~ N(0, 1e8)
+            X = np.array([np.r_[1.0, c[k, i] - c[n, i]] for k in range(n + 1)])
+            y = np.array([f.tool_px[i].ravel()[row] for f in case.frames])
+            A = X.T @ X
+            A[1:, 1:] += prior_info
+            g = X.T @ y
+            g[1:] += prior_info @ R0[i, row]
+            a0 = np.r_[1.0, c[0, i] - c[n, i]]
+            A += np.outer(a0, a0) / 1e8
+            theta = np.linalg.solve(A, g)
+            np.testing.assert_allclose(est.x[i, row], theta, rtol=1e-6, atol=1e-6)
+            np.testing.assert_allclose(est.P[i, row], np.linalg.inv(A), rtol=1e-5, atol=1e-9)
+
+
+def test_noise_free_is_exact(rng):
+    case = linear_case(rng, noise=0.0)
+    est = run(KnownMotionRLS(RLSSettings(curvature_px_per_mm2=0.0)), case)[-1]
+    np.testing.assert_allclose(est.error_mm, case.e + case.c[-1], atol=1e-6)
+
+
+def test_moves_refine_a_noisy_jacobian(rng):
+    """Every correction move is a measurement of R: the test moves' noisy R̂ improves."""
+    case = linear_case(rng, B=20, noise=1.0, test_noise=1.4, K=40)
+    est = KnownMotionRLS(RLSSettings(curvature_px_per_mm2=0.0))
+    run(est, case)
+    before = np.linalg.norm(case.H @ np.linalg.inv(D) - case.R)
+    after = np.linalg.norm(est.jacobian_px_per_mm - case.R)
+    assert after < 0.5 * before  # without refinement: after == before
+
+
+def test_bad_settings_are_refused():
+    with pytest.raises(ConfigError, match="irls"):
+        RLSSettings(irls_iterations=0)
