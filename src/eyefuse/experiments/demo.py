@@ -259,6 +259,7 @@ class DemoSummary:
     inserted: bool
     depth_mm: float
     cameras: int
+    test_moves: int
     seed: int
     seconds: dict[str, float]
     files: list[str]
@@ -270,7 +271,8 @@ class DemoSummary:
             [
                 f"PUMA 560 in MuJoCo, {self.cameras} rendered uncalibrated cameras, template "
                 "tracking from pixels only",
-                f"approach: {self.status} after {self.iterations} iterations (+6 test moves); "
+                f"approach: {self.status} after {self.iterations} iterations "
+                f"(+{self.test_moves} test moves); "
                 f"residual {self.residual_mm:.2f} mm from the goal 50 mm above the hole "
                 f"({self.lateral_mm:.2f} mm off the hole axis)",
                 f"insertion: {'peg inserted' if self.inserted else 'NOT inserted'} "
@@ -281,7 +283,14 @@ class DemoSummary:
         )
 
 
+def _grid(images: list[NDArray[np.uint8]], columns: int = 3) -> list[list[NDArray[np.uint8]]]:
+    rows = [images[i : i + columns] for i in range(0, len(images), columns)]
+    blank = np.zeros_like(images[0])
+    return [row + [blank] * (len(rows[0]) - len(row)) for row in rows]
+
+
 def _write_images(res: PegInHoleResult, out: Path) -> list[Path]:
+    """Per camera: first and last image with the tracked trajectory; figure 6 montages."""
     from eyefuse.vision._deps import import_cv2
     from eyefuse.vision.draw import draw_trajectory, montage
 
@@ -296,9 +305,10 @@ def _write_images(res: PegInHoleResult, out: Path) -> list[Path]:
             files.append(out / name)
         first_row.append(a)
         last_row.append(b)
-    path = out / "figure6.png"
-    cv2.imwrite(str(path), montage([first_row, last_row])[:, :, ::-1])
-    return [*files, path]
+    for name, row in (("figure6.png", last_row), ("first_images.png", first_row)):
+        cv2.imwrite(str(out / name), montage(_grid(row))[:, :, ::-1])
+        files.append(out / name)
+    return files
 
 
 def run_demo(
@@ -329,6 +339,7 @@ def run_demo(
         inserted=res.inserted,
         depth_mm=res.depth_mm,
         cameras=cfg.scene.n_cameras,
+        test_moves=3 * (2 if 0 < cfg.procedure.retest_after < res.iterations else 1),
         seed=seed,
         seconds=seconds,
         files=[str(f) for f in files] + [str(out / "summary.json")],
