@@ -106,8 +106,15 @@ class ServoConfig:
 
     @property
     def h_noise(self) -> float:
-        """Variance of one entry of H in units of one frame-pair difference's (2σ²)."""
-        return 1.0 / (self.frames_per_pose * (2 * self.test_repeats - 1))
+        """Variance of one entry of H in units of one frame-pair difference's (2σ²).
+
+        The 2k - 1 legs there and back share their frames: the mean of the alternating
+        differences weighs the end frames once and the inner ones twice, so its variance
+        is (4k - 3) / (2k - 1)² of a single difference's (1/√(2k-1) would assume fresh
+        frames), divided by the frames averaged per pose.
+        """
+        k = self.test_repeats
+        return (4 * k - 3) / ((2 * k - 1) ** 2 * self.frames_per_pose)
 
 
 @dataclass(frozen=True)
@@ -281,7 +288,9 @@ def _servo(world: World, estimator: Estimator, config: ServoConfig) -> ServoResu
         stop = termination.check(progress)
         # only I_max ends a coarse phase before new test moves, or a run without a step
         coarse = config.retest_after is not None and k < config.retest_after
-        stop[(no_step | coarse) & (stop != Status.MAX_ITERATIONS)] = Status.RUNNING
+        stop[no_step | coarse] = Status.RUNNING
+        if k >= termination.max_iterations:
+            stop[stop == Status.RUNNING] = Status.MAX_ITERATIONS
         newly = (status == Status.RUNNING) & (stop != Status.RUNNING)
         status[newly] = stop[newly]
         active = status == Status.RUNNING
