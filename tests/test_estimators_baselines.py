@@ -11,7 +11,7 @@ from eyefuse.baselines import (
     KalmanJacobianBaseline,
     KalmanJacobianSettings,
 )
-from eyefuse.baselines.calibrated import CameraRig, triangulate
+from eyefuse.baselines.calibrated import CameraRig, _linear, triangulate
 from eyefuse.errors import ConfigError
 from eyefuse.sim import PinholeCamera, paper_cameras, random_cameras
 
@@ -92,3 +92,15 @@ def test_bad_baseline_settings_are_refused():
         BroydenSettings(alpha=0.0)
     with pytest.raises(ConfigError, match=r"kf_jacobian\.q"):
         KalmanJacobianSettings(q=-1.0)
+
+
+def test_linear_triangulation_is_well_conditioned_under_noise(rng):
+    """The unscaled DLT gave metres-off points for about one noisy frame in a thousand."""
+    for seed in range(5):
+        cameras = random_cameras(2, rng=np.random.default_rng(seed))
+        rig = CameraRig(cameras)
+        X = rng.uniform(-400, 400, (4000, 3))
+        px, _ = rig.project(X)
+        noisy = px + rng.normal(0, 5.0, px.shape)
+        X_hat = _linear(rig, noisy, np.ones((4000, 2)))
+        assert np.abs(X_hat - X).max() < 100.0

@@ -85,19 +85,21 @@ def triangulate(
 
 
 def _linear(rig: CameraRig, uv: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """DLT triangulation (B, 3) mm: the null vector of the stacked u P₃ − P₁, v P₃ − P₂."""
+    """DLT triangulation (B, 3) mm: the null vector of the stacked x P₃ − P₁, y P₃ − P₂.
+
+    Conditioned as Hartley advises: normalised image coordinates x = (u − u₀)/f and
+    world coordinates in units of the mean camera distance, so that all four columns of
+    P = [R | −R C] are of order one (unscaled, a noisy frame can give a wild solution).
+    """
     B, J = w.shape
-    K = np.zeros((J, 3, 3))
-    K[:, 0, 0] = K[:, 1, 1] = rig.f
-    K[:, :2, 2] = rig.pp
-    K[:, 2, 2] = 1.0
-    Rt = np.concatenate([rig.R, -np.einsum("jik,jk->ji", rig.R, rig.C)[..., None]], axis=2)
-    P = K @ Rt  # (J, 3, 4)
-    rows = uv[..., None] * P[None, :, 2:3, :] - P[None, :, :2, :]  # (B, J, 2, 4)
+    scale = float(np.mean(np.linalg.norm(rig.C, axis=1))) or 1.0
+    xy = (uv - rig.pp[None]) / rig.f[None, :, None]
+    Rt = np.concatenate([rig.R, -np.einsum("jik,jk->ji", rig.R, rig.C / scale)[..., None]], axis=2)
+    rows = xy[..., None] * Rt[None, :, 2:3, :] - Rt[None, :, :2, :]  # (B, J, 2, 4)
     rows = rows / (np.linalg.norm(rows, axis=-1, keepdims=True) + 1e-300) * w[..., None, None]
     _, _, vt = np.linalg.svd(rows.reshape(B, 2 * J, 4))
     h = vt[:, -1]
-    return np.asarray(h[:, :3] / h[:, 3:4], dtype=float)
+    return np.asarray(scale * h[:, :3] / h[:, 3:4], dtype=float)
 
 
 class CalibratedTriangulation(Estimator):

@@ -12,7 +12,8 @@ statistic and counted in `undetermined`.
 Statistics per method and cell: mean and 95th percentile residual after 10, 20, 50 moves;
 `moves_to_2mm`, the median over runs of the first move count after which the residual is
 below 2 mm (null when more than half the runs never get there within 50); `diverged`, runs
-stopped as DIVERGED or ABORTED. Bounds: the mean distance E‖x‖, x ~ N(0, CRB), averaged
+stopped as DIVERGED or ABORTED or farther from the target after 50 moves than before the
+first. Bounds: the mean distance E‖x‖, x ~ N(0, CRB), averaged
 over the same runs, for the affine model and for calibrated cameras, along the noise-free
 approach (`bounds.nominal_offsets`).
 """
@@ -163,7 +164,9 @@ def cell_rows(
     rows = []
     for method, residual in cell.residual_mm.items():
         r = residual[:, keep]
+        # diverged: stopped as DIVERGED/ABORTED, or ended farther away than it started
         bad = np.isin(cell.status[method][keep], [Status.DIVERGED, Status.ABORTED])
+        bad |= r[-1] > r[0]
         rows.append(
             {
                 "method": method,
