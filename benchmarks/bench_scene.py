@@ -39,34 +39,32 @@ def bench(frames: int, runs: int, seed: int) -> dict[str, float]:
     rng = np.random.default_rng(seed)
     out: dict[str, float] = {}
     with SceneWorld(cfg.scene, rng, cfg.tracking) as world:
-        mj, rig, data = world._mj, world.rig, world.data
-        renderers = list(rig._renderers.values())
+        rig, data = world.rig, world.data
         raw, degrade, track, reacquire, control, iteration = [], [], [], [], [], []
         for k in range(frames):
             j = k % world.n_cameras
-            renderer = renderers[0]
             t0 = time.perf_counter()
-            renderer.update_scene(data, camera=f"cam{j}", scene_option=rig._option)
-            renderer.render()
+            image = rig.render_raw(data, j)
             raw.append(time.perf_counter() - t0)
             t0 = time.perf_counter()
-            rig.render(data, j, rng)
-            degrade.append(time.perf_counter() - t0 - raw[-1])
+            rig.degrade(image, j, rng)
+            degrade.append(time.perf_counter() - t0)
         step = np.array([[2.0, -1.5, 1.0]])
         for k in range(frames // 3):
             world.move(step * (1 if k % 2 == 0 else -1), np.array([True]))
             images = world.render_all()
             for j, image in enumerate(images):
                 t0 = time.perf_counter()
-                world._tool[j].track(image)
-                world._target[j].track(image)
+                tool, target = world.trackers[j]
+                tool.track(image)
+                target.track(image)
                 track.append(time.perf_counter() - t0)
         for k in range(6):
             delta = np.array([[60.0, 0.0, 0.0]]) * (1 if k % 2 == 0 else -1)
             world.move(delta, np.array([True]))
             images = world.render_all()
             t0 = time.perf_counter()
-            world._tool[0].track(images[0])
+            world.trackers[0][0].track(images[0])
             reacquire.append(time.perf_counter() - t0)
         for k in range(10):
             t0 = time.perf_counter()
@@ -77,7 +75,6 @@ def bench(frames: int, runs: int, seed: int) -> dict[str, float]:
             world.observe()
             world.move(np.array([[10.0, 5.0, -5.0]]) * (1 if k % 2 == 0 else -1), np.array([True]))
             iteration.append(time.perf_counter() - t0)
-        del mj
     out["render_ms"] = _median_ms(raw)
     out["degrade_ms"] = _median_ms(degrade)
     out["track_ms"] = _median_ms(track)

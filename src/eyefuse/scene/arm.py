@@ -126,7 +126,12 @@ class Arm:
             if step > 0.2:  # keep each step in the region where J is a good model
                 dq *= 0.2 / step
             q = np.clip(q + dq, self._lo, self._hi)
-        raise IKError(f"IK did not reach {np.round(target_m * 1000, 2)} mm (error {err})")
+        raise IKError(
+            f"the arm cannot reach {np.round(target_m * 1000, 1).tolist()} mm (DH frame 0) "
+            f"with the peg vertical (remaining error {np.linalg.norm(err[:3]) * 1000:.1f} mm, "
+            f"{np.rad2deg(np.linalg.norm(err[3:])):.1f} deg): keep the start, the hole and the "
+            "workspace box within the PUMA's reach"
+        )
 
     # --- servoing ---------------------------------------------------------------------
 

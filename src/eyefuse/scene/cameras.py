@@ -83,11 +83,19 @@ class CameraRig:
             j: camera index.
             rng: source of the sensor noise.
         """
+        return self.degrade(self.render_raw(data, j), j, rng)
+
+    def render_raw(self, data: Any, j: int) -> Image:
+        """(H, W, 3) uint8 RGB ideal pinhole image of camera j, straight from MuJoCo."""
         cam = self.cameras[j]
         renderer = self._renderers[(cam.height, cam.width)]
         renderer.update_scene(data, camera=f"cam{j}", scene_option=self._option)
         image: Image = renderer.render()
-        cv2 = self._cv2
+        return image
+
+    def degrade(self, image: Image, j: int, rng: np.random.Generator) -> Image:
+        """Camera j's lens distortion, blur and sensor noise applied to an ideal image."""
+        cam, cv2 = self.cameras[j], self._cv2
         maps = self._maps[j]
         if maps is not None:
             image = cv2.remap(image, maps[0], maps[1], cv2.INTER_LINEAR)

@@ -180,6 +180,11 @@ class SceneWorld:
         """(1, 3) tool point from the joint encoders (forward kinematics), task frame, mm."""
         return world_to_task(self.arm.tool_point_m(), self.config.task_origin_mm)[None, :]
 
+    @property
+    def trackers(self) -> tuple[tuple[TemplateTracker, TemplateTracker], ...]:
+        """(tool, target) tracker of every camera."""
+        return tuple(zip(self._tool, self._target, strict=True))
+
     # --- marking ----------------------------------------------------------------------
 
     def _mark(self, tracking: TrackerConfig) -> None:
