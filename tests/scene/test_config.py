@@ -45,3 +45,33 @@ def test_bad_config_is_refused_with_a_clear_message(tmp_path, text, key, allowed
 def test_missing_file_is_a_config_error(tmp_path):
     with pytest.raises(ConfigError, match="existing TOML file"):
         load_demo_config(tmp_path / "nope.toml")
+
+
+def test_importing_the_scene_does_not_import_heavy_dependencies():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, eyefuse.scene, eyefuse.vision, eyefuse.experiments.table4\n"
+        "heavy = [m for m in ('mujoco', 'cv2', 'mink', 'matplotlib') if m in sys.modules]\n"
+        "assert not heavy, heavy\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+@pytest.mark.parametrize(
+    ("module", "function", "package"),
+    [
+        ("eyefuse.scene._deps", "import_mujoco", "mujoco"),
+        ("eyefuse.vision._deps", "import_cv2", "cv2"),
+    ],
+)
+def test_a_missing_extra_names_the_install_command(monkeypatch, module, function, package):
+    import importlib
+    import sys
+
+    from eyefuse.errors import NotInstalledError
+
+    monkeypatch.setitem(sys.modules, package, None)  # makes `import package` fail
+    with pytest.raises(NotInstalledError, match=r"eyefuse\[scene\]"):
+        getattr(importlib.import_module(module), function)()
