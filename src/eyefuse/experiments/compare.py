@@ -32,7 +32,14 @@ from ..core.status import Status
 from ..core.termination import Termination
 from ..servo import ServoConfig, servo
 from ..sim import SimWorld, sample_scenario
-from .compare_methods import METHODS, OURS, PLACEMENT_NAMES, cameras_for, make_estimator
+from .compare_methods import (
+    GAIN_OVERRIDES,
+    METHODS,
+    OURS,
+    PLACEMENT_NAMES,
+    cameras_for,
+    make_estimator,
+)
 from .compare_plot import residual_figure
 from .output import compare_table, progress, write_csv, write_json
 from .paper_settings import REPRODUCED, PaperSettings
@@ -111,11 +118,14 @@ def run_cell(
     groups = min(RANDOM_GROUPS, runs) if placement == "random" else 1
     sizes = np.diff(np.linspace(0, runs, groups + 1).astype(int))
     D = settings.test_move_mm * np.eye(3)
-    config = ServoConfig(
-        test_moves_mm=tuple(tuple(float(v) for v in row) for row in D.T),  # type: ignore[misc]
-        gain=settings.gain,
-        termination=Termination((), MOVES),
-    )
+    configs = {
+        m: ServoConfig(
+            test_moves_mm=tuple(tuple(float(v) for v in row) for row in D.T),  # type: ignore[misc]
+            gain=GAIN_OVERRIDES.get(m, settings.gain),
+            termination=Termination((), MOVES),
+        )
+        for m in methods
+    }
     residual: dict[str, list[np.ndarray]] = {m: [] for m in methods}
     status: dict[str, list[np.ndarray]] = {m: [] for m in methods}
     seconds = dict.fromkeys(methods, 0.0)
@@ -128,7 +138,7 @@ def run_cell(
         for method in methods:
             world = SimWorld(cameras, scenario, noise, np.random.default_rng(world_seed))
             t0 = time.perf_counter()
-            result = servo(world, make_estimator(method, cameras, settings), config)
+            result = servo(world, make_estimator(method, cameras, settings), configs[method])
             seconds[method] += time.perf_counter() - t0
             traj = result.trajectory_mm
             if traj.shape[0] < MOVES + 4:  # every run stopped early: it stays where it is
@@ -209,7 +219,12 @@ def done_check(rows: list[dict[str, Any]], bounds: list[dict[str, Any]]) -> dict
     kf = next(r for r in cell if r["method"] == "paper-kf")
     ratio_bound = best["d_mean"]["50"] / bound[0]["affine"]["50"]
     ratio_kf = kf["d_mean"]["20"] / best["d_mean"]["20"]
+    full = next((r for r in cell if r["method"] == "km-rls-s1"), None)
     return {
+        "km_rls_s1_d20": full["d_mean"]["20"] if full else None,
+        "paper_kf_d20_over_km_rls_s1_d20": kf["d_mean"]["20"] / full["d_mean"]["20"]
+        if full
+        else None,
         "best": best["method"],
         "d50_over_affine_bound": ratio_bound,
         "within_15_percent": ratio_bound <= 1.15,
@@ -311,4 +326,9 @@ def _text(
             f"(≥ 2: {done['twice_as_close']}; "
             f"affine bound at 20 = {done['affine_bound_d20']:.2f} mm)"
         )
+        if done.get("km_rls_s1_d20") is not None:
+            lines.append(
+                f"  with full moves (km-rls-s1): d20 = {done['km_rls_s1_d20']:.2f} mm, "
+                f"paper-kf d20 / that = {done['paper_kf_d20_over_km_rls_s1_d20']:.2f}"
+            )
     return "\n".join(lines)

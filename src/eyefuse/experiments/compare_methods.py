@@ -12,6 +12,11 @@ Methods (every one runs in the same servo loop at the same gain s):
 | `km-kf` | known-motion Kalman filter on p, H fixed | `core.estimators.known_motion` |
 | `km-kf-target` | the same with the static target in the state | `core.estimators.known_motion` |
 | `km-rls` | known motion + filtered target + H refined by every move | `core.estimators.rls` |
+| `km-rls-s1` | `km-rls` with full correction moves, s = 1 (supplementary) | `core.estimators.rls` |
+
+Every method runs at the reproduced gain s except `km-rls-s1` (`GAIN_OVERRIDES`): with a
+fixed s < 1 the residual after n moves lags the estimate by about 1/s frames, which no
+estimator can avoid; that row shows what the estimate itself is worth.
 
 Placements: `paper` is the paper's xz and yz cameras (J = 2) plus the xy camera (J = 3);
 the paper has no six-camera set-up, so J = 6 is an extension defined here: the three paper
@@ -34,10 +39,19 @@ from ..errors import ConfigError
 from ..sim import PinholeCamera, look_at, paper_cameras, random_cameras
 from .paper_settings import PaperSettings
 
-__all__ = ["METHODS", "OURS", "PLACEMENT_NAMES", "cameras_for", "make_estimator"]
+__all__ = [
+    "GAIN_OVERRIDES",
+    "METHODS",
+    "OURS",
+    "PLACEMENT_NAMES",
+    "cameras_for",
+    "make_estimator",
+]
 
 OURS = ("km-kf", "km-kf-target", "km-rls")
-METHODS = ("paper-ls", "paper-kf", "broyden", "kf-jacobian", "calibrated", *OURS)
+"""eyefuse's estimators at the common gain (the Done criteria of issue 5 look at these)."""
+METHODS = ("paper-ls", "paper-kf", "broyden", "kf-jacobian", "calibrated", *OURS, "km-rls-s1")
+GAIN_OVERRIDES = {"km-rls-s1": 1.0}
 PLACEMENT_NAMES = ("paper", "random")
 
 _FACTORIES: dict[str, Callable[[Sequence[PinholeCamera], PaperSettings], Estimator]] = {
@@ -49,6 +63,7 @@ _FACTORIES: dict[str, Callable[[Sequence[PinholeCamera], PaperSettings], Estimat
     "km-kf": lambda cams, s: KnownMotionKalman(KnownMotionSettings(filter_target=False)),
     "km-kf-target": lambda cams, s: KnownMotionKalman(KnownMotionSettings(filter_target=True)),
     "km-rls": lambda cams, s: KnownMotionRLS(),
+    "km-rls-s1": lambda cams, s: KnownMotionRLS(),
 }
 
 _EXTRA_VIEWS = (
