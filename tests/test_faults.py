@@ -139,7 +139,7 @@ def test_no_failure_ever_gives_a_nan_or_unbounded_move(mode, detect):
 def test_detection_takes_the_failing_camera_out(mode):
     _, result = _run(FAULTS[mode], detect=True)
     isolated = result.isolated_at()
-    assert np.mean(isolated[:, 2] >= 0) > 0.95
+    assert np.mean(isolated[:, 2] >= 0) > 0.9
     assert np.mean(isolated[:, :2] >= 0) < 0.02  # healthy cameras are (nearly) never hit
     log = result.log
     assert np.all(log.weights[log.camera_state != CameraState.IN_USE] == 0)

@@ -60,6 +60,10 @@ class ServoConfig:
         safety: limits every commanded move obeys.
         health: how the camera monitor judges cameras (`core.health`); None: the
             paper's loop, every valid camera with weight 1.
+        held_retests: a run held still for `safety.hold_iterations` (its cameras in use
+            do not determine a move) makes new test moves up to this many times (a fresh
+            H may determine it: the old one may be a noise accident, a camera may be back)
+            before it stops with status UNDETERMINED.
     """
 
     test_moves_mm: tuple[tuple[float, float, float], ...] = (
@@ -75,6 +79,7 @@ class ServoConfig:
     retest_after: int | None = None
     safety: SafetyLimits = field(default_factory=SafetyLimits)
     health: HealthSettings | None = None
+    held_retests: int = 1
 
     def __post_init__(self) -> None:
         D = np.asarray(self.test_moves_mm, dtype=float)
@@ -94,6 +99,8 @@ class ServoConfig:
             value = getattr(self, key)
             if not (isinstance(value, int) and value >= 1):
                 raise ConfigError(key, value, "an integer >= 1")
+        if not (isinstance(self.held_retests, int) and self.held_retests >= 0):
+            raise ConfigError("held_retests", self.held_retests, "an integer >= 0")
         if self.retest_after is not None and not (
             isinstance(self.retest_after, int) and self.retest_after >= 1
         ):
@@ -265,6 +272,7 @@ def _servo(world: World, estimator: Estimator, config: ServoConfig) -> ServoResu
     held = np.zeros(B, dtype=bool)
     no_step = np.zeros(B, dtype=bool)  # no correction step since the previous frame
     holding_for = np.zeros(B, dtype=np.int64)
+    retests_left = np.full(B, config.held_retests, dtype=np.int64)
     camera_state = np.zeros((B, J), dtype=np.int8)
     k = 0
     while True:
@@ -276,6 +284,7 @@ def _servo(world: World, estimator: Estimator, config: ServoConfig) -> ServoResu
                 k, obs.tool_px, obs.target_px, seen, previous.tool_px, previous.target_px,
                 previous.valid & h_valid, last_move, affine, H,
                 image_error(obs.tool_px, goal_px, seen),
+                status == Status.RUNNING,
             )
         )  # fmt: skip
         weights = health.weights
@@ -308,8 +317,11 @@ def _servo(world: World, estimator: Estimator, config: ServoConfig) -> ServoResu
         norms[k] = np.where(held | ~active, np.nan, np.linalg.norm(estimate.error_mm, axis=1))
         status[active & bad & ~held] = Status.ABORTED
         status[active & diverging(norms[: k + 1], safety)] = Status.DIVERGED
-        gave_up = held & (holding_for > safety.hold_iterations) & (status == Status.RUNNING)
-        status[gave_up] = Status.UNDETERMINED
+        # a run held too long makes new test moves (if it has some left), else stops
+        waited = held & (holding_for > safety.hold_iterations) & (status == Status.RUNNING)
+        retest_held = waited & (retests_left > 0)
+        retests_left -= retest_held
+        status[waited & ~retest_held] = Status.UNDETERMINED
         moving = status == Status.RUNNING
         move = np.where((moving & ~held)[:, None], move, 0.0)
         robot.move(move, moving)
@@ -334,16 +346,23 @@ def _servo(world: World, estimator: Estimator, config: ServoConfig) -> ServoResu
             records[name].append(np.array(value))
         previous = obs
         k += 1
-        if config.retest_after is not None and k == config.retest_after and moving.any():
-            H_new, valid_new, previous = test_moves(moving, k)
-            H = np.where(moving[:, None, None], H_new, H)
-            h_valid = np.where(moving[:, None], valid_new, h_valid)
+        again = moving & (retest_held | (k == config.retest_after))
+        if again.any():
+            H_new, valid_new, last = test_moves(again, k)
+            H = np.where(again[:, None, None], H_new, H)
+            h_valid = np.where(again[:, None], valid_new, h_valid)
             affine = affine_from_test_moves(H, D)
             estimator.set_jacobian(H, D)
-            last_move = np.zeros((B, 3))
+            previous = Observation(
+                np.where(again[:, None, None], last.tool_px, obs.tool_px),
+                np.where(again[:, None, None], last.target_px, obs.target_px),
+                np.where(again[:, None], last.valid, obs.valid),
+            )
+            last_move = np.where(again[:, None], 0.0, last_move)
+            holding_for[again] = 0
             # d2 and d3 judge correction steps made with the new test moves only
-            no_step[:] = True
-            steps[:k] = np.nan
+            no_step |= again
+            steps[:k, again] = np.nan
 
     log = IterationLog(**{name: np.stack(v) for name, v in records.items()})  # type: ignore[arg-type]
     return ServoResult(

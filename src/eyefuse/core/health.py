@@ -81,11 +81,11 @@ class HealthSettings:
     noise_floor_px: float = 0.5
     prior_steps: float = 3.0
     weight_ratio: float = 2.0
-    noise_ratio: float = 5.0
+    noise_ratio: float = 3.0
     isolate_after: int = 3
     isolate_window: int = 5
     readmit_after: int = 5
-    test_snr: float = 3.0
+    test_snr: float = 1.0
     min_test_px: float = 2.0
 
     def __post_init__(self) -> None:
@@ -131,6 +131,7 @@ class Evidence:
         affine: (B, J, 2, 3) R̂^j from the test moves, px/mm.
         H: (B, 2J, 3) fusion matrix, px.
         z: (B, 2J) image error, px, of every camera with a measurement.
+        running: (B,) runs still going; the others are judged but never decided on.
     """
 
     iteration: int
@@ -144,6 +145,7 @@ class Evidence:
     affine: FloatArray
     H: FloatArray
     z: FloatArray
+    running: BoolArray
 
 
 class CameraMonitor:
@@ -269,6 +271,10 @@ class CameraMonitor:
         self.streak[back] = 0
         self._calibrated = np.any(back | (blind & ~was_blind), axis=1)
 
+    def _quorum(self, H: FloatArray, rest: BoolArray) -> BoolArray:
+        """(B,) whether the cameras `rest` (B, J) still determine a 3D move."""
+        return determinacy(H, rest.astype(float)) >= self.min_determinacy
+
     def _noise_weights(self, usable: BoolArray, sigma: FloatArray) -> FloatArray:
         """(κ σ_best / σ)² capped at 1 for usable cameras, 0 for the others."""
         best = np.min(np.where(usable, sigma, np.inf), axis=1, keepdims=True)
@@ -299,10 +305,14 @@ class CameraMonitor:
         flags |= np.where(t_target > chi2, Check.TARGET_STEP, 0).astype(np.int8)
         flags |= np.where(t_tool > chi2, Check.TOOL_MOTION, 0).astype(np.int8)
         admitted = self.admitted & ~self.blind
-        best = np.min(np.where(ev.valid & admitted & (flags == 0), sigma, np.inf), axis=1)
+        usable = ev.valid & admitted & (flags == 0)
+        # a much noisier camera is dropped, even if the rest cannot do without it: its
+        # test-move images are as bad, and a run left without a quorum holds, makes new
+        # test moves and else stops (the servo's rank watch) rather than follow them
+        best = np.min(np.where(usable, sigma, np.inf), axis=1)
         noisy = ev.valid & (sigma > s.noise_ratio * best[:, None])
         flags |= np.where(noisy, Check.NOISE, 0).astype(np.int8)
-        usable = ev.valid & admitted & (flags == 0)
+        usable &= ~noisy
 
         # cross-check: the camera against the ξ of the others
         t_cross = checks.cross_check(
@@ -315,9 +325,9 @@ class CameraMonitor:
             np.arange(ev.valid.shape[1]) == worst[:, None]
         )
         # quorum: a disagreement the rest cannot settle without this camera is no verdict
-        is_worst &= (determinacy(ev.H, (usable & ~is_worst).astype(float)) >= self.min_determinacy)[
-            :, None
-        ]
+        # ... and only cameras of full weight (σ <= κ σ_best) can outvote one
+        full = usable & (self._noise_weights(usable, sigma) >= 1.0)
+        is_worst &= self._quorum(ev.H, full & ~is_worst)[:, None]
         cross = (~admitted & over) | is_worst
         flags |= np.where(cross, Check.CROSS_CHECK, 0).astype(np.int8)
         flagged = ev.valid & (flags != 0)
@@ -327,11 +337,10 @@ class CameraMonitor:
         self.history[self._k % self.history.shape[0]] = np.where(ev.valid, flags, -1)
         self._k += 1
         recent = self.history > 0
-        isolate = admitted & (recent.sum(axis=0) >= s.isolate_after)
-        # quorum: never isolate a camera the remaining ones cannot do without (a run
-        # whose cameras all fail is held and stopped by the servo's rank watch instead)
-        rest = (admitted & ~isolate).astype(float)
-        isolate &= (determinacy(ev.H, rest) >= self.min_determinacy)[:, None]
+        isolate = admitted & (recent.sum(axis=0) >= s.isolate_after) & ev.running[:, None]
+        # quorum: never isolate a camera the remaining full-weight ones cannot do without
+        # (a run whose cameras all fail is held and stopped by the servo's rank watch)
+        isolate &= self._quorum(ev.H, full & ~isolate)[:, None]
         why = np.bitwise_or.reduce(np.where(recent, self.history, 0), axis=0).astype(np.int8)
         self._record(ev.iteration, isolate, Decision.ISOLATE, why)
         self.admitted &= ~isolate
@@ -349,7 +358,7 @@ class CameraMonitor:
         )
         clean = waiting & ev.valid & ~flagged & judged
         self.streak = np.where(clean, self.streak + 1, np.where(flagged, 0, self.streak))
-        readmit = waiting & (self.streak >= s.readmit_after)
+        readmit = waiting & (self.streak >= s.readmit_after) & ev.running[:, None]
         self._record(ev.iteration, readmit, Decision.READMIT, Check.NONE)
         self.admitted |= readmit
         self.history[:, readmit] = -1
