@@ -83,10 +83,17 @@ def test_nominal_offsets_follow_the_loop():
     np.testing.assert_allclose(offsets[0, :, 0], [100.0, 50.0, 25.0])
 
 
-def test_mean_distance_of_an_isotropic_gaussian():
+def test_mean_distance_against_closed_forms_and_sampling(rng):
     # E‖x‖ for x ~ N(0, s² I₃) is s · 2√2/√π (the chi distribution with 3 degrees)
-    got = mean_distance(np.eye(3)[None] * 4.0, np.random.default_rng(0), samples=200_000)
-    assert got[0] == pytest.approx(2.0 * 2 * np.sqrt(2 / np.pi), rel=5e-3)
+    got = mean_distance(np.eye(3)[None] * 4.0)
+    assert got[0] == pytest.approx(2.0 * 2 * np.sqrt(2 / np.pi), rel=1e-8)
+    # one direction only: E|z| s = s √(2/π)
+    assert mean_distance(np.diag([9.0, 0, 0]))[()] == pytest.approx(3 * np.sqrt(2 / np.pi))
+    # anisotropic and rotated: against 10⁶ samples
+    Q = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+    C = Q @ np.diag([5.0, 0.3, 0.01]) @ Q.T
+    x = rng.multivariate_normal(np.zeros(3), C, 1_000_000)
+    assert mean_distance(C)[()] == pytest.approx(np.linalg.norm(x, axis=1).mean(), rel=3e-3)
 
 
 @pytest.mark.slow
@@ -131,7 +138,7 @@ def test_km_rls_attains_the_affine_bound_in_an_affine_world():
     R = np.broadcast_to(np.stack([c.R for c in cameras]), (600, 2, 2, 3))
     bound = affine_bound(R, tests, np.swapaxes(true, 0, 1), 5.0)
     for n in (5, 15, 30):
-        floor = mean_distance(bound[:, n - 1], np.random.default_rng(0)).mean()
+        floor = mean_distance(bound[:, n - 1]).mean()
         se = err[n - 1].std(ddof=1) / np.sqrt(err.shape[1])
         assert err[n - 1].mean() > floor - 3 * se
         assert err[n - 1].mean() < 1.05 * floor + 3 * se

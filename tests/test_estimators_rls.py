@@ -73,3 +73,29 @@ def test_moves_refine_a_noisy_jacobian(rng):
 def test_bad_settings_are_refused():
     with pytest.raises(ConfigError, match="irls"):
         RLSSettings(irls_iterations=0)
+
+
+def test_reported_covariance_is_consistent_in_the_loop():
+    """NEES: E[(p̂ − p)ᵀ C⁻¹ (p̂ − p)] ≈ 3 when C is honest (the stopping rule relies on it)."""
+    from eyefuse.core.termination import Termination
+    from eyefuse.servo import ServoConfig, servo
+    from eyefuse.sim import SimWorld, paper_cameras, sample_scenario
+
+    rng = np.random.default_rng(8)
+    scenario = sample_scenario(400, rng)
+    world = SimWorld(paper_cameras(2), scenario, 2.2, rng)
+    est = KnownMotionRLS()
+    covariances = []
+    update = est.update
+
+    def recording(frame):
+        estimate = update(frame)
+        covariances.append(estimate.covariance_mm2)
+        return estimate
+
+    est.update = recording  # type: ignore[method-assign]
+    result = servo(world, est, ServoConfig(gain=0.45, termination=Termination((), 30)))
+    error = result.log.error_mm - (result.trajectory_mm[3:33] - scenario.target)
+    for k in (9, 29):
+        nees = np.einsum("bi,bik,bk->b", error[k], np.linalg.inv(covariances[k]), error[k])
+        assert 2.4 < nees.mean() < 4.0, (k, nees.mean())

@@ -136,17 +136,29 @@ def calibrated_bound(
     return np.asarray(cov * noise_px**2, dtype=float)
 
 
-def mean_distance(cov: FloatArray, rng: np.random.Generator, samples: int = 4096) -> FloatArray:
-    """E‖x‖ for x ~ N(0, cov), by Monte Carlo over the eigenvalues (same draws for all).
+def mean_distance(cov: FloatArray, step: float = 0.5) -> FloatArray:
+    """E‖x‖ for x ~ N(0, cov), by a one-dimensional integral (no sampling).
+
+    With λ_i the eigenvalues of cov, ‖x‖² = Q = Σ_i λ_i z_i², z ~ N(0, I₃). From
+    √Q = (2√π)⁻¹ ∫₀^∞ (1 − e^{−tQ}) t^{−3/2} dt and the chi-square transform
+    E e^{−tQ} = Π_i (1 + 2tλ_i)^{−1/2},
+
+        E‖x‖ = (2√π)⁻¹ ∫ (1 − Π_i (1 + 2λ_i e^u)^{−1/2}) e^{−u/2} du   (t = e^u),
+
+    an analytic integrand in a strip of half-width π around the real axis that decays
+    exponentially both ways, so the trapezoid rule on u ∈ [−45, 45] with step h has an
+    error of order e^{−2π²/h} (1e-17 for h = 0.5), for eigenvalues from 1e-12 to 1e12.
 
     Args:
         cov: (..., 3, 3) covariances, mm².
-        rng: source of the standard normal draws.
-        samples: number of draws (relative error about 0.5/√samples).
+        step: trapezoid step in u.
 
     Returns:
         (...) mean distances, mm.
     """
     lam = np.clip(np.linalg.eigvalsh(cov), 0.0, None)
-    z2 = rng.standard_normal((samples, 3)) ** 2
-    return np.asarray(np.sqrt(np.einsum("...i,si->...s", lam, z2)).mean(axis=-1), dtype=float)
+    u = np.arange(-45.0, 45.0 + step, step)
+    t = np.exp(u)
+    log_mgf = -0.5 * np.log1p(2.0 * lam[..., None, :] * t[:, None]).sum(axis=-1)
+    integrand = -np.expm1(log_mgf) * np.exp(-u / 2)
+    return np.asarray(integrand.sum(axis=-1) * step / (2.0 * np.sqrt(np.pi)), dtype=float)

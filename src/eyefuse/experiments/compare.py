@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from ..baselines.calibrated import CameraRig
-from ..bounds import affine_bound, calibrated_bound, nominal_offsets
+from ..bounds import affine_bound, calibrated_bound, mean_distance, nominal_offsets
 from ..core.status import Status
 from ..core.termination import Termination
 from ..servo import ServoConfig, servo
@@ -64,15 +64,16 @@ class CellResult:
         residual_mm: method -> (MOVES + 1, B) true residual after n moves, mm.
         status: method -> (B,) final `Status` codes.
         included: (B,) runs in the statistics (H determined by the test moves).
-        affine_mm, calibrated_mm: (MOVES, B) mean-distance bound after n = 1..MOVES frames.
+        affine_mm, calibrated_mm: n -> (B,) mean-distance bound after n frames, for the
+            checkpoints (every n = 1..MOVES with `curves`).
         seconds: method -> wall time of its servo calls, s.
     """
 
     residual_mm: dict[str, np.ndarray]
     status: dict[str, np.ndarray]
     included: np.ndarray
-    affine_mm: np.ndarray
-    calibrated_mm: np.ndarray
+    affine_mm: dict[int, np.ndarray]
+    calibrated_mm: dict[int, np.ndarray]
     seconds: dict[str, float]
 
 
@@ -82,9 +83,9 @@ def _bounds(
     target: np.ndarray,
     noise: float,
     settings: PaperSettings,
-    rng: np.random.Generator,
-) -> tuple[np.ndarray, np.ndarray]:
-    """(MOVES, B) affine and calibrated mean-distance bounds for one group of runs."""
+    ns: tuple[int, ...],
+) -> tuple[dict[int, np.ndarray], dict[int, np.ndarray]]:
+    """Affine and calibrated mean-distance bounds (n -> (B,), mm) for one group of runs."""
     rig = CameraRig(cameras)
     D = np.eye(3) * settings.test_move_mm
     B = start.shape[0]
@@ -95,14 +96,14 @@ def _bounds(
     positions = target[:, None] + np.concatenate([tests, offsets], axis=1)
     _, TJ = rig.project(positions.reshape(-1, 3))
     TJ = TJ.reshape(B, positions.shape[1], *A.shape[1:])
-    cov_c = calibrated_bound(A, TJ, np.arange(1.0, MOVES + 1), noise)
-    draws = rng.standard_normal((1024, 3))
-
-    def distance(cov: np.ndarray) -> np.ndarray:
-        lam = np.clip(np.linalg.eigvalsh(cov), 0.0, None)
-        return np.asarray(np.sqrt(np.einsum("bki,si->kbs", lam, draws**2)).mean(axis=-1))
-
-    return distance(cov_a), distance(cov_c)
+    index = np.array(ns) - 1
+    cov_c = calibrated_bound(A, TJ, np.asarray(ns, dtype=float), noise)
+    affine = mean_distance(cov_a[:, index])
+    calibrated = mean_distance(cov_c)
+    return (
+        {n: affine[:, i] for i, n in enumerate(ns)},
+        {n: calibrated[:, i] for i, n in enumerate(ns)},
+    )
 
 
 def run_cell(
@@ -113,8 +114,10 @@ def run_cell(
     seed: int,
     settings: PaperSettings = REPRODUCED,
     methods: tuple[str, ...] = METHODS,
+    curves: bool = False,
 ) -> CellResult:
-    """Run every method on one cell of `runs` runs."""
+    """Run every method on one cell of `runs` runs (bounds at every n with `curves`)."""
+    ns = tuple(range(1, MOVES + 1)) if curves else CHECKPOINTS
     groups = min(RANDOM_GROUPS, runs) if placement == "random" else 1
     sizes = np.diff(np.linspace(0, runs, groups + 1).astype(int))
     D = settings.test_move_mm * np.eye(3)
@@ -129,7 +132,8 @@ def run_cell(
     residual: dict[str, list[np.ndarray]] = {m: [] for m in methods}
     status: dict[str, list[np.ndarray]] = {m: [] for m in methods}
     seconds = dict.fromkeys(methods, 0.0)
-    affine, calibrated = [], []
+    affine: list[dict[int, np.ndarray]] = []
+    calibrated: list[dict[int, np.ndarray]] = []
     for g, size in enumerate(sizes):
         rng = np.random.default_rng([seed, g])
         cameras = cameras_for(placement, n_cameras, settings.camera_distance_mm, rng)
@@ -146,16 +150,18 @@ def run_cell(
                 traj = np.concatenate([traj, pad])
             residual[method].append(np.linalg.norm(traj[3:] - scenario.target, axis=2))
             status[method].append(result.status)
-        a, c = _bounds(cameras, scenario.start, scenario.target, noise, settings, rng)
+        a, c = _bounds(cameras, scenario.start, scenario.target, noise, settings, ns)
         affine.append(a)
         calibrated.append(c)
     res = {m: np.concatenate(v, axis=1) for m, v in residual.items()}
     st = {m: np.concatenate(v) for m, v in status.items()}
     first = res[methods[0]]
     included = ~((st[methods[0]] == Status.UNDETERMINED) & np.all(first == first[:1], axis=0))
-    return CellResult(
-        res, st, included, np.concatenate(affine, 1), np.concatenate(calibrated, 1), seconds
-    )
+
+    def joined(parts: list[dict[int, np.ndarray]]) -> dict[int, np.ndarray]:
+        return {n: np.concatenate([p[n] for p in parts]) for n in ns}
+
+    return CellResult(res, st, included, joined(affine), joined(calibrated), seconds)
 
 
 def _moves_to(residual: np.ndarray, mm: float) -> float | None:
@@ -195,8 +201,8 @@ def cell_rows(
         )
     bounds = {
         **meta,
-        "affine": {str(n): float(cell.affine_mm[n - 1, keep].mean()) for n in CHECKPOINTS},
-        "calibrated": {str(n): float(cell.calibrated_mm[n - 1, keep].mean()) for n in CHECKPOINTS},
+        "affine": {str(n): float(cell.affine_mm[n][keep].mean()) for n in CHECKPOINTS},
+        "calibrated": {str(n): float(cell.calibrated_mm[n][keep].mean()) for n in CHECKPOINTS},
     }
     return rows, bounds
 
@@ -251,17 +257,18 @@ def compare(options: Options) -> Report:
     for i, (placement, J, noise) in enumerate(
         progress(grid, len(grid), "compare", options.progress)
     ):
-        cell = run_cell(placement, J, noise, runs, options.seed * 1000 + i)
+        figure = placement == "paper" and noise == 5.0
+        cell = run_cell(placement, J, noise, runs, options.seed * 1000 + i, curves=figure)
         meta = {"cameras": J, "placement": placement, "noise_px": noise}
         r, b = cell_rows(cell, meta)
         rows += r
         bounds.append(b)
-        if placement == "paper" and noise == 5.0:
+        if figure:
             keep = cell.included
             curves[J] = {
                 "methods": {m: v[:, keep].mean(axis=1) for m, v in cell.residual_mm.items()},
-                "affine": cell.affine_mm[:, keep].mean(axis=1),
-                "calibrated": cell.calibrated_mm[:, keep].mean(axis=1),
+                "affine": np.array([v[keep].mean() for v in cell.affine_mm.values()]),
+                "calibrated": np.array([v[keep].mean() for v in cell.calibrated_mm.values()]),
             }
     elapsed = time.perf_counter() - t0
     done = done_check(rows, bounds)
