@@ -173,13 +173,13 @@ def cross_check(
         v = v + (model_tolerance * np.linalg.norm(zz[ok], axis=-1)) ** 2 / 2.0
         rw = np.repeat(w, 2, axis=1)
         HW = Hk * rw[..., None]
-        A_inv = np.linalg.inv(np.swapaxes(HW, 1, 2) @ Hk)
+        A_inv = np.linalg.pinv(np.swapaxes(HW, 1, 2) @ Hk)  # determinacy checked above
         M = np.swapaxes(HW, 1, 2) @ (HW * np.repeat(v, 2, axis=1)[..., None])
         cov = A_inv @ M @ A_inv
         Hj = Hk[:, 2 * j : 2 * j + 2]
         C = v[:, j, None, None] * np.eye(2) + Hj @ cov @ np.swapaxes(Hj, 1, 2)
         r = zk[:, 2 * j : 2 * j + 2] - np.einsum("bri,bi->br", Hj, xi)
-        t[ok, j] = np.einsum("br,brs,bs->b", r, np.linalg.inv(C), r)
+        t[ok, j] = np.einsum("br,brs,bs->b", r, np.linalg.pinv(C), r)
     return t
 
 

@@ -45,6 +45,9 @@ FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 IntArray = NDArray[np.int64]
 
+MIN_DETERMINACY = 0.05
+"""The monitor's floor for `min_determinacy` (`core.rank.determinacy`)."""
+
 
 @dataclass(frozen=True)
 class HealthSettings:
@@ -158,7 +161,8 @@ class CameraMonitor:
         h_noise: variance of one test-move image entry in units of 2σ² (1 for single
             frames; smaller when test moves are repeated or frames averaged).
         min_determinacy: `core.rank.determinacy` below which cameras do not determine a
-            3D move (the servo's `safety.min_conditioning`): the others cannot cross-check
+            3D move (the servo's `safety.min_conditioning`, at least `MIN_DETERMINACY`):
+            the others cannot cross-check
             a camera then, and no camera is rejected, isolated or found blind if the
             rest would fall below it (quorum).
     """
@@ -173,7 +177,8 @@ class CameraMonitor:
         min_determinacy: float = 0.1,
     ) -> None:
         self.settings, self.D, self.h_noise = settings, test_moves_mm, h_noise
-        self.min_determinacy = min_determinacy
+        # a monitor needs a notion of "determined" even where the servo has no rank watch
+        self.min_determinacy = max(min_determinacy, MIN_DETERMINACY)
         B, J = n_runs, n_cameras
         self.steps2 = np.full((settings.noise_window, B, J), np.nan)
         self._step = 0

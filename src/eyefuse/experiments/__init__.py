@@ -21,4 +21,7 @@ _MODULES: list[str] = [
     "paper_sim",
     "table4",
     "compare",
+    "fig4",
+    "table3",
+    "faults",
 ]

@@ -1,0 +1,88 @@
+"""Figures of the failure experiments: Figure 4's approaches and the faults summary."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .plots import pyplot
+
+__all__ = ["ApproachTrace", "faults_figure", "fig4_figure"]
+
+ApproachTrace = tuple[str, np.ndarray, np.ndarray, str, int]
+"""(label, positions (T, 3) mm, target (3,) mm, matplotlib format string, index of the
+position before the first correction) of one approach."""
+
+
+def fig4_figure(
+    panels: Sequence[tuple[str, Sequence[ApproachTrace]]], path: Path, title: str
+) -> Path:
+    """One column per failure situation: the path in the x-z plane (top, test moves
+    included) and the true distance to the target over the correction iterations
+    (bottom, log scale)."""
+    plt = pyplot()
+    n = len(panels)
+    fig, axes = plt.subplots(2, n, figsize=(3.6 * n, 6.8), squeeze=False)
+    for col, (name, traces) in enumerate(panels):
+        top, bottom = axes[0, col], axes[1, col]
+        for label, positions, target, style, first in traces:
+            top.plot(positions[:, 0], positions[:, 2], style, ms=2.5, lw=1, label=label)
+            distance = np.linalg.norm(positions[first:] - target, axis=1)
+            bottom.semilogy(np.arange(len(distance)), distance, style, ms=2.5, lw=1, label=label)
+        target = traces[0][2]
+        top.plot(target[0], target[2], "k+", ms=12, mew=2)
+        top.set_title(name, fontsize=10)
+        top.set_xlabel("x [mm]")
+        top.set_aspect("equal", adjustable="datalim")
+        bottom.set_xlabel("correction iteration")
+        bottom.axhline(5.0, color="0.6", lw=0.8, ls=":")
+        for ax in (top, bottom):
+            ax.grid(alpha=0.3)
+    axes[0, 0].set_ylabel("z [mm]")
+    axes[1, 0].set_ylabel("distance to target [mm]")
+    axes[1, 0].legend(fontsize=7, loc="upper right")
+    fig.suptitle(title, fontsize=11)
+    fig.tight_layout()
+    fig.savefig(path, dpi=150)
+    plt.close(fig)
+    return path
+
+
+def faults_figure(rows: Sequence[dict[str, Any]], path: Path, threshold_mm: float) -> Path:
+    """Mean residual (bar) and 95th percentile (whisker) per mode, detection off vs on,
+    and the success rate; the two-healthy-camera baseline as a line."""
+    plt = pyplot()
+    modes = list(dict.fromkeys(r["mode"] for r in rows))
+    by = {(r["mode"], r["detection"]): r for r in rows}
+    x = np.arange(len(modes))
+    fig, (left, right) = plt.subplots(1, 2, figsize=(13, 4.6))
+    for k, (detect, colour) in enumerate(((False, "tab:red"), (True, "tab:blue"))):
+        mean = np.array([by[(m, detect)]["d_mean"] for m in modes])
+        p95 = np.array([by[(m, detect)]["d_p95"] for m in modes])
+        success = np.array([by[(m, detect)]["success_rate"] for m in modes])
+        label = "detection on" if detect else "detection off (paper)"
+        offset = (k - 0.5) * 0.38
+        left.bar(x + offset, mean, 0.38, color=colour, alpha=0.8, label=label)
+        whisker = [np.zeros_like(p95), np.maximum(p95 - mean, 0.0)]
+        left.errorbar(x + offset, mean, yerr=whisker, fmt="none", ecolor="k", elinewidth=0.8,
+                      capsize=2)  # fmt: skip
+        right.bar(x + offset, success, 0.38, color=colour, alpha=0.8, label=label)
+    two = by[("two_healthy", False)]["d_mean"]
+    left.axhline(two, color="0.3", ls="--", lw=1, label="two healthy cameras")
+    left.set_yscale("log")
+    left.set_ylabel("residual d [mm] (bar: mean, whisker: p95)")
+    right.set_ylabel(f"success rate (criterion fired, d ≤ {threshold_mm:.0f} mm)")
+    right.set_ylim(0, 1.05)
+    for ax in (left, right):
+        ax.set_xticks(x)
+        ax.set_xticklabels([m.replace("_", "\n") for m in modes], fontsize=8)
+        ax.grid(alpha=0.3, axis="y")
+        ax.legend(fontsize=8)
+    fig.suptitle("One failing camera among three (KF, 5p|5mm)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=150)
+    plt.close(fig)
+    return path

@@ -1,0 +1,139 @@
+"""Table 3 (paper Section 4): a relative goal, with and without new test moves near it.
+
+"Table 3: Simulation of end position residual using new test moves after 9 iterations."
+The paper simulates its experiment set-up; our reading of it:
+
+- geometry of Section 4: the tool starts at (150, 250, 0) mm, the hole is at
+  (-30, 340, 163) mm, three cameras about 1.5 m away (the paper's xz, yz, xy views at
+  1.5 m around the midpoint of start and goal; the experiment's own placement is not
+  given);
+- the goal is 50 mm above the hole. The paper writes Δc = (0, 0, -50) mm for "a point
+  above the selected target"; we read that as hole - goal in its frame, i.e. the goal
+  offset goal - hole = (0, 0, +50) mm in ours (z up). Δc is projected into each camera
+  through R̂^j = F^j D⁻¹ from the test moves (eq. 4), which holds only near where they were
+  made: that error is what the new test moves remove;
+- "with new tests": after exactly 9 correction iterations a second set of test moves
+  is made, and only then may the criterion stop the run; "without": one set at the start;
+- the paper does not say how noisy Table 3's simulation is. Its "with new tests"
+  residuals (0.6-2.0 mm) are far below the noise-limited residuals of Section 3 (5-7 mm),
+  so the rows are computed at three noise levels: none, σ² = 5 px² (Section 3 as
+  printed) and the reproduced σ of Tables 1-2; the KF and gain are the reproduced ones.
+d is the true distance of the tool to the goal at the end, averaged over all runs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from ..servo import servo
+from ..sim import Scenario, SimWorld, paper_cameras
+from .cells import estimator_for
+from .fault_runs import settings_record
+from .output import compare_table, progress, relative_difference, write_csv, write_json
+from .paper_settings import REPRODUCED
+from .paper_sim import CRITERIA
+from .registry import Options, Report, register
+
+__all__ = ["GOAL_OFFSET_MM", "HOLE_MM", "PAPER_TABLE3", "START_MM"]
+
+START_MM = (150.0, 250.0, 0.0)
+HOLE_MM = (-30.0, 340.0, 163.0)
+GOAL_OFFSET_MM = (0.0, 0.0, 50.0)
+CAMERA_DISTANCE_MM = 1500.0
+RETEST_AFTER = 9
+
+PAPER_TABLE3: dict[str, tuple[float, float]] = {
+    # criterion: (d without, d with new tests), mm, as printed
+    "2p": (3.6, 2.0),
+    "5p": (3.7, 0.6),
+    "3mm": (3.6, 0.8),
+    "5mm": (3.7, 0.6),
+    "5p|5mm": (4.1, 0.9),
+}
+
+
+def _noise_levels() -> dict[str, float]:
+    return {"none": 0.0, "as printed": float(np.sqrt(5.0)), "reproduced": REPRODUCED.noise_px}
+
+
+def _cell(criterion: str, retest: bool, noise_px: float, runs: int, seed: int) -> dict[str, Any]:
+    rng = np.random.default_rng(seed)
+    start, hole = np.tile(START_MM, (runs, 1)), np.tile(HOLE_MM, (runs, 1))
+    goal = np.asarray(HOLE_MM) + np.asarray(GOAL_OFFSET_MM)
+    centre = tuple((np.asarray(START_MM) + goal) / 2)
+    cameras = paper_cameras(3, distance_mm=CAMERA_DISTANCE_MM, centre_mm=centre)
+    world = SimWorld(cameras, Scenario(start, hole), noise_px, rng)
+    config = replace(
+        REPRODUCED.servo_config(criterion),
+        goal_offset_mm=GOAL_OFFSET_MM,
+        retest_after=RETEST_AFTER if retest else None,
+    )
+    result = servo(world, estimator_for("KF", REPRODUCED), config)
+    d = np.linalg.norm(world.tool - goal, axis=1)
+    converged = np.isin(result.status, [1, 2, 7])
+    return {
+        "criterion": criterion,
+        "new_tests": retest,
+        "noise_px": noise_px,
+        "runs": runs,
+        "d": float(d.mean()),
+        "d_median": float(np.median(d)),
+        "d_p95": float(np.percentile(d, 95)),
+        "n_i": float(result.iterations.mean()),
+        "converged": float(converged.mean()),
+    }
+
+
+@register(
+    "table3",
+    "Table 3: relative goal (50 mm above the hole), residual without and with new test moves",
+    1000,
+    ("paper", "section4"),
+)
+def table3(options: Options) -> Report:
+    runs = options.runs if options.runs is not None else 1000
+    levels = _noise_levels()
+    grid = [(n, c, r) for n in levels for c in CRITERIA for r in (False, True)]
+    cells = []
+    for level, criterion, retest in progress(grid, len(grid), "table3", options.progress):
+        cell = _cell(criterion, retest, levels[level], runs, options.seed)
+        cells.append({"noise": level, **cell})
+    by = {(c["noise"], c["criterion"], c["new_tests"]): c for c in cells}
+    blocks, rows_csv = [], cells
+    header = ["criterion", "d without", "paper", "Δ%", "d with", "paper", "Δ%", "n_i w/o", "n_i w/"]
+    for level, sigma in levels.items():
+        rows = []
+        for c in CRITERIA:
+            w, n = by[(level, c, True)], by[(level, c, False)]
+            pw, pn = PAPER_TABLE3[c][1], PAPER_TABLE3[c][0]
+            rows.append([c, n["d"], pn, relative_difference(n["d"], pn), w["d"], pw,
+                         relative_difference(w["d"], pw), n["n_i"], w["n_i"]])  # fmt: skip
+        blocks.append(f"noise σ = {sigma:.2f} px ({level})\n" + compare_table(header, rows))
+    data = {
+        "cells": cells,
+        "paper": [
+            {"criterion": c, "d_without": v[0], "d_with": v[1]} for c, v in PAPER_TABLE3.items()
+        ],
+        "settings": {
+            **settings_record(REPRODUCED),
+            "estimator": "KF",
+            "start_mm": START_MM,
+            "hole_mm": HOLE_MM,
+            "goal_offset_mm": GOAL_OFFSET_MM,
+            "camera_distance_mm": CAMERA_DISTANCE_MM,
+            "cameras": 3,
+            "retest_after": RETEST_AFTER,
+            "noise_levels_px": levels,
+            "runs": runs,
+            "seed": options.seed,
+        },
+    }
+    files = (write_json(options.out, "table3", data), write_csv(options.out, "table3", rows_csv))
+    text = (
+        f"Table 3: residual d to the goal (50 mm above the hole), mm, mean of {runs} runs; "
+        f"new test moves after {RETEST_AFTER} iterations\n\n" + "\n\n".join(blocks)
+    )
+    return Report(text, files, data)
