@@ -4,10 +4,11 @@ Cells: cameras J ∈ {2, 3, 6} × placement {paper, random} × pixel noise σ �
 In a cell every method sees the same starts, targets, cameras and pixel noise draws
 (common random numbers: the same seed, and every method draws the same arrays), runs
 `MOVES` correction moves in the servo loop at the reproduced gain s with no early
-termination, and is scored by the TRUE residual ‖m − g‖ after n moves (from
-`ServoResult.trajectory_mm`). Runs whose test moves give an undetermined H (status
-UNDETERMINED before any correction, identical for every method) are left out of every
-statistic and counted in `undetermined`.
+termination, and is scored by the TRUE residual ‖m − g‖ after n moves (the simulator's
+tool position when frame n is taken, recorded by `_TruePositions`: exact also when the
+servo splits long moves or makes new test moves). Runs whose test moves give an
+undetermined H (status UNDETERMINED before any correction, identical for every method)
+are left out of every statistic and counted in `undetermined`.
 
 Statistics per method and cell: mean and 95th percentile residual after 10, 20, 50 moves;
 `moves_to_2mm`, the median over runs of the first move count after which the residual is
@@ -28,6 +29,7 @@ import numpy as np
 
 from ..baselines.calibrated import CameraRig
 from ..bounds import affine_bound, calibrated_bound, mean_distance, nominal_offsets
+from ..core.estimators import Estimate, Estimator, Frame
 from ..core.status import Status
 from ..core.termination import Termination
 from ..servo import ServoConfig, servo
@@ -75,6 +77,27 @@ class CellResult:
     affine_mm: dict[int, np.ndarray]
     calibrated_mm: dict[int, np.ndarray]
     seconds: dict[str, float]
+
+
+class _TruePositions(Estimator):
+    """Evaluation only: passes every call to `inner` and notes the simulator's true tool
+    position (B, 3) mm each time a frame is estimated, i.e. after 0, 1, 2, ... moves."""
+
+    def __init__(self, inner: Estimator, world: SimWorld) -> None:
+        self.inner, self.world = inner, world
+        self.positions: list[np.ndarray] = []
+
+    def reset(self, n_runs: int) -> None:
+        super().reset(n_runs)
+        self.inner.reset(n_runs)
+
+    def set_jacobian(self, H: np.ndarray, test_moves: np.ndarray) -> None:
+        super().set_jacobian(H, test_moves)
+        self.inner.set_jacobian(H, test_moves)
+
+    def update(self, frame: Frame) -> Estimate:
+        self.positions.append(self.world.tool.copy())
+        return self.inner.update(frame)
 
 
 def _bounds(
@@ -142,13 +165,13 @@ def run_cell(
         for method in methods:
             world = SimWorld(cameras, scenario, noise, np.random.default_rng(world_seed))
             t0 = time.perf_counter()
-            result = servo(world, make_estimator(method, cameras, settings), configs[method])
+            recorder = _TruePositions(make_estimator(method, cameras, settings), world)
+            result = servo(world, recorder, configs[method])
             seconds[method] += time.perf_counter() - t0
-            traj = result.trajectory_mm
-            if traj.shape[0] < MOVES + 4:  # every run stopped early: it stays where it is
-                pad = np.repeat(traj[-1:], MOVES + 4 - traj.shape[0], axis=0)
-                traj = np.concatenate([traj, pad])
-            residual[method].append(np.linalg.norm(traj[3:] - scenario.target, axis=2))
+            positions = [*recorder.positions, world.tool.copy()]
+            # every run stopped early: it stays where it is
+            positions += [positions[-1]] * (MOVES + 1 - len(positions))
+            residual[method].append(np.linalg.norm(np.stack(positions) - scenario.target, axis=2))
             status[method].append(result.status)
         a, c = _bounds(cameras, scenario.start, scenario.target, noise, settings, ns)
         affine.append(a)
