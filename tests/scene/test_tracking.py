@@ -99,3 +99,16 @@ def test_occluded_mark_makes_the_camera_invalid_not_a_wrong_match(world):
     again = world.observe()
     assert again.valid.all()
     np.testing.assert_allclose(again.tool_px, before.tool_px, atol=0.3)
+
+
+def test_marking_in_distorted_and_blurred_views_matches_the_true_projection():
+    """The default views (noise, k1 = 0.25 in camera 1, blur in camera 2): the marking,
+    with no camera model, lands on the true (distorted) image of the ball and the hole."""
+    with SceneWorld(SceneConfig(), np.random.default_rng(5)) as w:
+        hole = np.asarray(w.config.hole_mm)
+        for j, (tool, target) in enumerate(w.trackers):
+            ball = w.project_true(j, w.tool_true_mm())[0]
+            np.testing.assert_array_less(np.abs(tool.position_px - ball), 0.4)
+            np.testing.assert_array_less(
+                np.abs(target.position_px - w.project_true(j, hole)[0]), 0.7
+            )

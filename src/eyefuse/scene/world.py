@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -243,12 +242,4 @@ class SceneWorld:
         self.times.control_s += time.perf_counter() - t0
         depth = float(self.tool_true_mm()[2] - hole[2])
         inserted = depth >= self.config.hole_depth_mm / 2
-        return InsertionResult(inserted, depth, lateral, res.force_n)
-
-    def true_state(self) -> dict[str, Any]:
-        """Ground truth for logs: tool point, hole, joint angles (evaluation only)."""
-        return {
-            "tool_mm": self.tool_true_mm().tolist(),
-            "hole_mm": list(self.config.hole_mm),
-            "q_rad": self.data.qpos.tolist(),
-        }
+        return InsertionResult(inserted, depth, lateral, float(res.force_n))
