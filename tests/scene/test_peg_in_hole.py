@@ -21,6 +21,11 @@ def test_demo_servos_to_the_hole_and_inserts_the_peg(tmp_path):
     assert {"iterations", "residual_mm", "inserted", "seconds"} <= set(data)
     assert isinstance(data["iterations"], int) and data["inserted"] is True
     assert {"render", "track", "control", "servo", "total"} <= set(data["seconds"])
+    # the error budget's three shares add up to the residual (evaluation from ground truth)
+    budget = data["error_budget_mm"]
+    np.testing.assert_allclose(budget["total_mm"], data["end_offset_mm"], atol=0.05)
+    parts = [budget[k] for k in ("stop_mm", "goal_image_mm", "tool_mark_mm")]
+    np.testing.assert_allclose(np.sum(parts, axis=0), budget["total_mm"], atol=1e-9)
     for j in range(3):
         assert (tmp_path / f"camera{j}_first.png").stat().st_size > 0
         assert (tmp_path / f"camera{j}_last.png").stat().st_size > 0

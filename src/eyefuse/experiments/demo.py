@@ -24,6 +24,7 @@ from eyefuse.core.status import Status
 from eyefuse.core.termination import Termination
 from eyefuse.scene._toml import Table, read_toml
 from eyefuse.scene.config import SceneConfig, scene_config_from_table
+from eyefuse.scene.evaluation import ErrorBudget
 from eyefuse.servo import ServoConfig, ServoResult, servo
 from eyefuse.vision.template import TrackerConfig
 
@@ -168,6 +169,7 @@ class PegInHoleResult:
         depth_mm: how deep the tool point went below the hole's top face, mm.
         contact_force_n: contact force when the guarded move stopped, N.
         valid_fraction: (J,) share of frames in which each camera saw both marks.
+        budget: where the residual comes from (stop, goal image, tool mark), mm.
         seconds: wall-clock seconds per stage.
         tool_px: (T, J, 2) tracked tool image in every frame (NaN where lost), px.
         target_px: (J, 2) tracked target in the last frame, px.
@@ -185,6 +187,7 @@ class PegInHoleResult:
     depth_mm: float
     contact_force_n: float
     valid_fraction: FloatArray
+    budget: ErrorBudget
     seconds: dict[str, float]
     tool_px: FloatArray
     target_px: FloatArray
@@ -203,6 +206,7 @@ def run_peg_in_hole(
         rng: source of the image noise.
         keep_images: keep the first and last camera images in the result.
     """
+    from eyefuse.scene.evaluation import error_budget
     from eyefuse.scene.world import SceneWorld
 
     t0 = time.perf_counter()
@@ -214,6 +218,9 @@ def run_peg_in_hole(
         goal = np.asarray(config.scene.hole_mm) + np.asarray(proc.goal_offset_mm)
         offset = world.tool_true_mm() - goal
         last = list(world.frames.last)
+        goal_px = result.log.goal_px[-1, 0]
+        final = world.observations[-1]
+        budget = error_budget(world, final.tool_px[0], goal_px, goal, final.valid[0])
         insertion = world.insert()
         t_insert = time.perf_counter()
         tool_px = np.stack([o.tool_px[0] for o in world.observations])
@@ -231,6 +238,7 @@ def run_peg_in_hole(
             depth_mm=insertion.depth_mm,
             contact_force_n=float(insertion.force_n),
             valid_fraction=valid.mean(axis=0),
+            budget=budget,
             seconds={
                 "setup": t_setup - t0,
                 "servo": t_servo - t_setup,
@@ -242,7 +250,7 @@ def run_peg_in_hole(
             },
             tool_px=tool_px,
             target_px=world.observations[-1].target_px[0],
-            goal_px=result.log.goal_px[-1, 0],
+            goal_px=goal_px,
             first_images=list(world.frames.first) if keep_images else [],
             last_images=last if keep_images else [],
         )
@@ -348,6 +356,7 @@ def run_demo(
     data["end_offset_mm"] = res.end_offset_mm
     data["valid_fraction"] = res.valid_fraction
     data["contact_force_n"] = res.contact_force_n
+    data["error_budget_mm"] = asdict(res.budget)
     data["frames"] = int(res.seconds["frames"])
     write_json(out, "summary", data)
     return summary

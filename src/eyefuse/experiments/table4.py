@@ -28,6 +28,7 @@ PAPER_TABLE4 = ((1, 2.5, 12), (2, 2.5, 11), (3, 2.5, 9), (4, 3.0, 9))
 """(series, d [mm], n_i) as printed in the paper's Table 4 (mean: 2.6 mm, 10)."""
 
 SERIES_NOISE = (1.0, 2.0, 3.0, 4.0)
+_BUDGET = ("stop_mm", "goal_image_mm", "tool_mark_mm")
 START_JITTER_MM = 40.0
 
 
@@ -66,6 +67,9 @@ def _one_run(cfg: DemoConfig, series: int, run: int, rng: np.random.Generator) -
         "end_offset_mm": res.end_offset_mm.round(3),
         "inserted": res.inserted,
         "depth_mm": round(res.depth_mm, 2),
+        "stop_mm": res.budget.stop_mm.round(3),
+        "goal_image_mm": res.budget.goal_image_mm.round(3),
+        "tool_mark_mm": res.budget.tool_mark_mm.round(3),
         "seconds": round(res.seconds["setup"] + res.seconds["servo"] + res.seconds["insertion"], 2),
         "error": "",
     }
@@ -143,7 +147,12 @@ def run_table4(
             "procedure": dataclasses.asdict(base.procedure),
         },
     }
-    csv_rows = [{k: v for k, v in r.items() if k != "end_offset_mm"} for r in rows]
+    budget = {
+        part: float(np.sqrt(np.mean([np.sum(np.square(r[part])) for r in ok]))) if ok else None
+        for part in _BUDGET
+    }
+    data["error_budget_rms_mm"] = budget
+    csv_rows = [{k: v for k, v in r.items() if k not in ("end_offset_mm", *_BUDGET)} for r in rows]
     files = [write_json(out, "table4", data), write_csv(out, "table4", csv_rows)]
     if ok:
         ends = np.array([r["end_offset_mm"] for r in ok], dtype=float)
@@ -178,6 +187,14 @@ def run_table4(
         "(d = residual from the goal 50 mm above the hole; paper: hole found in all runs)\n"
         + compare_table(header, table)
     )
+    if ok:
+        text += (
+            "\nwhere the residual comes from (rms over the runs, mm): "
+            + ", ".join(
+                f"{p.removesuffix('_mm').replace('_', ' ')} {budget[p]:.2f}" for p in _BUDGET
+            )
+            + " (docs/scene.md)"
+        )
     return Report(text, tuple(files), data)
 
 
