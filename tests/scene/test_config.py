@@ -7,6 +7,8 @@ import pytest
 from eyefuse.errors import ConfigError
 from eyefuse.experiments.demo import DemoConfig, load_demo_config
 
+pytestmark = pytest.mark.scene
+
 EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "scene.toml"
 
 

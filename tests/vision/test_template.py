@@ -11,6 +11,8 @@ from eyefuse.vision.detect import detect_mark
 from eyefuse.vision.features import ORANGE_MARK
 from eyefuse.vision.template import TemplateTracker, TrackerConfig
 
+pytestmark = pytest.mark.scene  # OpenCV comes with the scene extra
+
 ORANGE = np.array([235.0, 105.0, 12.0])
 GREY = np.array([180.0, 178.0, 172.0])
 
