@@ -1,6 +1,7 @@
 """The static-target filter: running mean and pixel-noise estimate."""
 
 import numpy as np
+import pytest
 
 from eyefuse.core.estimators.target_filter import StaticTarget
 
@@ -27,3 +28,15 @@ def test_prior_rules_before_frames():
     f = StaticTarget(2, 2, prior_noise_px=3.0)
     np.testing.assert_allclose(f.noise_var_px2, 9.0)
     assert np.all(np.isinf(f.stacked_inverse_count))
+
+
+def test_weights_as_relative_precisions_give_the_reference_noise(rng):
+    """A camera twice as noisy with weight 1/4 leaves σ̂ at the reference camera's σ."""
+    B, K = 200, 40
+    sigma = np.array([1.5, 3.0])
+    frames = 300.0 + rng.normal(0, 1, (K, B, 2, 2)) * sigma[None, None, :, None]
+    weights = np.broadcast_to((sigma[0] / sigma) ** 2, (B, 2))
+    f = StaticTarget(B, 2, prior_noise_px=1.0, prior_dof=1e-9)
+    for k in range(K):
+        f.add(frames[k], weights)
+    assert np.mean(f.noise_var_px2) == pytest.approx(1.5**2, rel=0.02)

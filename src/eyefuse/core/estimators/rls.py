@@ -6,7 +6,7 @@ x = (f, r) (px, px/mm) is tracked by a small Kalman filter with the known move �
 the plant input:
 
     predict:  f ← f + rᵀ Δm,   r ← r,   Q = diag((½ κ ‖Δm‖²)², (κ ‖Δm‖)² I₃)
-    measure:  y = f_m(k) = f + w,   w ~ N(0, σ²)
+    measure:  y = f_m(k) = f + n,   n ~ N(0, σ²/w_j)   (w_j the camera's weight)
 
 (κ, px/mm², is how fast the true local Jacobian changes along the path: the pinhole's
 curvature that the affine model ignores). Every correction move is thus a measurement of
@@ -17,8 +17,10 @@ needed. The goal rows b are the static target's running mean (`StaticTarget`).
 The Cartesian error p = m − g follows from f − b = R p (eq. 4) by errors-in-variables
 weighted least squares, iterated (IRLS) because the weights depend on p:
 
-    ρ_row(p) = (f̂ − b̂) − r̂ᵀ p,   v_row(p) = [1, −pᵀ] P [1, −pᵀ]ᵀ + 1/N_row + (½κ‖p‖²)²/σ²,
-    p̂ = (Σ w r̂ r̂ᵀ / v)⁻¹ Σ w r̂ (f̂ − b̂) / v,    Cov(p̂) ≈ σ̂² (Σ w r̂ r̂ᵀ / v)⁻¹.
+    ρ_row(p) = (f̂ − b̂) − r̂ᵀ p,   v_row(p) = [1, −pᵀ] P [1, −pᵀ]ᵀ + 1/(w N_row) + (½κ‖p‖²)²/σ²,
+    p̂ = (Σ r̂ r̂ᵀ / v)⁻¹ Σ r̂ (f̂ − b̂) / v,    Cov(p̂) ≈ σ̂² (Σ r̂ r̂ᵀ / v)⁻¹,
+
+over the rows of cameras with weight w > 0.
 
 With κ = 0 this is the maximum-likelihood estimate of the affine model (the rows' (f, r)
 profiled out exactly), i.e. the estimator the affine Cramér–Rao bound is written for.
@@ -142,7 +144,9 @@ class KnownMotionRLS(Estimator):
         w = row_weights(frame.weights)
         y = np.where(w > 0, frame.tool_px.reshape(B, -1), 0.0)
         Pf = self.P[..., :, 0]  # (B, 2J, 4)
-        gain = np.where(w[..., None] > 0, Pf / (Pf[..., :1] + 1.0), 0.0)
+        # a camera of weight w has pixel variance σ²/w (health weights are (σ_ref/σ_j)²)
+        noise = 1.0 / np.maximum(w, 1e-12)
+        gain = np.where(w[..., None] > 0, Pf / (Pf[..., :1] + noise[..., None]), 0.0)
         innovation = y - self.x[..., 0]
         self.x = self.x + gain * innovation[..., None]
         self.P = self.P - gain[..., :, None] * Pf[..., None, :]
@@ -162,9 +166,9 @@ class KnownMotionRLS(Estimator):
         p = self.p
         for _ in range(self.settings.irls_iterations):
             a = np.concatenate([np.ones((*p.shape[:1], 1)), -p], axis=1)  # (B, 4)
-            v = np.einsum("bi,brij,bj->br", a, self.P, a) + inv_n
+            v = np.einsum("bi,brij,bj->br", a, self.P, a) + inv_n / np.maximum(w, 1e-12)
             v = v + ((0.5 * kappa * np.sum(p**2, axis=1)) ** 2 / var)[:, None]
-            weight = np.where(seen, w / v, 0.0)
+            weight = np.where(seen, 1.0 / v, 0.0)
             A = np.einsum("br,bri,brk->bik", weight, r, r)
             c = np.einsum("br,bri,br->bi", weight, r, lhs)
             A_inv = inv3(A)

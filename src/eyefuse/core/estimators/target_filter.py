@@ -8,9 +8,10 @@ fresh noise: after N_j frames in which camera j saw it, the mean
 replaces the single noisy f_g^j(k) the paper's z uses. The scatter around that mean is
 also the only honest estimate of the pixel noise σ that an uncalibrated system has:
 
-    σ̂² = (S + ν₀ σ₀²) / (ν + ν₀),   S = Σ_{j,k} w ‖f_g^j(k) − b̂^j‖²,  ν = Σ_j 2 (N_j − 1),
+    σ̂² = (S + ν₀ σ₀²) / (ν + ν₀),   S = Σ_{j,k} w_j ‖f_g^j(k) − b̂^j‖²,  ν = Σ_j 2 (N_j − 1),
 
-(Welford's update; ν₀ pseudo-observations of the prior guess σ₀ keep the first frames sane).
+the variance of a camera of weight 1 (camera weights are relative precisions σ²/σ_j²;
+Welford's update; ν₀ pseudo-observations of the prior guess σ₀ keep the first frames sane).
 """
 
 from __future__ import annotations
@@ -56,7 +57,9 @@ class StaticTarget:
         delta = np.where(seen[..., None], g - self.mean_px, 0.0)
         self.mean_px = self.mean_px + delta / np.maximum(n, 1)[..., None]
         second = np.where(seen[..., None], g - self.mean_px, 0.0)
-        self._scatter = self._scatter + np.einsum("bjc,bjc->b", delta, second)
+        # weighted by w_j: with health weights (σ_ref/σ_j)², σ̂² estimates σ_ref²
+        w = np.where(seen, weights, 0.0)
+        self._scatter = self._scatter + np.einsum("bj,bjc,bjc->b", w, delta, second)
         self._dof = self._dof + 2.0 * np.sum(seen & (self.count > 0), axis=1)
         self.count = n
 
