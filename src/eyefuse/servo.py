@@ -61,9 +61,10 @@ class ServoConfig:
         health: how the camera monitor judges cameras (`core.health`); None: the
             paper's loop, every valid camera with weight 1.
         held_retests: a run held still for `safety.hold_iterations` (its cameras in use
-            do not determine a move) makes new test moves up to this many times (a fresh
-            H may determine it: the old one may be a noise accident, a camera may be back)
-            before it stops with status UNDETERMINED.
+            do not determine a move), or whose estimated error grows over the divergence
+            window, makes new test moves up to this many times (a fresh H may be free of
+            the noise accident or the bad camera behind the old one) before it stops with
+            status UNDETERMINED or DIVERGED.
     """
 
     test_moves_mm: tuple[tuple[float, float, float], ...] = (
@@ -316,19 +317,23 @@ def _servo(world: World, estimator: Estimator, config: ServoConfig) -> ServoResu
         move, bad = bound_move(proposal, robot.position, safety)
         norms[k] = np.where(held | ~active, np.nan, np.linalg.norm(estimate.error_mm, axis=1))
         status[active & bad & ~held] = Status.ABORTED
-        status[active & diverging(norms[: k + 1], safety)] = Status.DIVERGED
-        # a run held too long makes new test moves (if it has some left), else stops
+        # a diverging run, or one held too long, makes new test moves (a fresh H may be
+        # free of the noise accident or the bad camera behind it) if it has some left
+        growing = active & diverging(norms[: k + 1], safety) & (status == Status.RUNNING)
         waited = held & (holding_for > safety.hold_iterations) & (status == Status.RUNNING)
-        retest_held = waited & (retests_left > 0)
-        retests_left -= retest_held
-        status[waited & ~retest_held] = Status.UNDETERMINED
+        rescue = (growing | waited) & (retests_left > 0)
+        retests_left -= rescue
+        status[growing & ~rescue] = Status.DIVERGED
+        status[waited & ~rescue] = Status.UNDETERMINED
+        norms[: k + 1, rescue] = np.nan  # the new H starts a new divergence window
         moving = status == Status.RUNNING
-        move = np.where((moving & ~held)[:, None], move, 0.0)
+        still = held | rescue  # no correction move: waiting, or about to make test moves
+        move = np.where((moving & ~still)[:, None], move, 0.0)
         robot.move(move, moving)
-        steps[k] = np.where(held[:, None], np.nan, move)
+        steps[k] = np.where(still[:, None], np.nan, move)
         last_move = move
         no_step = held.copy()
-        iterations += moving & ~held
+        iterations += moving & ~still
         for name, value in (
             ("z", z),
             ("xi", estimate.xi),
@@ -346,7 +351,7 @@ def _servo(world: World, estimator: Estimator, config: ServoConfig) -> ServoResu
             records[name].append(np.array(value))
         previous = obs
         k += 1
-        again = moving & (retest_held | (k == config.retest_after))
+        again = moving & (rescue | (k == config.retest_after))
         if again.any():
             H_new, valid_new, last = test_moves(again, k)
             H = np.where(again[:, None, None], H_new, H)

@@ -325,7 +325,12 @@ class CameraMonitor:
             self.h_noise, s.model_tolerance, self.min_determinacy,
         )  # fmt: skip
         over = np.where(np.isfinite(t_cross), t_cross, 0.0) > chi2
-        worst = np.argmax(np.where(usable & over, t_cross, -np.inf), axis=1)
+        # two cameras that disagree on a direction no third one sees look alike to the
+        # cross-check; the one that also failed its own checks lately is the likelier
+        # culprit, so its t counts (1 + 2 n) times, n = its recent self-check failures
+        own = (Check.TARGET_STEP | Check.TOOL_MOTION) & np.maximum(self.history, 0)
+        suspicion = 1.0 + 2.0 * np.sum(own != 0, axis=0)
+        worst = np.argmax(np.where(usable & over, t_cross * suspicion, -np.inf), axis=1)
         is_worst = np.any(usable & over, axis=1)[:, None] & (
             np.arange(ev.valid.shape[1]) == worst[:, None]
         )
@@ -342,11 +347,27 @@ class CameraMonitor:
         self.history[self._k % self.history.shape[0]] = np.where(ev.valid, flags, -1)
         self._k += 1
         recent = self.history > 0
-        isolate = admitted & (recent.sum(axis=0) >= s.isolate_after) & ev.running[:, None]
+        due = admitted & (recent.sum(axis=0) >= s.isolate_after) & ev.running[:, None]
         # quorum: never isolate a camera the remaining full-weight ones cannot do without
         # (a run whose cameras all fail is held and stopped by the servo's rank watch)
-        isolate &= self._quorum(ev.H, full & ~isolate)[:, None]
+        isolate = due & self._quorum(ev.H, full & ~due)[:, None]
         why = np.bitwise_or.reduce(np.where(recent, self.history, 0), axis=0).astype(np.int8)
+        # ... unless a camera the cross-check alone isolated, clean on its own checks
+        # now, takes its place: the cross-check could not tell the two apart, the
+        # self-checks can (the one failing them is the culprit)
+        failing_own = due & ~isolate & ((why & (Check.TARGET_STEP | Check.TOOL_MOTION)) != 0)
+        swap_in = (
+            ~self.admitted & ~self.blind & (self.reasons == Check.CROSS_CHECK) & ev.valid
+            & ((flags & ~Check.CROSS_CHECK) == 0)
+        )  # fmt: skip
+        swap = failing_own.any(axis=1) & swap_in.any(axis=1)
+        swap &= self._quorum(ev.H, (full | swap_in) & ~failing_own)
+        isolate |= failing_own & swap[:, None]
+        swapped_in = swap_in & swap[:, None]
+        self._record(ev.iteration, swapped_in, Decision.READMIT, Check.NONE)
+        self.admitted |= swapped_in
+        self.history[:, swapped_in] = -1
+        self.reasons[swapped_in] = 0
         self._record(ev.iteration, isolate, Decision.ISOLATE, why)
         self.admitted &= ~isolate
         self.reasons = np.where(isolate, why, self.reasons).astype(np.int8)
@@ -361,8 +382,12 @@ class CameraMonitor:
         judged = (
             np.isfinite(t_cross) | ((self.reasons & Check.CROSS_CHECK) == 0) | starving[:, None]
         )
-        clean = waiting & ev.valid & ~flagged & judged
-        self.streak = np.where(clean, self.streak + 1, np.where(flagged, 0, self.streak))
+        # starving, a camera isolated by the cross-check is judged on its self-checks only
+        own_flags = np.where(starving[:, None], flags & ~Check.CROSS_CHECK, flags)
+        clean = waiting & ev.valid & (own_flags == 0) & judged
+        self.streak = np.where(
+            clean, self.streak + 1, np.where(ev.valid & (own_flags != 0), 0, self.streak)
+        )
         readmit = waiting & (self.streak >= s.readmit_after) & ev.running[:, None]
         self._record(ev.iteration, readmit, Decision.READMIT, Check.NONE)
         self.admitted |= readmit

@@ -135,7 +135,9 @@ def bound_move(
         target = np.clip(position_mm + move, limits.workspace_min_mm, limits.workspace_max_mm)
         move = target - position_mm
     length = np.linalg.norm(move, axis=1)
-    move = move * np.minimum(1.0, limits.max_step_mm / np.maximum(length, 1e-300))[:, None]
+    # a hair below the limit, so that rounding never lands a move above it
+    cap = limits.max_step_mm * (1.0 - 1e-12)
+    move = move * np.where(length > cap, cap / np.maximum(length, 1e-300), 1.0)[:, None]
     return move, bad
 
 
