@@ -1,0 +1,48 @@
+"""The paper's step-based stop against the covariance stopping rule (issue 5).
+
+    .venv/bin/python examples/covariance_stopping.py
+
+Two cameras at the reproduced reading of the paper (gain s, pixel noise σ), 1000 runs,
+I_max = 200: how many moves each rule makes and where the tool ends.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from eyefuse.core.status import Status
+from eyefuse.core.stopping import CovarianceStop
+from eyefuse.core.termination import Termination
+from eyefuse.experiments.compare_methods import make_estimator
+from eyefuse.experiments.paper_settings import REPRODUCED
+from eyefuse.servo import ServoConfig, servo
+from eyefuse.sim import SimWorld, paper_cameras, sample_scenario
+
+RULES = {
+    "5p|5mm (paper)": Termination.parse("5p|5mm", 200),
+    "cov<2mm": Termination((CovarianceStop(2.0),), 200),
+    "cov<2mm or gain<0.02mm": Termination((CovarianceStop(2.0, min_gain_mm=0.02),), 200),
+}
+
+
+def main(runs: int = 1000, seed: int = 1) -> None:
+    s = REPRODUCED
+    print(f"σ = {s.noise_px} px, s = {s.gain}, {runs} runs, paper cameras (J = 2)")
+    for method in ("paper-kf", "km-rls"):
+        for label, termination in RULES.items():
+            rng = np.random.default_rng(seed)
+            scenario = sample_scenario(runs, rng, s.travel_mm, s.target_spread_mm)
+            cameras = paper_cameras(2, distance_mm=s.camera_distance_mm)
+            world = SimWorld(cameras, scenario, s.noise_px, rng)
+            config = ServoConfig(gain=s.gain, termination=termination)
+            result = servo(world, make_estimator(method, cameras, s), config)
+            d = world.residual_mm()
+            by = {Status(k).name: int(n) for k, n in enumerate(np.bincount(result.status)) if n}
+            print(
+                f"{method:9s} {label:24s} moves {result.iterations.mean():6.1f}  "
+                f"d {d.mean():5.2f} mm  p95 {np.percentile(d, 95):5.2f} mm  {by}"
+            )
+
+
+if __name__ == "__main__":
+    main()
