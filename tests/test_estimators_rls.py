@@ -99,3 +99,20 @@ def test_reported_covariance_is_consistent_in_the_loop():
     for k in (9, 29):
         nees = np.einsum("bi,bik,bk->b", error[k], np.linalg.inv(covariances[k]), error[k])
         assert 2.4 < nees.mean() < 4.0, (k, nees.mean())
+
+
+def test_recovers_after_frames_that_determine_nothing(rng):
+    """With one camera gone p is undetermined (NaN, the servo holds); it comes back."""
+    case = linear_case(rng, noise=0.0, K=14)
+    est = KnownMotionRLS(RLSSettings(curvature_px_per_mm2=0.0))
+    est.reset(len(case.e))
+    est.set_jacobian(case.H, D)
+    for k, frame in enumerate(case.frames):
+        if 4 <= k < 8:
+            weights = frame.weights.copy()
+            weights[:, 1] = 0.0
+            tool = frame.tool_px.copy()
+            tool[:, 1] = np.nan
+            frame = type(frame)(frame.z, tool, frame.goal_px, weights, frame.moved_mm)
+        estimate = est.update(frame)
+    np.testing.assert_allclose(estimate.error_mm, case.e + case.c[-1], atol=1e-6)

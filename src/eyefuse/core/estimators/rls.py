@@ -163,7 +163,7 @@ class KnownMotionRLS(Estimator):
         seen = (w > 0) & np.isfinite(inv_n)
         lhs = np.where(seen, lhs, 0.0)
         inv_n = np.where(seen, inv_n, 0.0)
-        p = self.p
+        p = np.where(np.isfinite(self.p), self.p, 0.0)  # restart after an undetermined frame
         for _ in range(self.settings.irls_iterations):
             a = np.concatenate([np.ones((*p.shape[:1], 1)), -p], axis=1)  # (B, 4)
             v = np.einsum("bi,brij,bj->br", a, self.P, a) + inv_n / np.maximum(w, 1e-12)
@@ -171,7 +171,7 @@ class KnownMotionRLS(Estimator):
             weight = np.where(seen, 1.0 / v, 0.0)
             A = np.einsum("br,bri,brk->bik", weight, r, r)
             c = np.einsum("br,bri,br->bi", weight, r, lhs)
-            A_inv = inv3(A)
+            A_inv = inv3(A)  # singular (cameras lost): inf/NaN, the servo holds such runs
             p = np.einsum("bik,bk->bi", A_inv, c)
         self.p = p
         xi = p @ np.linalg.inv(self.test_moves).T
