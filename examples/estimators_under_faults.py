@@ -1,0 +1,41 @@
+"""The paper's KF, the KF-Jacobian baseline and km-rls under every simulated camera failure.
+
+    .venv/bin/python examples/estimators_under_faults.py
+
+Camera 3 of the paper's three fails (`sim.faults.FAULTS`), σ = 2.2 px, the reproduced
+gain, 500 runs, 50 correction moves, the servo's camera monitor on; prints the median and
+mean true residual, mm.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from eyefuse.core.termination import Termination
+from eyefuse.experiments.compare_methods import make_estimator
+from eyefuse.experiments.paper_settings import REPRODUCED
+from eyefuse.servo import ServoConfig, servo
+from eyefuse.sim import SimWorld, paper_cameras, sample_scenario
+from eyefuse.sim.faults import FAULTS
+
+METHODS = ("paper-kf", "kf-jacobian", "km-rls")
+
+
+def main(runs: int = 500, seed: int = 1, noise_px: float = 2.2) -> None:
+    print("fault".ljust(22) + "".join(m.rjust(18) for m in METHODS))
+    for name, fault in FAULTS.items():
+        cells = []
+        for method in METHODS:
+            rng = np.random.default_rng(seed)
+            scenario = sample_scenario(runs, rng)
+            cameras = paper_cameras(3)
+            world = SimWorld(cameras, scenario, noise_px, rng, faults={2: fault})
+            config = ServoConfig(gain=REPRODUCED.gain, termination=Termination((), 50))
+            servo(world, make_estimator(method, cameras, REPRODUCED), config)
+            d = world.residual_mm()
+            cells.append(f"{np.median(d):.2f} / {d.mean():.1f}")
+        print(name.ljust(22) + "".join(c.rjust(18) for c in cells))
+
+
+if __name__ == "__main__":
+    main()
