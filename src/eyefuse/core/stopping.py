@@ -6,10 +6,10 @@ frames; they stop good estimators too early. An estimator that reports the covar
 of its error estimate d̂_e (`Estimate.covariance_mm2`) predicts the mean squared 3D error
 of stopping now,
 
-    ε² = ‖d̂_e‖² + tr C      (E‖d_e‖² = ‖E d_e‖² + tr Cov),
+    η² = ‖d̂_e‖² + tr C      (E‖d_e‖² = ‖E d_e‖² + tr Cov),
 
 and, with C falling like 1/n over n frames (information adds up), what one more frame
-can gain: ε − √(‖d̂_e‖² + tr C · n/(n + 1)). `CovarianceStop` fires when ε < `mm` (the
+can gain: η − √(‖d̂_e‖² + tr C · n/(n + 1)). `CovarianceStop` fires when η < `mm` (the
 predicted error is small enough) or when the gain of one more frame is below
 `min_gain_mm` while the estimate itself asks for less than `mm` of motion (further moves
 cannot improve it). Runs whose estimator reports no covariance never stop by this rule.
@@ -30,7 +30,7 @@ __all__ = ["CovarianceStop"]
 
 @dataclass(frozen=True)
 class CovarianceStop(Criterion):
-    """Stop when the predicted 3D error ε = √(‖d̂_e‖² + tr C) is below `mm`, or when one
+    """Stop when the predicted 3D error η = √(‖d̂_e‖² + tr C) is below `mm`, or when one
     more frame would improve it by less than `min_gain_mm` (0 disables that part)."""
 
     mm: float
@@ -51,7 +51,7 @@ class CovarianceStop(Criterion):
         return f"cov<{self.mm:g}mm{gain}"
 
     def predicted_error_mm(self, progress: Progress) -> tuple[np.ndarray, np.ndarray]:
-        """(B,) ε now and (B,) ε after one more frame, mm (inf without a covariance)."""
+        """(B,) η now and (B,) η after one more frame, mm (inf without a covariance)."""
         B = progress.tool_px.shape[0]
         estimate = progress.estimate
         if estimate is None or estimate.covariance_mm2 is None:
