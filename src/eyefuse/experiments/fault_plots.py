@@ -1,4 +1,4 @@
-"""Figures of the failure experiments: Figure 4's approaches and the faults summary."""
+"""Figures of fig4, table3 and faults (matplotlib, Agg backend, PNG at 150 dpi)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import numpy as np
 
 from .plots import pyplot
 
-__all__ = ["ApproachTrace", "faults_figure", "fig4_figure"]
+__all__ = ["ApproachTrace", "faults_figure", "fig4_figure", "table3_figure"]
 
 ApproachTrace = tuple[str, np.ndarray, np.ndarray, str, int]
 """(label, positions (T, 3) mm, target (3,) mm, matplotlib format string, index of the
@@ -76,12 +76,48 @@ def faults_figure(rows: Sequence[dict[str, Any]], path: Path, threshold_mm: floa
     left.set_ylabel("residual d [mm] (bar: mean, whisker: p95)")
     right.set_ylabel(f"success rate (criterion fired, d ≤ {threshold_mm:.0f} mm)")
     right.set_ylim(0, 1.05)
-    for ax in (left, right):
+    for ax, where in ((left, "upper left"), (right, "lower left")):
         ax.set_xticks(x)
         ax.set_xticklabels([m.replace("_", "\n") for m in modes], fontsize=8)
         ax.grid(alpha=0.3, axis="y")
-        ax.legend(fontsize=8)
+        ax.legend(fontsize=8, loc=where, framealpha=0.95)
     fig.suptitle("One failing camera among three (KF, 5p|5mm)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=150)
+    plt.close(fig)
+    return path
+
+
+def table3_figure(
+    cells: Sequence[dict[str, Any]],
+    paper: dict[str, tuple[float, float]],
+    path: Path,
+    title: str,
+) -> Path:
+    """Residual without and with new test moves per criterion, one panel per noise level,
+    the paper's values as black markers."""
+    plt = pyplot()
+    levels = list(dict.fromkeys(c["noise"] for c in cells))
+    criteria = list(paper)
+    by = {(c["noise"], c["criterion"], c["new_tests"]): c for c in cells}
+    x = np.arange(len(criteria))
+    fig, axes = plt.subplots(1, len(levels), figsize=(4.4 * len(levels), 3.8), sharey=True)
+    for ax, level in zip(np.atleast_1d(axes), levels, strict=True):
+        for k, (new, colour) in enumerate(((False, "tab:orange"), (True, "tab:blue"))):
+            d = [by[(level, c, new)]["d"] for c in criteria]
+            label = "with new tests" if new else "without"
+            ax.bar(x + (k - 0.5) * 0.38, d, 0.38, color=colour, alpha=0.85, label=label)
+            ax.plot(x + (k - 0.5) * 0.38, [paper[c][int(new)] for c in criteria], "k_", ms=14,
+                    mew=2, label="paper" if new else None)  # fmt: skip
+        sigma = by[(level, criteria[0], False)]["noise_px"]
+        ax.set_title(f"noise σ = {sigma:.2f} px ({level})", fontsize=10)
+        ax.set_xticks(x)
+        ax.set_xticklabels(criteria)
+        ax.grid(alpha=0.3, axis="y")
+    first = np.atleast_1d(axes)[0]
+    first.set_ylabel("residual to the goal d [mm]")
+    first.legend(fontsize=8)
+    fig.suptitle(title, fontsize=11)
     fig.tight_layout()
     fig.savefig(path, dpi=150)
     plt.close(fig)

@@ -31,6 +31,7 @@ import numpy as np
 from ..servo import servo
 from ..sim import Scenario, SimWorld, paper_cameras
 from .cells import estimator_for
+from .fault_plots import table3_figure
 from .fault_runs import settings_record
 from .output import compare_table, progress, relative_difference, write_csv, write_json
 from .paper_settings import REPRODUCED
@@ -131,7 +132,18 @@ def table3(options: Options) -> Report:
             "seed": options.seed,
         },
     }
-    files = (write_json(options.out, "table3", data), write_csv(options.out, "table3", rows_csv))
+    options.out.mkdir(parents=True, exist_ok=True)
+    png = table3_figure(
+        cells,
+        PAPER_TABLE3,
+        options.out / "table3.png",
+        f"Relative goal 50 mm above the hole: new test moves after {RETEST_AFTER} iterations",
+    )
+    files = (
+        write_json(options.out, "table3", data),
+        write_csv(options.out, "table3", rows_csv),
+        png,
+    )
     text = (
         f"Table 3: residual d to the goal (50 mm above the hole), mm, mean of {runs} runs; "
         f"new test moves after {RETEST_AFTER} iterations\n\n" + "\n\n".join(blocks)
