@@ -139,8 +139,14 @@ def run_batch(
     runs: int,
     seed: int,
     measures: tuple[str, ...] = MEASURES,
+    offsets: tuple[int, ...] = (0, 3),
 ) -> Batch:
-    """Servo with no convergence criterion, I_max + 1 iterations; evaluate criteria post hoc."""
+    """Servo with no convergence criterion, I_max + 1 iterations; evaluate criteria post hoc.
+
+    `offsets`: 0 — n_i counts correction moves and I_max = 200 of them; 3 — n_i counts the
+    three test moves too and I_max = 200 bounds that count (197 correction moves), the
+    only way counting test moves agrees with Table 2 = Table 1 averaged over all runs.
+    """
     rng = np.random.default_rng(seed)
     world = settings.world(cameras, runs, rng)
     target = world.target.copy()
@@ -165,34 +171,34 @@ def run_batch(
     ended_at = result.iterations
     B = runs
     stops = {}
-    for measure in measures:
-        for text in CRITERIA:
-            term = Termination(_criteria(text, measure, error_px), I_max)
-            status = np.full(B, Status.RUNNING, dtype=np.int8)
-            at = np.full(B, I_max, dtype=np.int64)
-            for k in range(I_max + 1):
-                running = status == Status.RUNNING
-                # a run the safety checks stopped in the trajectory batch stops there too
-                safety_stop = running & (ended != Status.MAX_ITERATIONS) & (ended_at == k)
-                progress = Progress(
-                    k,
-                    log.tool_px[k],
-                    log.tool_px[k - 1] if k else log.tool_px[k],
-                    in_use[k] & (in_use[k - 1] if k else in_use[k]),
-                    moves[:k],
-                    affine,
-                )
-                fire = term.check(progress)
-                new = running & (fire != Status.RUNNING)
-                status[new] = fire[new]
-                at[new] = k
-                late = safety_stop & (status == Status.RUNNING)
-                status[late] = ended[late]
-                at[late] = k
-                if not np.any(status == Status.RUNNING):
-                    break
-            residual = np.linalg.norm(positions[at, np.arange(B)] - target, axis=1)
-            stops[(measure, text)] = (status, at, residual)
+    for measure, text, offset in itertools.product(measures, CRITERIA, offsets):
+        cap = I_max - offset
+        term = Termination(_criteria(text, measure, error_px), cap)
+        status = np.full(B, Status.RUNNING, dtype=np.int8)
+        at = np.full(B, cap, dtype=np.int64)
+        for k in range(cap + 1):
+            running = status == Status.RUNNING
+            # a run the safety checks stopped in the trajectory batch stops there too
+            safety_stop = running & (ended != Status.MAX_ITERATIONS) & (ended_at == k)
+            progress = Progress(
+                k,
+                log.tool_px[k],
+                log.tool_px[k - 1] if k else log.tool_px[k],
+                in_use[k] & (in_use[k - 1] if k else in_use[k]),
+                moves[:k],
+                affine,
+            )
+            fire = term.check(progress)
+            new = running & (fire != Status.RUNNING)
+            status[new] = fire[new]
+            at[new] = k
+            late = safety_stop & (status == Status.RUNNING)
+            status[late] = ended[late]
+            at[late] = k
+            if not np.any(status == Status.RUNNING):
+                break
+        residual = np.linalg.norm(positions[at, np.arange(B)] - target, axis=1)
+        stops[(measure, text, offset)] = (status, at, residual)
     return Batch(result, target, stops)
 
 
@@ -254,14 +260,11 @@ def _z_count(ours: int, n_ours: int, paper: int) -> float:
     return (ours / n_ours - paper / N) / math.sqrt(p * (1 - p) * (1 / n_ours + 1 / N))
 
 
-def score(
-    stats: dict[tuple[str, int, str], dict[str, Any]], offset: int, t2_average: str
-) -> dict[str, Any]:
+def score(stats: dict[tuple[str, int, str], dict[str, Any]], t2_average: str) -> dict[str, Any]:
     """z-scores of every cell and the losses of Table 1, Table 2 and both.
 
     Args:
         stats: (method, cameras, criterion) -> cell_stats.
-        offset: added to every n_i (3 if n_i counts the test moves).
         t2_average: 'all' (Table 2 averages over every run, I_max runs at I_max) or
             'fired' (the same averages as Table 1).
     """
@@ -270,7 +273,7 @@ def score(
         c = stats[(method, 2, crit)]
         key = f"T1 {method} {crit}"
         z[f"{key} n_r"] = _z_count(c["n_r"], c["runs"], n_r)
-        ni = None if c["n_i"] is None else c["n_i"] + offset
+        ni = c["n_i"]
         n_capped = c["runs"] - c["n_r"] - c["other"]
         z[f"{key} n_i"] = _z(ni, c["n_i_se"], c["n_r"], n_i, n_r, 1.0)
         z[f"{key} d"] = _z(c["d"], c["d_se"], c["n_r"], d, n_r, 0.1)
@@ -286,7 +289,7 @@ def score(
             ni, ni_se, dd, dd_se = c["n_i"], c["n_i_se"], c["d"], c["d_se"]
             n_o = c["n_r"]
             n_p = round(c["n_r"] * PAPER_RUNS / c["runs"])
-        z[f"{key} n_i"] = _z(None if ni is None else ni + offset, ni_se, n_o, n_i, n_p, 1.0)
+        z[f"{key} n_i"] = _z(ni, ni_se, n_o, n_i, n_p, 1.0)
         z[f"{key} d"] = _z(dd, dd_se, n_o, d, n_p, 0.1)
     t1 = sum(v * v for k, v in z.items() if k.startswith("T1"))
     t2 = sum(v * v for k, v in z.items() if k.startswith("T2"))
@@ -295,13 +298,15 @@ def score(
     return {"loss_t1": t1, "loss_t2": t2, "loss": t1 + t2_3, "z": z}
 
 
-def evaluate(settings: PaperSettings, runs: int, seed: int) -> dict[tuple[str, int, str, str], Any]:
-    """(method, cameras, measure, criterion) -> cell_stats for one reading."""
+def evaluate(
+    settings: PaperSettings, runs: int, seed: int, measures: tuple[str, ...] = MEASURES
+) -> dict[tuple[str, int, str, str, int], Any]:
+    """(method, cameras, measure, criterion, n_i offset) -> cell_stats for one reading."""
     out = {}
     for method, cams in BATCHES:
-        batch = run_batch(settings, method, cams, runs, seed)
-        for (measure, crit), (status, at, res) in batch.stops.items():
-            out[(method, cams, measure, crit)] = cell_stats(status, at, res)
+        batch = run_batch(settings, method, cams, runs, seed, measures)
+        for (measure, crit, offset), (status, at, res) in batch.stops.items():
+            out[(method, cams, measure, crit, offset)] = cell_stats(status, at + offset, res)
     return out
 
 
@@ -313,9 +318,9 @@ def verify(settings: PaperSettings, runs: int, seed: int) -> None:
     for method, cams in BATCHES:
         for measure in ("observed", "predicted"):
             s = settings.but(step_measure=StepMeasure(measure))
-            batch = run_batch(s, method, cams, runs, seed, measures=(measure,))
+            batch = run_batch(s, method, cams, runs, seed, measures=(measure,), offsets=(0,))
             for crit in CRITERIA:
-                status, at, res = batch.stops[(measure, crit)]
+                status, at, res = batch.stops[(measure, crit, 0)]
                 _, result, world = run_cell(s, method, crit, cams, runs, seed)
                 same = (
                     np.array_equal(status, result.status)
@@ -359,14 +364,14 @@ def _fmt(x: float | None, digits: int = 1) -> str:
 
 def show(settings: PaperSettings, measure: str, offset: int, runs: int, seed: int) -> str:
     """Markdown Tables 1 and 2 of one reading beside the paper's numbers."""
-    stats = evaluate(settings, runs, seed)
+    stats = evaluate(settings, runs, seed, (measure,))
     lines = [
         "| method | criterion | n_r | paper | n_i | paper | d | paper | d_m | paper |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for (method, crit), (n_r, n_i, d, d_m) in TABLE1.items():
-        c = stats[(method, 2, measure, crit)]
-        ni = None if c["n_i"] is None else c["n_i"] + offset
+        c = stats[(method, 2, measure, crit, offset)]
+        ni = c["n_i"]
         lines.append(
             f"| {method} | {crit} | {c['n_r']} | {n_r} | {_fmt(ni)} | {n_i:g} | "
             f"{_fmt(c['d'], 2)} | {d:g} | {_fmt(c['d_m'], 2)} | {_fmt(d_m)} |"
@@ -377,8 +382,8 @@ def show(settings: PaperSettings, measure: str, offset: int, runs: int, seed: in
         "|---|---|---|---|---|---|---|---|",
     ]
     for (cams, crit), (n_i, d) in TABLE2.items():
-        c = stats[("KF", cams, measure, crit)]
-        ni = c["n_i_all"] + offset
+        c = stats[("KF", cams, measure, crit, offset)]
+        ni = c["n_i_all"]
         lines.append(
             f"| {cams} | {crit} | {ni:.1f} | {n_i:g} | {100 * (ni - n_i) / n_i:+.0f} | "
             f"{c['d_all']:.2f} | {d:g} | {100 * (c['d_all'] - d) / d:+.0f} |"
@@ -431,7 +436,15 @@ def main(argv: list[str] | None = None) -> None:
         action="store_true",
         help="print Table 2's 2-camera row recomputed from Table 1 and exit",
     )
+    p.add_argument(
+        "--measures",
+        default=",".join(MEASURES),
+        help="comma-separated d2 readings to score: observed, predicted, error",
+    )
     args = p.parse_args(argv)
+    measures = tuple(m.strip() for m in args.measures.split(","))
+    if not set(measures) <= set(MEASURES):
+        p.error(f"--measures: each of {', '.join(MEASURES)}")
     if args.identity:
         print(table2_identity())
         return
@@ -486,8 +499,8 @@ def main(argv: list[str] | None = None) -> None:
             target_spread_mm=spread,
             camera_distance_mm=dist,
         )
-        stats = evaluate(settings, args.runs, args.seed)
-        n_scores = len(MEASURES) * 2 * (2 if args.t2_average == "both" else 1)
+        stats = evaluate(settings, args.runs, args.seed, measures)
+        n_scores = len(measures) * 2 * (2 if args.t2_average == "both" else 1)
         reading = {
             "gain": gain,
             "noise_px": round(noise, 4),
@@ -495,7 +508,7 @@ def main(argv: list[str] | None = None) -> None:
             "target_spread_mm": spread,
             "camera_distance_mm": dist,
         }
-        for (method, cams, measure, crit), c in stats.items():
+        for (method, cams, measure, crit, offset), c in stats.items():
             cells.append(
                 {
                     **reading,
@@ -503,14 +516,19 @@ def main(argv: list[str] | None = None) -> None:
                     "cameras": cams,
                     "measure": measure,
                     "criterion": crit,
+                    "n_i_offset": offset,
                     **c,
                 }
             )
         for measure, offset, t2avg in itertools.product(
-            MEASURES, (0, 3), ("all", "fired") if args.t2_average == "both" else (args.t2_average,)
+            measures, (0, 3), ("all", "fired") if args.t2_average == "both" else (args.t2_average,)
         ):
-            sub = {(m, c, k): v for (m, c, ms, k), v in stats.items() if ms == measure}
-            sc = score(sub, offset, t2avg)
+            sub = {
+                (m, c, k): v
+                for (m, c, ms, k, o), v in stats.items()
+                if ms == measure and o == offset
+            }
+            sc = score(sub, t2avg)
             rows.append(
                 {
                     **reading,

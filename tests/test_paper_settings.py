@@ -33,13 +33,22 @@ def test_servo_config_carries_the_step_measure_and_gain():
     image, cartesian = config.termination.criteria
     assert isinstance(image, ImageStep) and image.measure is StepMeasure.PREDICTED
     assert isinstance(cartesian, CartesianStep) and cartesian.count == 3
-    assert config.gain == 0.25 and config.termination.max_iterations == 200
+    assert config.gain == 0.25 and config.termination.max_iterations == s.correction_limit
 
 
 def test_reported_iterations_counts_test_moves_only_when_asked():
     n = np.array([0, 10, 200])
     assert AS_PRINTED.but(count_test_moves=False).reported_iterations(n).tolist() == [0, 10, 200]
     assert AS_PRINTED.but(count_test_moves=True).reported_iterations(n).tolist() == [3, 13, 203]
+
+
+def test_counting_test_moves_keeps_i_max_on_the_counted_iterations():
+    counted = AS_PRINTED.but(count_test_moves=True)
+    assert counted.correction_limit == 197
+    assert counted.servo_config("5p").termination.max_iterations == 197
+    assert (
+        AS_PRINTED.but(count_test_moves=False).servo_config("5p").termination.max_iterations == 200
+    )
 
 
 @pytest.mark.parametrize(
@@ -49,7 +58,7 @@ def test_reported_iterations_counts_test_moves_only_when_asked():
         {"gain": 1.5},
         {"noise_px": -1.0},
         {"camera_distance_mm": 0.0},
-        {"max_iterations": 0},
+        {"max_iterations": 3},
         {"table1_average": "some"},
         {"table2_average": None},
         {"step_measure": "observed"},

@@ -49,7 +49,8 @@ class PaperSettings:
         max_iterations: I_max (the paper: 200).
         test_move_mm: length of each axis-aligned test move, mm (the paper: 50 mm).
         safety: the servo's safety limits (the paper has none; see `PAPER_SAFETY`).
-        count_test_moves: whether the reported n_i includes the three test moves.
+        count_test_moves: whether the reported n_i includes the three test moves; if so,
+            I_max bounds that count and the servo makes at most I_max − 3 corrections.
         table1_average: what Table 1's n_i and d average over, one of `AVERAGES`
             (d_m always averages over the runs stopped by I_max).
         table2_average: the same for Table 2.
@@ -83,8 +84,8 @@ class PaperSettings:
             value = getattr(self, key)
             if not (np.isfinite(value) and value > 0):
                 raise ConfigError(key, value, "a length in mm > 0")
-        if not (isinstance(self.max_iterations, int) and self.max_iterations >= 1):
-            raise ConfigError("max_iterations", self.max_iterations, "an integer >= 1")
+        if not (isinstance(self.max_iterations, int) and self.max_iterations >= 4):
+            raise ConfigError("max_iterations", self.max_iterations, "an integer >= 4")
         for key in ("table1_average", "table2_average"):
             if getattr(self, key) not in AVERAGES:
                 raise ConfigError(key, getattr(self, key), "one of " + ", ".join(AVERAGES))
@@ -95,7 +96,7 @@ class PaperSettings:
         return ServoConfig(
             test_moves_mm=((d, 0.0, 0.0), (0.0, d, 0.0), (0.0, 0.0, d)),
             gain=self.gain,
-            termination=Termination.parse(criterion, self.max_iterations, self.step_measure),
+            termination=Termination.parse(criterion, self.correction_limit, self.step_measure),
             safety=self.safety,
         )
 
@@ -104,6 +105,12 @@ class PaperSettings:
         cameras = paper_cameras(n_cameras, distance_mm=self.camera_distance_mm)
         scenario = sample_scenario(n_runs, rng, self.travel_mm, self.target_spread_mm)
         return SimWorld(cameras, scenario, self.noise_px, rng)
+
+    @property
+    def correction_limit(self) -> int:
+        """Correction moves the servo may make: I_max, less the three test moves when
+        the tables count them (then I_max bounds the counted n_i)."""
+        return self.max_iterations - (3 if self.count_test_moves else 0)
 
     def reported_iterations(self, iterations: NDArray[np.int64]) -> NDArray[np.int64]:
         """(B,) correction moves made -> the n_i the tables count (+3 with test moves)."""
@@ -114,8 +121,52 @@ class PaperSettings:
         return replace(self, **changes)  # type: ignore[arg-type]
 
 
-AS_PRINTED = PaperSettings()
-"""The paper's stated values; open choices at their most literal reading. PROVISIONAL."""
+AS_PRINTED = PaperSettings(gain=0.425)
+"""The paper's stated values; open choices at their most literal reading.
 
-REPRODUCED = PaperSettings(gain=0.45, noise_px=4.5, table2_average="all")
-"""The reading that best reproduces Tables 1 and 2. PROVISIONAL until fitted."""
+- noise_px = √5: "Gaussian noise with a variance of 5 in horizontal and vertical
+  direction each", on every tool and target measurement, test moves included.
+- travel_mm = 375 ("about 375 mm"), camera_distance_mm = 2000 ("approximately 2 m"),
+  f = 20 mm and 70 px/mm (the `paper` placement), test moves 50 mm along x, y, z,
+  I_max = 200, KF P0 = 0.1, Q = 0.01, R = 5.0, ξ0 = (1, 1, 1) (eq. 11): as printed.
+- step_measure = OBSERVED: "in every image the projection of the moved distance is less
+  than d2 pixel" read as the measured tool image step between two frames.
+- d3: the last three correction moves each shorter than d3 (`CartesianStep`, count 3).
+- table1_average = table2_average = "fired": "the corresponding mean number of iterations
+  n_i and the mean 3D residual distance d after termination" of the runs the criterion
+  stopped; d_m over the runs I_max stopped. count_test_moves = False.
+- target_spread_mm = 50: not printed (targets uniform in a 100 mm cube, start 375 mm away
+  in a uniformly random direction); the tables barely depend on it.
+- gain = 0.425: s is not printed; this is `REPRODUCED`'s, so that the two readings differ
+  only where the paper prints a value. No s in (0, 1) reproduces the tables at σ = √5
+  (docs/reproduction.md).
+- safety = `PAPER_SAFETY`: the paper's loop has no stops besides I_max.
+"""
+
+REPRODUCED = PaperSettings(
+    gain=0.425,
+    noise_px=4.5,
+    camera_distance_mm=2200.0,
+    count_test_moves=True,
+    table2_average="all",
+)
+"""The reading that best reproduces Tables 1 and 2 (scripts/fit_paper.py; the evidence and
+the commands are in docs/reproduction.md, section 3). It differs from `AS_PRINTED` in:
+
+- noise_px = 4.5 (σ² ≈ 20 px², four times the printed variance): the image-step criterion
+  d2 depends only on s and σ in px; LS "5p" needs n_i = 34 and "2p" n_r = 371, which at
+  σ = √5 fire after 10 and 55 iterations with n_r = 987. No s rescues σ = √5.
+- gain = 0.425: the d3 pair LS 3mm n_r = 166 / 5mm n_r = 909 and KF 3mm n_r = 573 pin the
+  steady-state move length relative to the residual; the fit's minimum over s.
+- camera_distance_mm = 2200 ("approximately 2 m"): sets the px/mm scale, hence the residual
+  d in mm at the σ in px that d2 asks for.
+- count_test_moves = True: n_i counts the three test moves and I_max = 200 bounds that
+  count (197 corrections); the fit prefers it (loss about 40 % lower) but it is the weakest
+  choice.
+- table2_average = "all": Table 2's 2-camera row is Table 1's KF row averaged over all
+  1000 runs, I_max runs counted at 200 iterations and d_m (2p: 0.38·97 + 0.62·200 = 161,
+  0.38·6.4 + 0.62·7.5 = 7.1; 3mm: 138 and 7.0), exactly.
+
+step_measure (OBSERVED), travel, target spread, test moves, I_max, the KF settings and the
+safety are as in `AS_PRINTED`.
+"""
