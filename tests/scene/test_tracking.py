@@ -112,3 +112,28 @@ def test_marking_in_distorted_and_blurred_views_matches_the_true_projection():
             np.testing.assert_array_less(
                 np.abs(target.position_px - w.project_true(j, hole)[0]), 0.7
             )
+
+
+def test_six_cameras_with_distortion_and_blur_all_see_both_marks():
+    from eyefuse.scene.config import CameraConfig
+
+    cams = (
+        CameraConfig(azimuth_deg=-35.0, elevation_deg=35.0, roll_deg=4.0),
+        CameraConfig(azimuth_deg=55.0, elevation_deg=42.0, distance_mm=1450.0, k1=0.25),
+        CameraConfig(azimuth_deg=-110.0, elevation_deg=50.0, blur_sigma_px=1.5),
+        CameraConfig(azimuth_deg=10.0, elevation_deg=25.0, distance_mm=1600.0, roll_deg=-8.0),
+        CameraConfig(azimuth_deg=-70.0, elevation_deg=60.0, distance_mm=1400.0, k1=-0.15),
+        CameraConfig(
+            azimuth_deg=90.0, elevation_deg=30.0, blur_sigma_px=2.5, width=800, height=600
+        ),
+    )
+    with SceneWorld(
+        dataclasses.replace(SceneConfig(), cameras=cams), np.random.default_rng(2)
+    ) as w:
+        w.move(np.array([[-20.0, 10.0, 15.0]]), np.array([True]))
+        obs = w.observe()
+        assert obs.tool_px.shape == (1, 6, 2)
+        assert obs.valid.all()
+        for j in range(6):
+            true = w.project_true(j, w.tool_true_mm())[0]
+            np.testing.assert_array_less(np.abs(obs.tool_px[0, j] - true), 1.5)  # blur 2.5 px
