@@ -1,4 +1,5 @@
-"""The paper's KF, the KF-Jacobian baseline and km-rls under every simulated camera failure.
+"""The paper's KF, the KF-Jacobian baseline and km-rls (with and without its goal-jump
+screening) under every simulated camera failure.
 
     .venv/bin/python examples/estimators_under_faults.py
 
@@ -11,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from eyefuse.core.estimators import KnownMotionRLS, RLSSettings
 from eyefuse.core.termination import Termination
 from eyefuse.experiments.compare_methods import make_estimator
 from eyefuse.experiments.paper_settings import REPRODUCED
@@ -18,7 +20,7 @@ from eyefuse.servo import ServoConfig, servo
 from eyefuse.sim import SimWorld, paper_cameras, sample_scenario
 from eyefuse.sim.faults import FAULTS
 
-METHODS = ("paper-kf", "kf-jacobian", "km-rls")
+METHODS = ("paper-kf", "kf-jacobian", "km-rls", "km-rls unscreened")
 
 
 def main(runs: int = 500, seed: int = 1, noise_px: float = 2.2) -> None:
@@ -31,7 +33,11 @@ def main(runs: int = 500, seed: int = 1, noise_px: float = 2.2) -> None:
             cameras = paper_cameras(3)
             world = SimWorld(cameras, scenario, noise_px, rng, faults={2: fault})
             config = ServoConfig(gain=REPRODUCED.gain, termination=Termination((), 50))
-            servo(world, make_estimator(method, cameras, REPRODUCED), config)
+            if method == "km-rls unscreened":  # the goal-jump test switched off
+                estimator = KnownMotionRLS(RLSSettings(jump_chi2=np.inf))
+            else:
+                estimator = make_estimator(method, cameras, REPRODUCED)
+            servo(world, estimator, config)
             d = world.residual_mm()
             cells.append(f"{np.median(d):.2f} / {d.mean():.1f}")
         print(name.ljust(22) + "".join(c.rjust(18) for c in cells))

@@ -116,3 +116,48 @@ def test_recovers_after_frames_that_determine_nothing(rng):
             frame = type(frame)(frame.z, tool, frame.goal_px, weights, frame.moved_mm)
         estimate = est.update(frame)
     np.testing.assert_allclose(estimate.error_mm, case.e + case.c[-1], atol=1e-6)
+
+
+def _with_camera_change(case, camera, start, shift_px, once=False):
+    """The frames with camera `camera`'s images shifted by `shift_px` from frame `start`
+    (only in frame `start` with `once`: a wrong match of the goal)."""
+    from eyefuse.core.estimators import Frame
+
+    frames = []
+    for k, f in enumerate(case.frames):
+        if k >= start and (not once or k == start):
+            tool, goal = f.tool_px.copy(), f.goal_px.copy()
+            goal[:, camera] += shift_px
+            if not once:
+                tool[:, camera] += shift_px
+            f = Frame(
+                tool.reshape(len(tool), -1) - goal.reshape(len(goal), -1),
+                tool,
+                goal,
+                f.weights,
+                f.moved_mm,
+            )
+        frames.append(f)
+    return frames
+
+
+def _mean_error(case, chi2):
+    est = KnownMotionRLS(RLSSettings(curvature_px_per_mm2=0.0, jump_chi2=chi2))
+    p = run(est, case)[-1].error_mm
+    return np.linalg.norm(p - (case.e + case.c[-1]), axis=1).mean()
+
+
+def test_a_moved_camera_restarts_its_rows(rng):
+    """Tool and goal images of one camera jump together and stay (the camera was
+    bumped): its rows restart; without the test p̂ stays biased."""
+    case = linear_case(rng, B=40, J=3, noise=0.5, K=30)
+    case.frames = _with_camera_change(case, 1, 12, np.array([60.0, -40.0]))
+    assert _mean_error(case, 30.0) < 0.3 * _mean_error(case, np.inf)
+
+
+def test_a_single_wrong_goal_image_is_left_out(rng):
+    case = linear_case(rng, B=40, J=3, noise=0.5, K=30)
+    clean = _mean_error(case, 30.0)
+    case.frames = _with_camera_change(case, 1, 12, np.array([60.0, -40.0]), once=True)
+    assert _mean_error(case, 30.0) < 1.05 * clean
+    assert _mean_error(case, np.inf) > 2.0 * clean

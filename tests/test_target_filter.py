@@ -40,3 +40,16 @@ def test_weights_as_relative_precisions_give_the_reference_noise(rng):
     for k in range(K):
         f.add(frames[k], weights)
     assert np.mean(f.noise_var_px2) == pytest.approx(1.5**2, rel=0.02)
+
+
+def test_restart_forgets_one_camera_only(rng):
+    f = StaticTarget(3, 2)
+    for _ in range(6):
+        f.add(rng.normal(100, 1, (3, 2, 2)), np.ones((3, 2)))
+    jump = np.zeros((3, 2, 2))
+    jump[:, 1] = 50.0
+    surprise = f.surprise(rng.normal(100, 1, (3, 2, 2)) + jump, np.ones((3, 2)))
+    assert np.all(surprise[:, 1] > 100) and np.all(surprise[:, 0] < 30)
+    f.restart(np.array([[False, True]] * 3))
+    assert np.all(f.count[:, 0] == 6) and np.all(f.count[:, 1] == 0)
+    assert np.all(np.isinf(f.stacked_inverse_count[:, 2:]))

@@ -52,11 +52,18 @@ class RLSSettings:
             scale ‖r‖ has second derivatives of order ‖r‖/Z: 0.7 px/mm at 2 m gives 3.5e-4).
         prior_noise_px: σ₀, the pixel noise assumed before the target scatter tells, px.
         irls_iterations: re-weightings of the errors-in-variables solve for p.
+        jump_chi2: a goal image this far (χ², 2 degrees) from its running mean is an
+            outlier and left out; two in a row mean the camera moved, and its rows
+            start again (goal mean and tool image forgotten, Jacobian widened by
+            `jump_jacobian_change`). inf switches the test off.
+        jump_jacobian_change: relative change of a moved camera's Jacobian allowed for.
     """
 
     curvature_px_per_mm2: float = 3e-4
     prior_noise_px: float = 2.0
     irls_iterations: int = 3
+    jump_chi2: float = 30.0
+    jump_jacobian_change: float = 0.2
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.curvature_px_per_mm2) and self.curvature_px_per_mm2 >= 0):
@@ -67,6 +74,10 @@ class RLSSettings:
             raise ConfigError("rls.prior_noise_px", self.prior_noise_px, "a pixel σ > 0")
         if not (isinstance(self.irls_iterations, int) and self.irls_iterations >= 1):
             raise ConfigError("rls.irls_iterations", self.irls_iterations, "an integer >= 1")
+        if not self.jump_chi2 > 0:
+            raise ConfigError("rls.jump_chi2", self.jump_chi2, "a χ² threshold > 0 (inf: off)")
+        if not (np.isfinite(self.jump_jacobian_change) and self.jump_jacobian_change >= 0):
+            raise ConfigError("rls.jump_jacobian_change", self.jump_jacobian_change, "a ratio >= 0")
 
 
 class KnownMotionRLS(Estimator):
@@ -117,6 +128,7 @@ class KnownMotionRLS(Estimator):
         self.P[..., 1:, 1:] = self._prior_cov(C_r, self.test_moves)
         self.target = StaticTarget(B, J, self.settings.prior_noise_px)
         self.p = np.zeros((B, 3))
+        self._outlying = np.zeros((B, J), dtype=bool)  # last frame's goal was an outlier
         self._started = True
 
     def _predict(self, move: np.ndarray) -> None:
@@ -138,10 +150,11 @@ class KnownMotionRLS(Estimator):
         if not self._started:
             self._start(frame)
         B = frame.weights.shape[0]
-        self.target.add(frame.goal_px, frame.weights)
+        weights = self._screen(frame)
+        self.target.add(frame.goal_px, weights)
         self._predict(frame.moved_mm)
         self.p = self.p + frame.moved_mm
-        w = row_weights(frame.weights)
+        w = row_weights(weights)
         y = np.where(w > 0, frame.tool_px.reshape(B, -1), 0.0)
         Pf = self.P[..., :, 0]  # (B, 2J, 4)
         # a camera of weight w has pixel variance σ²/w (health weights are (σ_ref/σ_j)²)
@@ -152,6 +165,32 @@ class KnownMotionRLS(Estimator):
         self.P = self.P - gain[..., :, None] * Pf[..., None, :]
         self.P = 0.5 * (self.P + np.swapaxes(self.P, -1, -2))
         return self._fuse(w)
+
+    def _screen(self, frame: Frame) -> np.ndarray:
+        """Camera weights (B, J) for this frame after the static-goal test.
+
+        The goal must not move: a goal image beyond `jump_chi2` is an outlier (weight 0
+        this frame); a second one in a row means the camera itself moved, so its goal
+        mean and its rows' tool images restart and their Jacobian rows widen.
+        """
+        surprise = self.target.surprise(frame.goal_px, frame.weights)
+        # σ̂ from ν degrees is itself uncertain: an F rather than a χ² quantile
+        threshold = self.settings.jump_chi2 * (1.0 + 20.0 / np.maximum(self.target.dof, 1.0))
+        outlier = surprise > threshold[:, None]
+        moved = outlier & self._outlying
+        self._outlying = outlier & ~moved
+        if moved.any():
+            self.target.restart(moved)
+            rows = np.repeat(moved, 2, axis=1)  # (B, 2J)
+            r = self.x[..., 1:]
+            change = (self.settings.jump_jacobian_change * np.linalg.norm(r, axis=-1)) ** 2
+            fresh = np.zeros_like(self.P)
+            fresh[..., 0, 0] = 1e8
+            fresh[..., 1:, 1:] = self.P[..., 1:, 1:] + (
+                change / self.target.noise_var_px2[:, None]
+            )[..., None, None] * np.eye(3)
+            self.P = np.where(rows[..., None, None], fresh, self.P)
+        return np.where(self._outlying, 0.0, frame.weights)
 
     def _fuse(self, w: np.ndarray) -> Estimate:
         """Errors-in-variables solve of f − b = R p over the rows in use."""

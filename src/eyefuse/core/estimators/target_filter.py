@@ -63,11 +63,29 @@ class StaticTarget:
         self._dof = self._dof + 2.0 * np.sum(seen & (self.count > 0), axis=1)
         self.count = n
 
+    def surprise(self, goal_px: FloatArray, weights: FloatArray) -> FloatArray:
+        """(B, J) χ² (2 degrees) of this goal image against the running mean,
+        w ‖f_g − b̂‖² / (σ̂² (1 + 1/N)); 0 where the camera is unused or has < 5 frames."""
+        seen = (weights > 0) & (self.count >= 5)
+        d = np.where(seen[..., None], goal_px - self.mean_px, 0.0)
+        scale = self.noise_var_px2[:, None] * (1.0 + 1.0 / np.maximum(self.count, 1))
+        return np.asarray(np.where(seen, weights * np.sum(d**2, axis=-1) / scale, 0.0))
+
+    def restart(self, cameras: NDArray[np.bool_]) -> None:
+        """Forget the goal images of `cameras` (B, J) (the camera moved); σ̂ is kept."""
+        self.count = np.where(cameras, 0.0, self.count)
+        self.mean_px = np.where(cameras[..., None], 0.0, self.mean_px)
+
     @property
     def noise_var_px2(self) -> FloatArray:
         """(B,) σ̂², px² per image coordinate."""
         prior_var, prior_dof = self._prior
         return (self._scatter + prior_dof * prior_var) / (self._dof + prior_dof)
+
+    @property
+    def dof(self) -> FloatArray:
+        """(B,) degrees of freedom ν behind σ̂² (without the prior's)."""
+        return self._dof.copy()
 
     @property
     def stacked_mean_px(self) -> FloatArray:
