@@ -6,7 +6,9 @@
    offset Δc through R̂^j = F^j D⁻¹); let the camera monitor weigh the cameras; estimate
    ξ; move by -s·D ξ, bounded by the safety limits; until a termination criterion fires.
 Optionally a new set of test moves is made near the target after `retest_after`
-iterations (paper Section 4, Table 3).
+iterations (paper Section 4, Table 3). A run whose cameras in use no longer determine a
+3D move holds still; held too long, or with an estimated error that keeps growing, it
+makes new test moves (`held_retests`) and else stops (UNDETERMINED, DIVERGED).
 
 The loop sees only the world's image measurements, its own commanded moves and the
 robot's encoder reading of its position (for the workspace box); B runs go through it at
@@ -25,12 +27,13 @@ from ._servo_world import ServoWorld
 from .core.affine import affine_from_test_moves, project_displacement
 from .core.estimators.base import Estimate, Estimator, Frame
 from .core.fusion import image_error
-from .core.health import CameraMonitor, Evidence, HealthEvents, HealthSettings
+from .core.health import CameraMonitor, Evidence, HealthSettings
 from .core.rank import determinacy
 from .core.safety import SafetyLimits, bound_move, diverging
 from .core.status import Status
 from .core.termination import Progress, Termination
 from .errors import ConfigError, RankDeficientError
+from .servo_result import IterationLog, ServoResult
 from .world import Observation, World
 
 __all__ = ["IterationLog", "ServoConfig", "ServoResult", "servo"]
@@ -123,80 +126,6 @@ class ServoConfig:
         """
         k = self.test_repeats
         return (4 * k - 3) / ((2 * k - 1) ** 2 * self.frames_per_pose)
-
-
-@dataclass(frozen=True)
-class IterationLog:
-    """Per-iteration record, K = the most iterations any run made.
-
-    Rows after a run stopped repeat nothing: its move there is zero and `active` False.
-
-    Attributes:
-        z: (K, B, 2J) image error of the cameras in use, px.
-        xi: (K, B, 3) fusion coefficients.
-        error_mm: (K, B, 3) estimated Cartesian error d_e, mm.
-        move_mm: (K, B, 3) commanded correction move, mm.
-        weights: (K, B, J) camera weights used.
-        tool_px: (K, B, J, 2) observed tool image, px.
-        goal_px: (K, B, J, 2) goal image, px.
-        active: (K, B) whether the run was still running at that iteration.
-        camera_state: (K, B, J) `core.health.CameraState` codes.
-        flags: (K, B, J) `core.health.Check` bits raised by the monitor.
-        sigma_px: (K, B, J) the monitor's noise estimate σ̂ per camera, px.
-        held: (K, B) the run held still because its cameras did not determine a move.
-    """
-
-    z: FloatArray
-    xi: FloatArray
-    error_mm: FloatArray
-    move_mm: FloatArray
-    weights: FloatArray
-    tool_px: FloatArray
-    goal_px: FloatArray
-    active: BoolArray
-    camera_state: NDArray[np.int8]
-    flags: NDArray[np.int8]
-    sigma_px: FloatArray
-    held: BoolArray
-
-
-@dataclass(frozen=True)
-class ServoResult:
-    """The outcome of B runs.
-
-    Attributes:
-        status: (B,) `Status` codes (int8).
-        iterations: (B,) correction moves made (test moves and iterations held still
-            waiting for a camera not counted; I_max counts both).
-        trajectory_mm: (T, B, 3) commanded tool positions after every move, the start
-            first and the test moves included, base frame, mm (from the encoders and
-            commanded moves, not vision).
-        H: (B, 2J, 3) the fusion matrix in use at the end, px.
-        log: the per-iteration record.
-        camera_state: (B, J) each camera's `CameraState` at the run's last iteration.
-        events: every ISOLATE / READMIT / BLIND decision of the camera monitor.
-    """
-
-    status: NDArray[np.int8]
-    iterations: NDArray[np.int64]
-    trajectory_mm: FloatArray
-    H: FloatArray
-    log: IterationLog
-    camera_state: NDArray[np.int8]
-    events: HealthEvents
-
-    def statuses(self) -> list[Status]:
-        return [Status(int(s)) for s in self.status]
-
-    def count(self, status: Status) -> int:
-        return int(np.sum(self.status == status))
-
-    def isolated_at(self) -> NDArray[np.int64]:
-        """(B, J) iteration at which each camera was first isolated or found blind, -1 never."""
-        from .core.health import Decision
-
-        B, J = self.camera_state.shape
-        return self.events.first((Decision.ISOLATE, Decision.BLIND), B, J)
 
 
 def _check_test_moves(H: FloatArray, valid: BoolArray, safety: SafetyLimits) -> FloatArray:

@@ -14,20 +14,23 @@ Flags (`Check`) come from `core.checks`: the fixed target's image jumped, the to
 image step disagrees with the step its own affine model predicts for the commanded move,
 or its image error disagrees with the ξ the other cameras determine (only the worst such
 camera of a run is flagged per frame, since one bad camera spoils every leave-one-out fit
-that includes it). Each camera's noise σ is estimated online from the fixed target's
-image steps; a camera much noisier than the best one in use is down-weighted by
-(κ σ_best / σ)². ISOLATE, READMIT and BLIND decisions are recorded as `HealthEvents`.
+that includes it, weighted by its recent self-check failures), or it is far noisier
+than the best camera in use (NOISE). Each camera's noise σ is estimated online from the
+fixed target's image steps; a somewhat noisier camera is down-weighted by
+(κ σ_best / σ)². Quorum: a cross-check verdict or an isolation needs the remaining
+full-weight cameras to determine a 3D move without the camera; a camera isolated by the
+cross-check alone is swapped back in when the one it disagreed with fails its own checks.
+ISOLATE, READMIT and BLIND decisions are recorded as `HealthEvents`; settings and the
+`Evidence` the servo shows are in `core.health_settings`.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import ConfigError
 from . import checks
+from .health_settings import Evidence, HealthSettings
 from .health_state import CameraHealth, CameraState, Check, Decision, HealthEvents
 from .rank import determinacy
 
@@ -37,6 +40,7 @@ __all__ = [
     "CameraState",
     "Check",
     "Decision",
+    "Evidence",
     "HealthEvents",
     "HealthSettings",
 ]
@@ -47,108 +51,6 @@ IntArray = NDArray[np.int64]
 
 MIN_DETERMINACY = 0.05
 """The monitor's floor for `min_determinacy` (`core.rank.determinacy`)."""
-
-
-@dataclass(frozen=True)
-class HealthSettings:
-    """How the monitor judges cameras.
-
-    Attributes:
-        detect: False: the paper's loop (every valid camera has weight 1, nothing is
-            isolated); the monitor still estimates σ for the record.
-        chi2: threshold on every χ²₂ statistic (13.8: a 0.1 % false alarm per check).
-        model_tolerance: α, relative error of the parallel-projection model allowed in
-            the checks that use it.
-        noise_window: frames of target steps the σ estimate uses.
-        noise_floor_px: smallest σ believed, px (a frozen tracker reports no noise).
-        prior_steps: weight, in target steps, of the run's pooled σ̂² in each camera's σ̂²;
-            the self-check thresholds are also widened by (1 + 8 / steps) while a camera
-            has few steps (its σ̂ is uncertain).
-        weight_ratio: κ; cameras with σ <= κ σ_best keep weight 1, noisier ones
-            (κ σ_best / σ)².
-        noise_ratio: a camera with σ̂ above this many times the best camera's is flagged
-            NOISE (its test-move images are as noisy, and that error does not average out
-            over iterations as its frame noise does).
-        isolate_after, isolate_window: isolate after this many flagged frames among the
-            last `isolate_window`.
-        readmit_after: clean cross-checked frames in a row that re-admit a camera.
-        test_snr: a camera whose test-move images F^j have a smaller singular value below
-            this many noise σ is BLIND.
-        min_test_px: ... and also below this many px.
-    """
-
-    detect: bool = True
-    chi2: float = 13.8
-    model_tolerance: float = 0.25
-    noise_window: int = 30
-    noise_floor_px: float = 0.5
-    prior_steps: float = 3.0
-    weight_ratio: float = 2.0
-    noise_ratio: float = 3.0
-    isolate_after: int = 3
-    isolate_window: int = 5
-    readmit_after: int = 5
-    test_snr: float = 1.0
-    min_test_px: float = 2.0
-
-    def __post_init__(self) -> None:
-        positive = (
-            "chi2",
-            "noise_floor_px",
-            "prior_steps",
-            "min_test_px",
-            "test_snr",
-        )
-        for key in positive:
-            value = getattr(self, key)
-            if not (np.isfinite(value) and value > 0):
-                raise ConfigError(f"health.{key}", value, "a finite number > 0")
-        if not (np.isfinite(self.model_tolerance) and self.model_tolerance >= 0):
-            raise ConfigError("health.model_tolerance", self.model_tolerance, "a ratio >= 0")
-        if not self.weight_ratio >= 1:
-            raise ConfigError("health.weight_ratio", self.weight_ratio, "a factor >= 1")
-        if not self.noise_ratio >= self.weight_ratio:
-            raise ConfigError("health.noise_ratio", self.noise_ratio, "a factor >= weight_ratio")
-        for key in ("noise_window", "isolate_window", "readmit_after"):
-            value = getattr(self, key)
-            if not (isinstance(value, int) and value >= 1):
-                raise ConfigError(f"health.{key}", value, "an integer >= 1")
-        n = self.isolate_after
-        if not (isinstance(n, int) and 1 <= n <= self.isolate_window):
-            raise ConfigError(
-                "health.isolate_after", self.isolate_after, "an integer in 1..isolate_window"
-            )
-
-
-@dataclass(frozen=True)
-class Evidence:
-    """What the servo shows the monitor after each observation (B runs, J cameras).
-
-    Attributes:
-        iteration: correction moves made so far.
-        tool_px, target_px: (B, J, 2) this frame, px.
-        valid: (B, J) usable this frame (and during the test moves that built H).
-        previous_tool_px, previous_target_px: (B, J, 2) the frame before, px.
-        previous_valid: (B, J).
-        moved_mm: (B, 3) move commanded between the two frames, mm.
-        affine: (B, J, 2, 3) R̂^j from the test moves, px/mm.
-        H: (B, 2J, 3) fusion matrix, px.
-        z: (B, 2J) image error, px, of every camera with a measurement.
-        running: (B,) runs still going; the others are judged but never decided on.
-    """
-
-    iteration: int
-    tool_px: FloatArray
-    target_px: FloatArray
-    valid: BoolArray
-    previous_tool_px: FloatArray
-    previous_target_px: FloatArray
-    previous_valid: BoolArray
-    moved_mm: FloatArray
-    affine: FloatArray
-    H: FloatArray
-    z: FloatArray
-    running: BoolArray
 
 
 class CameraMonitor:

@@ -1,0 +1,88 @@
+"""What the servo loop returns: the outcome of B runs and its per-iteration record."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .core.health import Decision, HealthEvents
+from .core.status import Status
+
+__all__ = ["IterationLog", "ServoResult"]
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+
+@dataclass(frozen=True)
+class IterationLog:
+    """Per-iteration record, K = the most iterations any run made.
+
+    Rows after a run stopped repeat nothing: its move there is zero and `active` False.
+
+    Attributes:
+        z: (K, B, 2J) image error of the cameras in use, px.
+        xi: (K, B, 3) fusion coefficients.
+        error_mm: (K, B, 3) estimated Cartesian error d_e, mm.
+        move_mm: (K, B, 3) commanded correction move, mm.
+        weights: (K, B, J) camera weights used.
+        tool_px: (K, B, J, 2) observed tool image, px.
+        goal_px: (K, B, J, 2) goal image, px.
+        active: (K, B) whether the run was still running at that iteration.
+        camera_state: (K, B, J) `core.health.CameraState` codes.
+        flags: (K, B, J) `core.health.Check` bits raised by the monitor.
+        sigma_px: (K, B, J) the monitor's noise estimate σ̂ per camera, px.
+        held: (K, B) the run held still because its cameras did not determine a move.
+    """
+
+    z: FloatArray
+    xi: FloatArray
+    error_mm: FloatArray
+    move_mm: FloatArray
+    weights: FloatArray
+    tool_px: FloatArray
+    goal_px: FloatArray
+    active: BoolArray
+    camera_state: NDArray[np.int8]
+    flags: NDArray[np.int8]
+    sigma_px: FloatArray
+    held: BoolArray
+
+
+@dataclass(frozen=True)
+class ServoResult:
+    """The outcome of B runs.
+
+    Attributes:
+        status: (B,) `Status` codes (int8).
+        iterations: (B,) correction moves made (test moves and iterations held still
+            waiting for a camera not counted; I_max counts both).
+        trajectory_mm: (T, B, 3) commanded tool positions after every move, the start
+            first and the test moves included, base frame, mm (from the encoders and
+            commanded moves, not vision).
+        H: (B, 2J, 3) the fusion matrix in use at the end, px.
+        log: the per-iteration record.
+        camera_state: (B, J) each camera's `CameraState` at the run's last iteration.
+        events: every ISOLATE / READMIT / BLIND decision of the camera monitor.
+    """
+
+    status: NDArray[np.int8]
+    iterations: NDArray[np.int64]
+    trajectory_mm: FloatArray
+    H: FloatArray
+    log: IterationLog
+    camera_state: NDArray[np.int8]
+    events: HealthEvents
+
+    def statuses(self) -> list[Status]:
+        return [Status(int(s)) for s in self.status]
+
+    def count(self, status: Status) -> int:
+        return int(np.sum(self.status == status))
+
+    def isolated_at(self) -> NDArray[np.int64]:
+        """(B, J) iteration at which each camera was first isolated or found blind, -1 never."""
+        B, J = self.camera_state.shape
+        return self.events.first((Decision.ISOLATE, Decision.BLIND), B, J)
