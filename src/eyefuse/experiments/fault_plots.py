@@ -63,7 +63,7 @@ def faults_figure(rows: Sequence[dict[str, Any]], path: Path, threshold_mm: floa
         mean = np.array([by[(m, detect)]["d_mean"] for m in modes])
         p95 = np.array([by[(m, detect)]["d_p95"] for m in modes])
         success = np.array([by[(m, detect)]["success_rate"] for m in modes])
-        label = "detection on" if detect else "detection off (paper)"
+        label = "detection on" if detect else "detection off"
         offset = (k - 0.5) * 0.38
         left.bar(x + offset, mean, 0.38, color=colour, alpha=0.8, label=label)
         whisker = [np.zeros_like(p95), np.maximum(p95 - mean, 0.0)]
