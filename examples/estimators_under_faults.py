@@ -30,7 +30,7 @@ def main(runs: int = 500, seed: int = 1, noise_px: float = 2.2) -> None:
         for method in METHODS:
             rng = np.random.default_rng(seed)
             scenario = sample_scenario(runs, rng)
-            cameras = paper_cameras(3)
+            cameras = paper_cameras(3, distance_mm=REPRODUCED.camera_distance_mm)
             world = SimWorld(cameras, scenario, noise_px, rng, faults={2: fault})
             config = ServoConfig(gain=REPRODUCED.gain, termination=Termination((), 50))
             if method == "km-rls unscreened":  # the goal-jump test switched off
