@@ -2,10 +2,11 @@
 
 For each mode of `sim.faults.FAULTS` the same runs (the Section 3 simulation, KF, 5p|5mm,
 the standard safety limits with hold, new test moves and stop) are made with the camera
-monitor off (every valid camera at weight 1, as in the paper) and on. Two baselines frame them: all three cameras healthy, and the two healthy cameras
-alone. A run succeeds when the termination criterion stopped it with a true residual no
-larger than the 99th percentile of the two-healthy-camera baseline (the accuracy the two
-good cameras give on their own).
+monitor off (every valid camera at weight 1, as in the paper) and on. Two baselines
+frame them: all three cameras healthy, and the two healthy cameras alone. A run
+succeeds when the termination criterion stopped it with a true residual no larger than
+the 99th percentile of the two-healthy-camera baseline (the accuracy the two good
+cameras give on their own).
 """
 
 from __future__ import annotations
