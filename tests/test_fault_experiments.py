@@ -55,7 +55,8 @@ def test_table3_has_every_criterion_with_and_without_new_tests(tmp_path):
     assert "paper" in report.text
 
 
-def test_same_seed_same_numbers(tmp_path):
-    a = _run("table3", tmp_path / "a", 9).data
-    b = _run("table3", tmp_path / "b", 9).data
-    assert json.dumps(a["cells"]) == json.dumps(b["cells"])
+def test_same_seed_same_numbers():
+    from eyefuse.experiments.table3 import _cell
+
+    a, b, c = (_cell("5p|5mm", True, 2.0, 20, seed) for seed in (7, 7, 8))
+    assert a == b and a != c
