@@ -56,6 +56,7 @@ def bench(frames: int, runs: int, seed: int) -> dict[str, float]:
             for j, image in enumerate(images):
                 t0 = time.perf_counter()
                 tool, target = world.trackers[j]
+                assert tool is not None and target is not None
                 tool.track(image)
                 target.track(image)
                 track.append(time.perf_counter() - t0)
@@ -63,8 +64,10 @@ def bench(frames: int, runs: int, seed: int) -> dict[str, float]:
             delta = np.array([[60.0, 0.0, 0.0]]) * (1 if k % 2 == 0 else -1)
             world.move(delta, np.array([True]))
             images = world.render_all()
+            tracker = world.trackers[0][0]
+            assert tracker is not None
             t0 = time.perf_counter()
-            world.trackers[0][0].track(images[0])
+            tracker.track(images[0])
             reacquire.append(time.perf_counter() - t0)
         for k in range(10):
             t0 = time.perf_counter()

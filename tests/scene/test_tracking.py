@@ -107,6 +107,7 @@ def test_marking_in_distorted_and_blurred_views_matches_the_true_projection():
     with SceneWorld(SceneConfig(), np.random.default_rng(5)) as w:
         hole = np.asarray(w.config.hole_mm)
         for j, (tool, target) in enumerate(w.trackers):
+            assert tool is not None and target is not None
             ball = w.project_true(j, w.tool_true_mm())[0]
             np.testing.assert_array_less(np.abs(tool.position_px - ball), 0.4)
             np.testing.assert_array_less(
@@ -137,3 +138,38 @@ def test_six_cameras_with_distortion_and_blur_all_see_both_marks():
         for j in range(6):
             true = w.project_true(j, w.tool_true_mm())[0]
             np.testing.assert_array_less(np.abs(obs.tool_px[0, j] - true), 1.5)  # blur 2.5 px
+
+
+def test_a_half_hidden_target_is_marked_only_once_it_is_in_full_view(monkeypatch):
+    """Something covers part of the annulus in camera 1's first two frames: the camera is
+    left unmarked (and invalid) instead of getting a template with the occluder in it."""
+    from eyefuse.scene.cameras import CameraRig
+
+    render = CameraRig.render
+    calls = {"n": 0}
+
+    def covered(self, data, j, rng):
+        image = render(self, data, j, rng)
+        if j == 1:
+            calls["n"] += 1
+            if calls["n"] <= 2:
+                hole = w_holder["hole_px"]
+                u, v = int(hole[0]), int(hole[1])
+                image[v - 25 : v + 25, u - 30 : u - 8] = (40, 60, 160)  # a blue box in front
+        return image
+
+    cfg = SceneConfig()
+    probe = SceneWorld(cfg, np.random.default_rng(1))
+    w_holder = {"hole_px": probe.project_true(1, np.asarray(cfg.hole_mm))[0]}
+    probe.close()
+    monkeypatch.setattr(CameraRig, "render", covered)
+    with SceneWorld(cfg, np.random.default_rng(1)) as w:
+        assert w.marked_at[1] is None and w.marked_at[0] == 0 and w.marked_at[2] == 0
+        first = w.observe()  # still covered: camera 1 invalid, the others fine
+        assert not first.valid[0, 1] and first.valid[0, [0, 2]].all()
+        w.observe()  # in full view: marked now, counts from the next frame
+        assert w.marked_at[1] == 2
+        third = w.observe()
+        assert third.valid.all()
+        hole = w.project_true(1, np.asarray(cfg.hole_mm))[0]
+        np.testing.assert_array_less(np.abs(third.target_px[0, 1] - hole), 0.7)

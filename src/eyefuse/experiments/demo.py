@@ -220,7 +220,8 @@ def run_peg_in_hole(
         last = list(world.frames.last)
         goal_px = result.log.goal_px[-1, 0]
         final = world.observations[-1]
-        budget = error_budget(world, final.tool_px[0], goal_px, goal, final.valid[0])
+        used = final.valid[0] & (result.log.weights[-1, 0] > 0)  # the cameras the servo used
+        budget = error_budget(world, final.tool_px[0], goal_px, goal, used)
         insertion = world.insert()
         t_insert = time.perf_counter()
         tool_px = np.stack([o.tool_px[0] for o in world.observations])

@@ -59,7 +59,8 @@ def error_budget(
         tool_px: (J, 2) tracked tool image in the last frame, px.
         goal_px: (J, 2) the controller's goal image in the last iteration, px.
         goal_mm: (3,) the true goal g + dc, task frame, mm.
-        valid: (J,) the cameras that saw both marks in that frame (the others are left out).
+        valid: (J,) the cameras the servo used in the end (seen in the last frame and
+            weighted > 0); the others are left out.
     """
     m = world.tool_true_mm()
     cams = [j for j in range(world.n_cameras) if valid[j]]

@@ -34,6 +34,8 @@ Image = NDArray[np.uint8]
 _Q_SEED = np.array([-0.16, 0.83, -3.07, 0.0, -0.9, 0.0])
 # the target does not move: a small search window suffices (and costs little)
 _TARGET_SEARCH_PX = 6
+# whole annuli measure < 0.03; one with the tool's cube in front of a quarter of it, 0.13
+_MAX_TARGET_HOLE_OFFSET = 0.08
 
 
 class MarkingError(EyefuseError):
@@ -87,7 +89,9 @@ class SceneWorld:
         tracking: tracker parameters.
 
     Raises:
-        MarkingError: a mark is not visible in some camera's first image.
+        MarkingError: fewer than two cameras see both marks in their first images. A
+            camera whose marks are hidden or cut off at the start stays invalid until it
+            sees them in full, and is marked then.
     """
 
     def __init__(
@@ -109,8 +113,11 @@ class SceneWorld:
         self.frames = _Frames()
         self.observations: list[Observation] = []
         self.scores: list[FloatArray] = []  # (J, 2) tool and target match scores per frame
-        self._tool: list[TemplateTracker] = []
-        self._target: list[TemplateTracker] = []
+        j_count = config.n_cameras
+        self._tool: list[TemplateTracker | None] = [None] * j_count
+        self._target: list[TemplateTracker | None] = [None] * j_count
+        self.marked_at: list[int | None] = [None] * j_count
+        """Frame in which each camera was marked (None: not yet)."""
         self._mark(tracking or TrackerConfig())
 
     # --- context --------------------------------------------------------------------
@@ -154,8 +161,14 @@ class SceneWorld:
         valid = np.zeros((1, j_count), dtype=bool)
         scores = np.zeros((j_count, 2))
         for j, image in enumerate(images):
-            rt = self._tool[j].track(image)
-            rg = self._target[j].track(image)
+            tool_tracker, target_tracker = self._tool[j], self._target[j]
+            if tool_tracker is None or target_tracker is None:
+                # marks hidden in the first image: mark them once they are in full view;
+                # the camera counts from the next frame on
+                self._mark_camera(j, image)
+                continue
+            rt = tool_tracker.track(image)
+            rg = target_tracker.track(image)
             scores[j] = rt.score, rg.score
             if rt.valid and rg.valid:
                 tool[0, j], target[0, j], valid[0, j] = rt.position_px, rg.position_px, True
@@ -180,37 +193,54 @@ class SceneWorld:
         return world_to_task(self.arm.tool_point_m(), self.config.task_origin_mm)[None, :]
 
     @property
-    def trackers(self) -> tuple[tuple[TemplateTracker, TemplateTracker], ...]:
-        """(tool, target) tracker of every camera."""
+    def trackers(self) -> tuple[tuple[TemplateTracker | None, TemplateTracker | None], ...]:
+        """(tool, target) tracker of every camera (None while a camera is not marked)."""
         return tuple(zip(self._tool, self._target, strict=True))
 
     # --- marking ----------------------------------------------------------------------
 
     def _mark(self, tracking: TrackerConfig) -> None:
+        """Mark both points in every camera's first image; at least two cameras must work."""
+        self._tracking = tracking
         images = self.render_all()
         self.frames.first = self.frames.last = images
-        for j, image in enumerate(images):
-            tool = detect_mark(image, ORANGE_MARK)
-            target = detect_mark(image, GREEN_MARK)
-            if tool is None or target is None:
-                which = "tool" if tool is None else "target"
-                raise MarkingError(
-                    f"camera {j}: no {which} mark in the first image; move the camera "
-                    "(azimuth/elevation/lookat) so that the peg tip and the hole are in view"
-                )
-            self._tool.append(
-                TemplateTracker(image, tool.centre_px, tool.size_px, ORANGE_MARK, tracking)
+        problems = [self._mark_camera(j, image) for j, image in enumerate(images)]
+        if sum(p is None for p in problems) < 2:
+            raise MarkingError(
+                "the marks must be found in at least two cameras' first images: "
+                + "; ".join(f"camera {j}: {p}" for j, p in enumerate(problems) if p)
+                + "; move the cameras (azimuth/elevation/lookat) or the start position"
             )
-            self._target.append(
-                TemplateTracker(
-                    image,
-                    target.centre_px,
-                    target.size_px,
-                    GREEN_MARK,
-                    tracking,
-                    search_px=_TARGET_SEARCH_PX,
-                )
-            )
+
+    def _mark_camera(self, j: int, image: Image) -> str | None:
+        """Mark camera j in `image`; None on success, else why not (the camera stays unmarked).
+
+        Like a user who would not click on a half-hidden mark: the target annulus must be
+        closed around the hole and concentric with it (`hole_offset` below
+        `_MAX_TARGET_HOLE_OFFSET`: the arm in front of part of it cuts its outline, not the
+        hole), and neither mark may touch the image border. A half-hidden target would
+        give a template with the occluder in it and a marked point off the hole's centre.
+        """
+        tool = detect_mark(image, ORANGE_MARK)
+        target = detect_mark(image, GREEN_MARK)
+        if tool is None or tool.touches_border:
+            return "the tool mark is not (fully) in view"
+        whole = target is not None and target.hole_offset < _MAX_TARGET_HOLE_OFFSET
+        if target is None or target.touches_border or not whole:
+            return "the target mark is not (fully) in view"
+        self._tool[j] = TemplateTracker(
+            image, tool.centre_px, tool.size_px, ORANGE_MARK, self._tracking
+        )
+        self._target[j] = TemplateTracker(
+            image,
+            target.centre_px,
+            target.size_px,
+            GREEN_MARK,
+            self._tracking,
+            search_px=_TARGET_SEARCH_PX,
+        )
+        self.marked_at[j] = self.times.frames - 1
+        return None
 
     # --- evaluation only --------------------------------------------------------------
 

@@ -31,11 +31,20 @@ class Blob:
         centre_px: (2,) centre (u, v) of the blob's smallest enclosing circle, px.
         size_px: (2,) bounding-box width and height, px.
         area_px: number of pixels.
+        holes: regions of other pixels the blob encloses completely (an annulus: 1).
+        touches_border: the blob reaches the image border (it may be cut off).
+        hole_offset: distance from the centre of the largest enclosed hole to `centre_px`,
+            over the enclosing circle's radius (NaN without a hole). An annulus seen whole
+            is concentric (< 0.03 measured); one partly hidden behind something is not,
+            because its outline loses a piece and the hole does not.
     """
 
     centre_px: NDArray[np.float64]
     size_px: NDArray[np.int64]
     area_px: int
+    holes: int
+    touches_border: bool
+    hole_offset: float
 
 
 def detect_mark(image: NDArray[np.uint8], colour: MarkColour, min_area_px: int = 12) -> Blob | None:
@@ -56,8 +65,19 @@ def detect_mark(image: NDArray[np.uint8], colour: MarkColour, min_area_px: int =
     if area < min_area_px:
         return None
     size = np.array([stats[best, cv2.CC_STAT_WIDTH], stats[best, cv2.CC_STAT_HEIGHT]])
-    v, u = np.nonzero(labels == best)
+    blob = (labels == best).astype(np.uint8)
+    v, u = np.nonzero(blob)
     points = np.stack([u, v], axis=1).astype(np.float32)
-    # pixel centres of the boundary: the circle through them, grown by half a pixel
-    (cu, cv), _ = cv2.minEnclosingCircle(points)
-    return Blob(np.array([cu, cv], dtype=float), size, area)
+    (cu, cv), radius = cv2.minEnclosingCircle(points)
+    # RETR_CCOMP: top-level contours are outer boundaries, their children enclosed holes
+    contours, hierarchy = cv2.findContours(blob, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
+    inner = [c for c, h in zip(contours, hierarchy[0], strict=True) if h[3] >= 0]
+    hole_offset = float("nan")
+    if inner:
+        m = cv2.moments(max(inner, key=cv2.contourArea))
+        if m["m00"] > 0:
+            hu, hv = m["m10"] / m["m00"], m["m01"] / m["m00"]
+            hole_offset = float(np.hypot(hu - cu, hv - cv) / max(radius, 1e-6))
+    h, w = blob.shape
+    border = bool(u.min() == 0 or v.min() == 0 or u.max() == w - 1 or v.max() == h - 1)
+    return Blob(np.array([cu, cv], dtype=float), size, area, len(inner), border, hole_offset)
