@@ -94,3 +94,15 @@ def test_stack_order_is_camera_by_camera(j):
     H = stack_H(F)
     for cam in range(j):
         np.testing.assert_array_equal(H[0, 2 * cam : 2 * cam + 2], F[0, cam])
+
+
+def test_rank_watch_equals_determinacy_as_cameras_come_and_go(rng):
+    from eyefuse.core.rank import RankWatch, determinacy
+
+    H = rng.normal(size=(50, 6, 3))
+    watch = RankWatch()
+    for step in range(10):
+        if step == 5:
+            H = rng.normal(size=(50, 6, 3))  # new test moves: a new H
+        w = (rng.random((50, 3)) < 0.7).astype(float) * rng.uniform(0.5, 1, (50, 3))
+        np.testing.assert_allclose(watch(H, w), determinacy(H, w), rtol=1e-12)

@@ -194,3 +194,23 @@ def test_garbage_measurements_never_command_a_move_outside_the_limits(world, det
     if result is not None:
         assert np.all(np.isfinite(result.trajectory_mm))
         assert set(np.unique(result.status)) <= {int(s) for s in Status if s != Status.RUNNING}
+
+
+def test_incremental_divergence_watch_agrees_with_the_whole_history(rng):
+    """Two implementations of one rule: `DivergenceWatch` (ring) and `diverging` (history)."""
+    from eyefuse.core.safety import DivergenceWatch
+
+    limits = SafetyLimits(divergence_window=4, divergence_factor=1.5, divergence_margin_mm=5.0)
+    B, K = 300, 60
+    norms = np.exp(rng.normal(3, 1, size=(K, B))) * np.exp(np.linspace(-2, 1, K))[:, None]
+    norms[rng.random((K, B)) < 0.2] = np.nan  # iterations without an estimate
+    restarts = rng.random((K, B)) < 0.03
+    watch = DivergenceWatch(B, limits)
+    history = np.full((K, B), np.nan)
+    for k in range(K):
+        watch.restart(restarts[k])
+        history[:k, restarts[k]] = np.nan
+        watch.add(norms[k])
+        history[k] = norms[k]
+        np.testing.assert_array_equal(watch.diverging(), diverging(history[: k + 1], limits))
+    assert watch.diverging().any() and not watch.diverging().all()

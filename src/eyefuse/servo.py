@@ -28,8 +28,8 @@ from .core.affine import affine_from_test_moves, project_displacement
 from .core.estimators.base import Estimate, Estimator, Frame
 from .core.fusion import image_error
 from .core.health import CameraMonitor, Evidence, HealthSettings
-from .core.rank import determinacy
-from .core.safety import SafetyLimits, bound_move, diverging
+from .core.rank import RankWatch, determinacy
+from .core.safety import DivergenceWatch, SafetyLimits, bound_move
 from .core.status import Status
 from .core.termination import Progress, Termination
 from .errors import ConfigError, RankDeficientError
@@ -195,7 +195,8 @@ def _servo(world: World, estimator: Estimator, config: ServoConfig) -> ServoResu
 
     K = termination.max_iterations
     steps = np.full((K, B, 3), np.nan)  # correction moves for d3; NaN where a run held
-    norms = np.full((K, B), np.nan)
+    divergence = DivergenceWatch(B, safety)
+    rank = RankWatch()
     records: dict[str, list[FloatArray]] = {k: [] for k in IterationLog.__dataclass_fields__}
     estimate: Estimate | None = None
     last_move = np.zeros((B, 3))
@@ -220,7 +221,7 @@ def _servo(world: World, estimator: Estimator, config: ServoConfig) -> ServoResu
         weights = health.weights
         in_use = weights > 0
         # the divergence window compares estimates made with the same cameras only
-        norms[:k, health.changed] = np.nan
+        divergence.restart(health.changed)
         progress = Progress(
             k, obs.tool_px, previous.tool_px, in_use & previous.valid, steps[:k], affine, estimate
         )
@@ -238,23 +239,23 @@ def _servo(world: World, estimator: Estimator, config: ServoConfig) -> ServoResu
             break
 
         # rank watch: hold still while the cameras in use do not determine a 3D move
-        held = active & (determinacy(H, weights) < safety.min_conditioning)
+        held = active & (rank(H, weights) < safety.min_conditioning)
         holding_for = np.where(held, holding_for + 1, 0)
         z = image_error(obs.tool_px, goal_px, in_use)
         estimate = estimator.update(Frame(z, obs.tool_px, goal_px, weights, last_move))
         proposal = np.where(held[:, None], 0.0, -config.gain * estimate.error_mm)
         move, bad = bound_move(proposal, robot.position, safety)
-        norms[k] = np.where(held | ~active, np.nan, np.linalg.norm(estimate.error_mm, axis=1))
+        divergence.add(np.where(held | ~active, np.nan, np.linalg.norm(estimate.error_mm, axis=1)))
         status[active & bad & ~held] = Status.ABORTED
         # a diverging run, or one held too long, makes new test moves (a fresh H may be
         # free of the noise accident or the bad camera behind it) if it has some left
-        growing = active & diverging(norms[: k + 1], safety) & (status == Status.RUNNING)
+        growing = active & divergence.diverging() & (status == Status.RUNNING)
         waited = held & (holding_for > safety.hold_iterations) & (status == Status.RUNNING)
         rescue = (growing | waited) & (retests_left > 0)
         retests_left -= rescue
         status[growing & ~rescue] = Status.DIVERGED
         status[waited & ~rescue] = Status.UNDETERMINED
-        norms[: k + 1, rescue] = np.nan  # the new H starts a new divergence window
+        divergence.restart(rescue)  # the new H starts a new divergence window
         moving = status == Status.RUNNING
         still = held | rescue  # no correction move: waiting, or about to make test moves
         move = np.where((moving & ~still)[:, None], move, 0.0)

@@ -33,7 +33,8 @@ class IterationLog:
         active: (K, B) whether the run was still running at that iteration.
         camera_state: (K, B, J) `core.health.CameraState` codes.
         flags: (K, B, J) `core.health.Check` bits raised by the monitor.
-        sigma_px: (K, B, J) the monitor's noise estimate σ̂ per camera, px.
+        sigma_px: (K, B, J) the monitor's noise estimate σ̂ per camera, px (NaN with
+            detection off: the paper's loop estimates no noise).
         held: (K, B) the run held still because its cameras did not determine a move.
     """
 

@@ -191,16 +191,17 @@ class CameraMonitor:
     def assess(self, ev: Evidence) -> CameraHealth:
         """Judge one frame: update σ̂, run the checks, isolate or re-admit, weigh."""
         s = self.settings
+        if not s.detect:  # the paper's loop: every valid camera, weight 1, σ̂ not estimated
+            state = np.where(ev.valid, CameraState.IN_USE, CameraState.UNSEEN).astype(np.int8)
+            unchanged = np.zeros(state.shape[0], dtype=bool)
+            return CameraHealth(
+                ev.valid.astype(float), state, np.zeros_like(state),
+                np.full(state.shape, np.nan), unchanged,
+            )  # fmt: skip
         both = ev.valid & ev.previous_valid
         self._push_steps(ev.target_px, ev.previous_target_px, both)
         sigma, n_steps = self._noise()
         chi2 = s.chi2 * (1.0 + 8.0 / n_steps)  # σ̂ from few steps: an F, not a χ², quantile
-        if not s.detect:
-            state = np.where(ev.valid, CameraState.IN_USE, CameraState.UNSEEN).astype(np.int8)
-            unchanged = np.zeros(state.shape[0], dtype=bool)
-            return CameraHealth(
-                ev.valid.astype(float), state, np.zeros_like(state), sigma, unchanged
-            )
 
         # self-checks: the camera against its own past frame and its own affine model
         flags = np.zeros(ev.valid.shape, dtype=np.int8)

@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from .fusion import conditioning
 
-__all__ = ["determinacy"]
+__all__ = ["RankWatch", "determinacy"]
 
 FloatArray = NDArray[np.float64]
 
@@ -37,3 +37,29 @@ def determinacy(H: FloatArray, camera_weights: FloatArray) -> FloatArray:
     usable = (camera_weights > 0) & (norm > 0) & np.isfinite(norm)
     scaled = np.where(usable[..., None], F / np.where(usable, norm, 1.0)[..., None], 0.0)
     return conditioning(scaled.reshape(H.shape), usable.astype(float))
+
+
+class RankWatch:
+    """`determinacy` recomputed only for runs whose cameras in use changed, or after a new H.
+
+    The servo asks every iteration; in a healthy run the answer changes only when a
+    camera drops out or returns, so nearly every call is a comparison of masks.
+    """
+
+    def __init__(self) -> None:
+        self._H: FloatArray | None = None
+        self._usable: NDArray[np.bool_] = np.zeros((0, 0), dtype=bool)
+        self._value: FloatArray = np.zeros(0)
+
+    def __call__(self, H: FloatArray, camera_weights: FloatArray) -> FloatArray:
+        """(B,) `determinacy(H, camera_weights)`."""
+        usable = camera_weights > 0
+        if H is self._H and usable.shape == self._usable.shape:
+            changed = np.any(usable != self._usable, axis=1)
+            if changed.any():
+                self._value = self._value.copy()
+                self._value[changed] = determinacy(H[changed], camera_weights[changed])
+        else:
+            self._value = determinacy(H, camera_weights)
+        self._H, self._usable = H, usable
+        return self._value

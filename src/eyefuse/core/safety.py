@@ -18,7 +18,14 @@ from numpy.typing import NDArray
 
 from ..errors import ConfigError
 
-__all__ = ["SafetyLimits", "bound_move", "diverging", "inside_box", "orient_test_move"]
+__all__ = [
+    "DivergenceWatch",
+    "SafetyLimits",
+    "bound_move",
+    "diverging",
+    "inside_box",
+    "orient_test_move",
+]
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -168,3 +175,46 @@ def diverging(error_norms_mm: FloatArray, limits: SafetyLimits) -> BoolArray:
     threshold = limits.divergence_factor * before_min + limits.divergence_margin_mm
     full = recent.sum(axis=0) == W
     return full & np.isfinite(before_min) & (recent_min > threshold)
+
+
+class DivergenceWatch:
+    """`diverging` kept incrementally: O(B·W) per iteration instead of O(B·K).
+
+    Holds each run's last `divergence_window` finite estimates ‖d_e‖ in a ring and the
+    smallest of the ones before them; gives the same verdict as `diverging` on the
+    whole history (a test checks the two against each other).
+
+    Args:
+        n_runs: B.
+        limits: the safety limits (window, factor, margin).
+    """
+
+    def __init__(self, n_runs: int, limits: SafetyLimits) -> None:
+        self.limits = limits
+        self._ring = np.full((n_runs, limits.divergence_window), np.inf)
+        self._count = np.zeros(n_runs, dtype=np.int64)
+        self._before_min = np.full(n_runs, np.inf)
+        self._runs = np.arange(n_runs)
+
+    def restart(self, runs: BoolArray) -> None:
+        """Forget the history of `runs` (B,) (their cameras or H changed)."""
+        self._ring[runs] = np.inf
+        self._count[runs] = 0
+        self._before_min[runs] = np.inf
+
+    def add(self, error_norms_mm: FloatArray) -> None:
+        """Fold in one iteration's ‖d_e‖ (B,), mm; NaN where a run made no estimate."""
+        finite = np.isfinite(error_norms_mm)
+        slot = self._count % self.limits.divergence_window
+        evicted = self._ring[self._runs, slot]
+        self._before_min = np.where(finite, np.minimum(self._before_min, evicted), self._before_min)
+        self._ring[self._runs, slot] = np.where(finite, error_norms_mm, evicted)
+        self._count += finite
+
+    def diverging(self) -> BoolArray:
+        """(B,) the verdict of `diverging` on everything added since each run's restart."""
+        limits = self.limits
+        full = self._count >= limits.divergence_window
+        threshold = limits.divergence_factor * self._before_min + limits.divergence_margin_mm
+        recent_min = self._ring.min(axis=1)
+        return full & np.isfinite(self._before_min) & (recent_min > threshold)
