@@ -11,9 +11,23 @@ and the fusion equation z = H ξ, solved each frame, gives the next correction m
     >>> result = eyefuse.servo(world, eyefuse.KalmanFilter(), eyefuse.ServoConfig())
 """
 
-from .core.estimators import Estimate, Estimator, Frame, KalmanFilter, KalmanSettings, LeastSquares
+from .core.estimators import (
+    Estimate,
+    Estimator,
+    Frame,
+    KalmanFilter,
+    KalmanSettings,
+    KnownMotionKalman,
+    KnownMotionRLS,
+    KnownMotionSettings,
+    LeastSquares,
+    RLSSettings,
+    StaticTarget,
+)
+from .core.health_settings import HealthSettings
 from .core.safety import SafetyLimits
 from .core.status import Status
+from .core.stopping import CovarianceStop
 from .core.termination import CartesianStep, Criterion, ImageStep, StepMeasure, Termination
 from .errors import (
     ConfigError,
@@ -24,9 +38,17 @@ from .errors import (
 )
 from .servo import IterationLog, ServoConfig, ServoResult, servo
 from .sim import (
+    FAULTS,
+    Bumped,
+    Dropout,
+    IntermittentDropout,
+    Noisy,
     ParallelCamera,
     PinholeCamera,
+    SameDifferentPoints,
+    SamePoint,
     SimWorld,
+    WrongMatches,
     paper_cameras,
     random_cameras,
     sample_scenario,
@@ -36,32 +58,47 @@ from .world import Observation, World
 __version__ = "0.1.0"
 
 __all__ = [
+    "FAULTS",
+    "Bumped",
     "CartesianStep",
     "ConfigError",
+    "CovarianceStop",
     "Criterion",
+    "Dropout",
     "Estimate",
     "Estimator",
     "EyefuseError",
     "Frame",
+    "HealthSettings",
     "ImageStep",
+    "IntermittentDropout",
     "IterationLog",
     "KalmanFilter",
     "KalmanSettings",
+    "KnownMotionKalman",
+    "KnownMotionRLS",
+    "KnownMotionSettings",
     "LeastSquares",
     "MeasurementError",
+    "Noisy",
     "NotInstalledError",
     "Observation",
     "ParallelCamera",
     "PinholeCamera",
+    "RLSSettings",
     "RankDeficientError",
     "SafetyLimits",
+    "SameDifferentPoints",
+    "SamePoint",
     "ServoConfig",
     "ServoResult",
     "SimWorld",
+    "StaticTarget",
     "Status",
     "StepMeasure",
     "Termination",
     "World",
+    "WrongMatches",
     "__version__",
     "paper_cameras",
     "random_cameras",

@@ -21,7 +21,7 @@ class HealthSettings:
 
     Attributes:
         detect: False: the paper's loop (every valid camera has weight 1, nothing is
-            isolated); the monitor still estimates σ for the record.
+            isolated, no noise estimated).
         chi2: threshold on every χ²₂ statistic (13.8: a 0.1 % false alarm per check).
         model_tolerance: α, relative error of the parallel-projection model allowed in
             the checks that use it.

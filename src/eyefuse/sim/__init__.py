@@ -1,16 +1,36 @@
 """Batched simulated worlds: true pinhole cameras, a kinematic tool, pixel noise."""
 
 from .camera import ParallelCamera, PinholeCamera, look_at
+from .faults import (
+    FAULTS,
+    Bumped,
+    Dropout,
+    Fault,
+    IntermittentDropout,
+    Noisy,
+    SameDifferentPoints,
+    SamePoint,
+    WrongMatches,
+)
 from .placements import PLACEMENTS, paper_cameras, random_cameras
 from .scenario import Scenario, sample_scenario
 from .world import SimWorld
 
 __all__ = [
+    "FAULTS",
     "PLACEMENTS",
+    "Bumped",
+    "Dropout",
+    "Fault",
+    "IntermittentDropout",
+    "Noisy",
     "ParallelCamera",
     "PinholeCamera",
+    "SameDifferentPoints",
+    "SamePoint",
     "Scenario",
     "SimWorld",
+    "WrongMatches",
     "look_at",
     "paper_cameras",
     "random_cameras",
