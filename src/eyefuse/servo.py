@@ -283,7 +283,9 @@ def _servo(world: World, estimator: Estimator, config: ServoConfig) -> ServoResu
         k += 1
         again = moving & (rescue | (k == config.retest_after))
         if again.any():
+            before_tests = robot.position.copy()
             H_new, valid_new, last = test_moves(again, k)
+            estimator.displaced(robot.position - before_tests)
             H = np.where(again[:, None, None], H_new, H)
             h_valid = np.where(again[:, None], valid_new, h_valid)
             affine = affine_from_test_moves(H, D)

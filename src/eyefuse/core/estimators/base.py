@@ -52,7 +52,8 @@ class Estimator(ABC):
     """Estimates ξ in z = H ξ from a sequence of frames, for B runs at once.
 
     Contract: `reset(n_runs)` once, `set_jacobian(H, test_moves)` after the test moves
-    (and again after new test moves), then `update(frame)` once per iteration.
+    (and, after `displaced(delta_mm)`, again after new test moves), then `update(frame)`
+    once per iteration.
     """
 
     H: FloatArray
@@ -66,6 +67,13 @@ class Estimator(ABC):
         """Use H (B, 2J, 3), px, measured with the test moves D (3, 3), mm (columns)."""
         self.H = H
         self.test_moves = test_moves
+
+    def displaced(self, delta_mm: FloatArray) -> None:  # noqa: B027 (a no-op by default)
+        """The tool moved by `delta_mm` (B, 3), mm, outside the correction moves (new test
+        moves, which `Frame.moved_mm` does not include); called before `set_jacobian`.
+
+        Estimators without a motion model have nothing to do.
+        """
 
     @abstractmethod
     def update(self, frame: Frame) -> Estimate:

@@ -87,11 +87,11 @@ class KnownMotionKalman(Estimator):
         super().reset(n_runs)
         self._started = False
 
+    def displaced(self, delta_mm: np.ndarray) -> None:
+        if getattr(self, "_started", False):  # new test moves, unseen by `moved_mm`
+            self.x[:, :3] += delta_mm
+
     def set_jacobian(self, H: np.ndarray, test_moves: np.ndarray) -> None:
-        if getattr(self, "_started", False):
-            # new test moves: the tool moved by Σ d_i unseen by `moved_mm`; H is replaced
-            changed = np.any(H != self.H, axis=(1, 2))
-            self.x[:, :3] += np.where(changed[:, None], test_moves.sum(axis=1), 0.0)
         super().set_jacobian(H, test_moves)
         self.R, self.C_r = jacobian_prior(H, test_moves)
 

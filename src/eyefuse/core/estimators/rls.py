@@ -96,12 +96,14 @@ class KnownMotionRLS(Estimator):
         super().reset(n_runs)
         self._started = False
 
+    def displaced(self, delta_mm: np.ndarray) -> None:
+        if getattr(self, "_started", False):  # new test moves, unseen by `moved_mm`
+            self._predict(delta_mm)
+
     def set_jacobian(self, H: np.ndarray, test_moves: np.ndarray) -> None:
         if getattr(self, "_started", False):
-            # new test moves: the tool moved by Σ d_i, unseen by `moved_mm`; take the new R̂
+            # new test moves: take the new R̂ where H changed
             changed = np.any(H != self.H, axis=(1, 2))
-            shift = np.where(changed[:, None], test_moves.sum(axis=1), 0.0)
-            self._predict(shift)
             R, C_r = jacobian_prior(H, test_moves)
             fresh = self._prior_cov(C_r, test_moves)
             self.x[..., 1:] = np.where(changed[:, None, None], R, self.x[..., 1:])
