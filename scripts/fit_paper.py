@@ -45,7 +45,7 @@ from eyefuse.core.termination import (
     StepMeasure,
     Termination,
 )
-from eyefuse.experiments.paper_settings import PaperSettings
+from eyefuse.experiments.paper_settings import AS_PRINTED, REPRODUCED, PaperSettings
 from eyefuse.servo import ServoResult, servo
 
 FloatArray = NDArray[np.float64]
@@ -79,6 +79,7 @@ TABLE2: dict[tuple[int, str], tuple[float, float]] = {
     (3, "5p|5mm"): (19, 5.7),
 }
 BATCHES = (("LS", 2), ("KF", 2), ("KF", 3))
+READINGS = {"reproduced": REPRODUCED, "as_printed": AS_PRINTED}
 
 
 class ErrorStep(Criterion):
@@ -318,9 +319,10 @@ def verify(settings: PaperSettings, runs: int, seed: int) -> None:
     for method, cams in BATCHES:
         for measure in ("observed", "predicted"):
             s = settings.but(step_measure=StepMeasure(measure))
-            batch = run_batch(s, method, cams, runs, seed, measures=(measure,), offsets=(0,))
+            offset = 3 if s.count_test_moves else 0
+            batch = run_batch(s, method, cams, runs, seed, measures=(measure,), offsets=(offset,))
             for crit in CRITERIA:
-                status, at, res = batch.stops[(measure, crit, 0)]
+                status, at, res = batch.stops[(measure, crit, offset)]
                 _, result, world = run_cell(s, method, crit, cams, runs, seed)
                 same = (
                     np.array_equal(status, result.status)
@@ -362,33 +364,61 @@ def _fmt(x: float | None, digits: int = 1) -> str:
     return "-" if x is None else f"{x:.{digits}f}"
 
 
-def show(settings: PaperSettings, measure: str, offset: int, runs: int, seed: int) -> str:
-    """Markdown Tables 1 and 2 of one reading beside the paper's numbers."""
+def show(settings: PaperSettings, runs: int, seed: int) -> tuple[str, dict[str, Any]]:
+    """Markdown Tables 1 and 2 of one reading beside the paper's numbers, and the cells.
+
+    The reading's own d2 measure, test-move counting and averages are applied.
+    """
+    measure = settings.step_measure.value
+    offset = 3 if settings.count_test_moves else 0
     stats = evaluate(settings, runs, seed, (measure,))
+
+    def means(c: dict[str, Any], average: str) -> tuple[float | None, float | None]:
+        return (c["n_i"], c["d"]) if average == "fired" else (c["n_i_all"], c["d_all"])
+
+    def pct(ours: float | None, paper: float) -> str:
+        return "-" if ours is None else f"{100 * (ours - paper) / paper:+.0f}"
+
     lines = [
-        "| method | criterion | n_r | paper | n_i | paper | d | paper | d_m | paper |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        f"Table 1 (n_i, d over {settings.table1_average} runs)",
+        "",
+        "| method | criterion | n_r | paper | n_i | paper | Δ% | d | paper | Δ% | d_m | paper |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
+    cells: dict[str, Any] = {}
     for (method, crit), (n_r, n_i, d, d_m) in TABLE1.items():
         c = stats[(method, 2, measure, crit, offset)]
-        ni = c["n_i"]
+        cells[f"T1 {method} {crit}"] = c
+        ni, dd = means(c, settings.table1_average)
         lines.append(
-            f"| {method} | {crit} | {c['n_r']} | {n_r} | {_fmt(ni)} | {n_i:g} | "
-            f"{_fmt(c['d'], 2)} | {d:g} | {_fmt(c['d_m'], 2)} | {_fmt(d_m)} |"
+            f"| {method} | {crit} | {c['n_r']} | {n_r} | {_fmt(ni)} | {n_i:g} | {pct(ni, n_i)} | "
+            f"{_fmt(dd, 2)} | {d:g} | {pct(dd, d)} | {_fmt(c['d_m'], 2)} | {_fmt(d_m)} |"
         )
     lines += [
         "",
-        "| cameras | criterion | n_i (all runs) | paper | Δ% | d (all runs) | paper | Δ% |",
-        "|---|---|---|---|---|---|---|---|",
+        f"Table 2 (KF; n_i, d over {settings.table2_average} runs)",
+        "",
+        "| cameras | criterion | n_r | n_i | paper | Δ% | d | paper | Δ% |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for (cams, crit), (n_i, d) in TABLE2.items():
         c = stats[("KF", cams, measure, crit, offset)]
-        ni = c["n_i_all"]
+        cells[f"T2 {cams}cam {crit}"] = c
+        ni, dd = means(c, settings.table2_average)
         lines.append(
-            f"| {cams} | {crit} | {ni:.1f} | {n_i:g} | {100 * (ni - n_i) / n_i:+.0f} | "
-            f"{c['d_all']:.2f} | {d:g} | {100 * (c['d_all'] - d) / d:+.0f} |"
+            f"| {cams} | {crit} | {c['n_r']} | {_fmt(ni)} | {n_i:g} | {pct(ni, n_i)} | "
+            f"{_fmt(dd, 2)} | {d:g} | {pct(dd, d)} |"
         )
-    return "\n".join(lines)
+    sub = {(m, c, k): v for (m, c, ms, k, o), v in stats.items() if ms == measure and o == offset}
+    sc = score(sub, settings.table2_average)
+    worst = sorted(sc["z"].items(), key=lambda kv: -abs(kv[1]))[:8]
+    lines += [
+        "",
+        f"loss {sc['loss']:.0f} (Table 1 {sc['loss_t1']:.0f}, "
+        f"Table 2 both rows {sc['loss_t2']:.0f}); "
+        "largest |z|: " + ", ".join(f"{k} {v:+.1f}" for k, v in worst),
+    ]
+    return "\n".join(lines), {"cells": cells, "z": sc["z"], "loss": sc["loss"]}
 
 
 def _floats(text: str) -> list[float]:
@@ -421,9 +451,9 @@ def main(argv: list[str] | None = None) -> None:
     )
     p.add_argument(
         "--show",
-        metavar="MEASURE:OFFSET",
-        help="print Tables 1-2 (markdown) at the first grid reading, d2 measured "
-        "as MEASURE (observed|predicted|error), OFFSET added to n_i; e.g. observed:0",
+        choices=sorted(READINGS),
+        help="print Tables 1-2 (markdown) at a named reading of "
+        "eyefuse.experiments.paper_settings and write OUT/tables_NAME.md/.json",
     )
     p.add_argument(
         "--t2-average",
@@ -459,32 +489,29 @@ def main(argv: list[str] | None = None) -> None:
         )
     )
     if args.verify:
-        g, s, t, w, dist = grid[0]
-        verify(
-            PaperSettings(
+        if args.show:
+            settings = READINGS[args.show]
+        else:
+            g, s, t, w, dist = grid[0]
+            settings = PaperSettings(
                 gain=g, noise_px=s, travel_mm=t, target_spread_mm=w, camera_distance_mm=dist
-            ),
-            args.runs,
-            args.seed,
-        )
+            )
+        verify(settings, args.runs, args.seed)
         return
     if args.show:
-        measure, offset = args.show.split(":")
-        g, s, t, w, dist = grid[0]
-        print(
-            f"s={g:g} σ={s:.4g} travel={t:g} spread={w:g} distance={dist:g} "
-            f"d2={measure} n_i+{offset}, {args.runs} runs, seed {args.seed}\n"
-        )
-        print(
-            show(
-                PaperSettings(
-                    gain=g, noise_px=s, travel_mm=t, target_spread_mm=w, camera_distance_mm=dist
-                ),
-                measure,
-                int(offset),
-                args.runs,
-                args.seed,
+        settings = READINGS[args.show]
+        text, shown = show(settings, args.runs, args.seed)
+        head = f"{args.show}: {settings}\n{args.runs} runs, seed {args.seed}\n"
+        print(head)
+        print(text)
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / f"tables_{args.show}.md").write_text(head + "\n" + text + "\n")
+        (args.out / f"tables_{args.show}.json").write_text(
+            json.dumps(
+                {"reading": str(settings), "runs": args.runs, "seed": args.seed, **shown},
+                indent=1,
             )
+            + "\n"
         )
         return
     args.out.mkdir(parents=True, exist_ok=True)
@@ -571,11 +598,12 @@ def main(argv: list[str] | None = None) -> None:
     rows.sort(key=lambda r: r["loss"])
     print(
         f"\nbest {args.top} readings (loss = Table 1 + Table 2 3-camera row, Σ z²; "
-        f"{len(rows[0]['z'])} cells scored)"
+        f"{sum(not k.startswith('T2 2cam') for k in rows[0]['z'])} numbers; Table 2's "
+        "2-camera z's reported, not added)"
     )
     for r in rows[: args.top]:
         print(
-            f"  loss {r['loss']:8.1f} (T1 {r['loss_t1']:7.1f}, T2 {r['loss_t2']:7.1f})  "
+            f"  loss {r['loss']:8.1f} (T1 {r['loss_t1']:7.1f}, T2 both rows {r['loss_t2']:7.1f})  "
             f"s={r['gain']:g} σ={r['noise_px']:g} travel={r['travel_mm']:g} "
             f"spread={r['target_spread_mm']:g} dist={r['camera_distance_mm']:g} "
             f"d2={r['measure']} n_i+{r['n_i_offset']} T2 over {r['t2_average']}"
