@@ -115,7 +115,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
             width = max(len(n) for n in EXPERIMENTS)
             for e in EXPERIMENTS.values():
-                print(f"{e.name.ljust(width)}  {e.summary}  [{e.default_runs} runs]")
+                runs = f"{e.default_runs} run" + ("s" if e.default_runs != 1 else "")
+                print(f"{e.name.ljust(width)}  {e.summary}  [{runs}]")
             return 0
         if args.command == "reproduce":
             return _reproduce(args)
