@@ -62,7 +62,7 @@ class InsertionResult:
         depth_mm: how far the tool point went below the hole's top face, mm.
         lateral_mm: horizontal distance of the tool point from the hole axis at the start
             of the insertion, mm.
-        force_n: contact force when the guarded move stopped, N.
+        force_n: filtered contact force when the guarded move stopped, N.
     """
 
     inserted: bool
@@ -118,7 +118,11 @@ class SceneWorld:
         self._target: list[TemplateTracker | None] = [None] * j_count
         self.marked_at: list[int | None] = [None] * j_count
         """Frame in which each camera was marked (None: not yet)."""
-        self._mark(tracking or TrackerConfig())
+        try:
+            self._mark(tracking or TrackerConfig())
+        except BaseException:
+            self.rig.close()  # nobody will call close() on a half-built world
+            raise
 
     # --- context --------------------------------------------------------------------
 
