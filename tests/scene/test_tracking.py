@@ -173,3 +173,11 @@ def test_a_half_hidden_target_is_marked_only_once_it_is_in_full_view(monkeypatch
         assert third.valid.all()
         hole = w.project_true(1, np.asarray(cfg.hole_mm))[0]
         np.testing.assert_array_less(np.abs(third.target_px[0, 1] - hole), 0.7)
+
+
+def test_cameras_that_see_no_marks_are_refused_with_what_to_move():
+    from eyefuse.scene.world import MarkingError
+
+    cfg = dataclasses.replace(SceneConfig(), lookat_mm=(900.0, -900.0, 0.0))
+    with pytest.raises(MarkingError, match=r"camera 0: the tool mark is not .*move the cameras"):
+        SceneWorld(cfg, np.random.default_rng(0))
