@@ -124,6 +124,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except EyefuseError as error:
         print(f"eyefuse: error: {error}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # `eyefuse reproduce table1 | head` closed the pipe
+        sys.stderr.close()
+        return 0
 
 
 if __name__ == "__main__":

@@ -30,10 +30,11 @@ class Cell:
 
     Attributes:
         n_r: runs stopped by the criterion (not by I_max).
-        n_i: mean correction moves of those runs.
+        n_i: mean iterations of those runs, counted as the settings say (correction moves,
+            plus the three test moves where `count_test_moves`).
         d: mean 3D residual of those runs, mm.
         d_m: mean 3D residual of the runs stopped by I_max, mm (None if there are none).
-        n_i_all, d_all: the same means over every run (I_max runs count I_max moves).
+        n_i_all, d_all: the same means over every run (I_max runs count I_max iterations).
         n_i_se, d_se: standard errors of n_i and d.
         runs: B.
         statuses: runs per `Status` name.
@@ -50,6 +51,10 @@ class Cell:
     runs: int
     statuses: dict[str, int]
 
+    def averaged(self, over: str) -> tuple[float | None, float | None]:
+        """(n_i, d) averaged over the runs that fired ('fired') or over all runs ('all')."""
+        return (self.n_i, self.d) if over == "fired" else (self.n_i_all, self.d_all)
+
 
 def _mean(x: np.ndarray) -> float | None:
     return float(np.mean(x)) if x.size else None
@@ -59,11 +64,11 @@ def _se(x: np.ndarray) -> float | None:
     return float(np.std(x, ddof=1) / np.sqrt(x.size)) if x.size > 1 else None
 
 
-def summarise(result: ServoResult, residual_mm: np.ndarray) -> Cell:
+def summarise(result: ServoResult, residual_mm: np.ndarray, settings: PaperSettings) -> Cell:
     """Table statistics of one servo result and the true final residuals (B,), mm."""
     fired = np.isin(result.status, [s for s in Status if s.converged])
     capped = result.status == Status.MAX_ITERATIONS
-    n = result.iterations.astype(float)
+    n = settings.reported_iterations(result.iterations).astype(float)
     return Cell(
         n_r=int(fired.sum()),
         n_i=_mean(n[fired]),
@@ -87,4 +92,4 @@ def run_cell(
     rng = np.random.default_rng(seed)
     world = settings.world(n_cameras, runs, rng)
     result = servo(world, estimator_for(method, settings), settings.servo_config(criterion))
-    return summarise(result, world.residual_mm()), result, world
+    return summarise(result, world.residual_mm(), settings), result, world

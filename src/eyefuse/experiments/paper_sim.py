@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from .cells import run_cell
+from .cells import Cell, run_cell
 from .output import compare_table, progress, relative_difference, write_csv, write_json
 from .paper_settings import AS_PRINTED, REPRODUCED, PaperSettings
 from .plots import approach_figure, end_distribution_figure
@@ -60,12 +60,30 @@ def _runs(options: Options, default: int = 1000) -> int:
     return options.runs if options.runs is not None else default
 
 
+def _reported(cell: Cell, over: str) -> dict[str, Any]:
+    """A cell as the table reports it: n_i and d averaged `over` 'fired' or 'all' runs
+    (both averages stay in the record as n_i_fired/d_fired and n_i_all/d_all)."""
+    n_i, d = cell.averaged(over)
+    record = asdict(cell)
+    record["n_i_fired"], record["d_fired"] = record.pop("n_i"), record.pop("d")
+    return {
+        "n_r": cell.n_r,
+        "n_i": n_i,
+        "d": d,
+        "d_m": cell.d_m,
+        "averaged_over": over,
+        **{k: v for k, v in record.items() if k not in ("n_r", "d_m")},
+    }
+
+
 def _table1_cells(settings: PaperSettings, options: Options, label: str) -> list[dict[str, Any]]:
     cells = []
     grid = [(m, c) for m in ("LS", "KF") for c in CRITERIA]
     for method, criterion in progress(grid, len(grid), f"table1 {label}", options.progress):
         cell, _, _ = run_cell(settings, method, criterion, 2, _runs(options), options.seed)
-        cells.append({"method": method, "criterion": criterion, **asdict(cell)})
+        cells.append(
+            {"method": method, "criterion": criterion, **_reported(cell, settings.table1_average)}
+        )
     return cells
 
 
@@ -149,7 +167,14 @@ def _table2_cells(settings: PaperSettings, options: Options, label: str) -> list
     grid = [(j, c) for j in (2, 3) for c in CRITERIA]
     for cameras, criterion in progress(grid, len(grid), f"table2 {label}", options.progress):
         cell, _, _ = run_cell(settings, "KF", criterion, cameras, _runs(options), options.seed)
-        cells.append({"method": "KF", "cameras": cameras, "criterion": criterion, **asdict(cell)})
+        cells.append(
+            {
+                "method": "KF",
+                "cameras": cameras,
+                "criterion": criterion,
+                **_reported(cell, settings.table2_average),
+            }
+        )
     return cells
 
 
@@ -161,12 +186,12 @@ def _table2_rows(cells: list[dict[str, Any]]) -> list[list[Any]]:
             [
                 c["cameras"],
                 c["criterion"],
-                c["n_i_all"],
+                c["n_i"],
                 n_i,
-                relative_difference(c["n_i_all"], n_i),
-                c["d_all"],
+                relative_difference(c["n_i"], n_i),
+                c["d"],
                 d,
-                relative_difference(c["d_all"], d),
+                relative_difference(c["d"], d),
             ]
         )
     return rows
@@ -182,9 +207,9 @@ def _camera_diff_rows(cells: list[dict[str, Any]]) -> list[list[Any]]:
         rows.append(
             [
                 criterion,
-                relative_difference(three["n_i_all"], two["n_i_all"]),
+                relative_difference(three["n_i"], two["n_i"]),
                 relative_difference(pn3, pn2),
-                relative_difference(three["d_all"], two["d_all"]),
+                relative_difference(three["d"], two["d"]),
                 relative_difference(pd3, pd2),
             ]
         )
@@ -212,7 +237,7 @@ def table2(options: Options) -> Report:
             "runs": _runs(options),
             "seed": options.seed,
             "reading": "reproduced",
-            "averaged_over": "all runs",
+            "averaged_over": REPRODUCED.table2_average,
         },
         "as_printed": {"cells": printed, "settings": settings_dict(AS_PRINTED)},
         "paper": [
@@ -222,7 +247,8 @@ def table2(options: Options) -> Report:
     }
     files = (write_json(options.out, "table2", data), write_csv(options.out, "table2", cells))
     text = (
-        "Table 2 at the reproduced reading (KF; n_i and d over all runs)\n"
+        "Table 2 at the reproduced reading (KF; n_i and d over "
+        + f"{REPRODUCED.table2_average} runs)\n"
         + compare_table(_T2_HEADER, _table2_rows(cells))
         + "\n\nDiff[%] rows: 3 cameras against 2\n"
         + compare_table(_DIFF_HEADER, _camera_diff_rows(cells), digits=0)
