@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from .linalg3 import det3, eigvalsh3
+from .linalg3 import det3, eigvalsh3, inv3
 
 __all__ = [
     "conditioning",
@@ -100,5 +100,5 @@ def weighted_least_squares(H: FloatArray, z: FloatArray, camera_weights: FloatAr
     det = det3(A)
     singular = ~np.isfinite(det) | ~np.isfinite(scale) | (np.abs(det) <= 1e-12 * scale**3)
     A = np.where(singular[:, None, None], np.eye(3), A)
-    xi = np.linalg.solve(A, b[..., None])[..., 0]
+    xi = np.einsum("bik,bk->bi", inv3(A), b)
     return np.where(singular[:, None], np.nan, xi)
