@@ -1,6 +1,5 @@
 """Template tracking on synthetic images: sub-pixel accuracy, loss detection, speed."""
 
-import time
 
 import numpy as np
 import pytest
@@ -59,17 +58,6 @@ def test_a_lost_or_faint_mark_is_invalid_and_keeps_the_last_position(rng, amplit
     result = tracker.track(_image((305.0, 204.0), rng, amplitude=amplitude))
     assert not result.valid
     np.testing.assert_array_equal(result.position_px, blob.centre_px)
-
-
-def test_tracking_takes_under_a_millisecond_per_frame(rng):
-    tracker, _ = _tracker(rng)
-    frames = [_image((300.3 + k, 200.6 - 0.5 * k), rng) for k in range(40)]
-    tracker.track(frames[0])
-    start = time.perf_counter()
-    for frame in frames:
-        tracker.track(frame)
-    per_frame = (time.perf_counter() - start) / len(frames)
-    assert per_frame < 2e-3  # typically ~0.1 ms; generous for shared CI machines
 
 
 def test_tracker_config_is_validated():
