@@ -1,4 +1,4 @@
-"""What the two Jacobian-estimating baselines share: the image-based control step.
+"""What the two Jacobian-estimating baselines share: the secant data and the image-based step.
 
 Given an image Jacobian Ĵ (B, 2J, 3), px/mm, the Cartesian error follows from the image
 error z = f_m − f_g by weighted least squares, p̂ = (ĴᵀWĴ)⁻¹ĴᵀW z (eq. 9 with Ĵ in
@@ -7,12 +7,14 @@ place of H, so that ξ = D⁻¹ p̂).
 
 from __future__ import annotations
 
+from abc import abstractmethod
+
 import numpy as np
 
-from ..core.estimators.base import Estimate
+from ..core.estimators.base import Estimate, Estimator, Frame
 from ..core.fusion import weighted_least_squares
 
-__all__ = ["image_based_estimate", "secant_pair"]
+__all__ = ["SecantJacobianEstimator", "image_based_estimate", "secant_pair"]
 
 
 def image_based_estimate(
@@ -36,3 +38,29 @@ def secant_pair(
     valid = np.repeat((weights > 0) & (previous_weights > 0), 2, axis=1)
     step = (tool_px - previous_px).reshape(B, -1)
     return np.where(valid, step, 0.0), valid
+
+
+class SecantJacobianEstimator(Estimator):
+    """An image Jacobian Ĵ (B, 2J, 3) started from the test moves, Ĵ₀ = H D⁻¹, refined
+    from each correction move Δm and its observed tool image step Δf, and the image-based
+    step p̂ = Ĵ⁺ z. Subclasses say how one (Δf, Δm) pair refines Ĵ."""
+
+    def reset(self, n_runs: int) -> None:
+        super().reset(n_runs)
+        self._previous: tuple[np.ndarray, np.ndarray] | None = None
+
+    def set_jacobian(self, H: np.ndarray, test_moves: np.ndarray) -> None:
+        super().set_jacobian(H, test_moves)
+        self.jacobian = H @ np.linalg.inv(test_moves)
+        self._previous = None  # the test moves came in between
+
+    @abstractmethod
+    def _refine(self, step: np.ndarray, valid: np.ndarray, move: np.ndarray) -> None:
+        """Fold in Δf (B, 2J) px, its valid rows (B, 2J) and Δm (B, 3) mm."""
+
+    def update(self, frame: Frame) -> Estimate:
+        prev_px, prev_w = self._previous if self._previous else (None, None)
+        step, valid = secant_pair(frame.tool_px, prev_px, frame.weights, prev_w)
+        self._refine(step, valid, frame.moved_mm)
+        self._previous = (frame.tool_px, frame.weights)
+        return image_based_estimate(self.jacobian, frame.z, frame.weights, self.test_moves)

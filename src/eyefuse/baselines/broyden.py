@@ -17,9 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core.estimators.base import Estimate, Estimator, Frame
 from ..errors import ConfigError
-from ._jacobian_servo import image_based_estimate, secant_pair
+from ._jacobian_servo import SecantJacobianEstimator
 
 __all__ = ["BroydenBaseline", "BroydenSettings"]
 
@@ -41,7 +40,7 @@ class BroydenSettings:
             raise ConfigError("broyden.min_move_mm", self.min_move_mm, "a length in mm >= 0")
 
 
-class BroydenBaseline(Estimator):
+class BroydenBaseline(SecantJacobianEstimator):
     """Image Jacobian by Broyden rank-one updates; image-based least-squares step."""
 
     name = "broyden"
@@ -49,24 +48,10 @@ class BroydenBaseline(Estimator):
     def __init__(self, settings: BroydenSettings | None = None) -> None:
         self.settings = settings or BroydenSettings()
 
-    def reset(self, n_runs: int) -> None:
-        super().reset(n_runs)
-        self._previous: tuple[np.ndarray, np.ndarray] | None = None
-
-    def set_jacobian(self, H: np.ndarray, test_moves: np.ndarray) -> None:
-        super().set_jacobian(H, test_moves)
-        self.jacobian = H @ np.linalg.inv(test_moves)
-        self._previous = None  # the test moves came in between
-
-    def update(self, frame: Frame) -> Estimate:
-        prev_px, prev_w = self._previous if self._previous else (None, None)
-        step, valid = secant_pair(frame.tool_px, prev_px, frame.weights, prev_w)
-        move = frame.moved_mm
+    def _refine(self, step: np.ndarray, valid: np.ndarray, move: np.ndarray) -> None:
         length2 = np.sum(move**2, axis=1)
         use = length2 >= max(self.settings.min_move_mm**2, 1e-12)
         predicted = np.einsum("bri,bi->br", self.jacobian, move)
         residual = np.where(valid & use[:, None], step - predicted, 0.0)
         scale = self.settings.alpha / np.where(use, length2, 1.0)
         self.jacobian = self.jacobian + scale[:, None, None] * residual[..., None] * move[:, None]
-        self._previous = (frame.tool_px, frame.weights)
-        return image_based_estimate(self.jacobian, frame.z, frame.weights, self.test_moves)

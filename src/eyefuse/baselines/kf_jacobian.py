@@ -15,9 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core.estimators.base import Estimate, Estimator, Frame
 from ..errors import ConfigError
-from ._jacobian_servo import image_based_estimate, secant_pair
+from ._jacobian_servo import SecantJacobianEstimator
 
 __all__ = ["KalmanJacobianBaseline", "KalmanJacobianSettings"]
 
@@ -41,7 +40,7 @@ class KalmanJacobianSettings:
                 raise ConfigError(f"kf_jacobian.{key}", value, "a finite variance > 0")
 
 
-class KalmanJacobianBaseline(Estimator):
+class KalmanJacobianBaseline(SecantJacobianEstimator):
     """Image Jacobian as the state of a per-row Kalman filter; image-based step."""
 
     name = "kf-jacobian"
@@ -49,22 +48,13 @@ class KalmanJacobianBaseline(Estimator):
     def __init__(self, settings: KalmanJacobianSettings | None = None) -> None:
         self.settings = settings or KalmanJacobianSettings()
 
-    def reset(self, n_runs: int) -> None:
-        super().reset(n_runs)
-        self._previous: tuple[np.ndarray, np.ndarray] | None = None
-
     def set_jacobian(self, H: np.ndarray, test_moves: np.ndarray) -> None:
         super().set_jacobian(H, test_moves)
-        self.jacobian = H @ np.linalg.inv(test_moves)
         B, M = H.shape[:2]
         self.P = np.tile(np.eye(3) * self.settings.p0, (B, M, 1, 1))
-        self._previous = None
 
-    def update(self, frame: Frame) -> Estimate:
+    def _refine(self, step: np.ndarray, valid: np.ndarray, move: np.ndarray) -> None:
         s = self.settings
-        prev_px, prev_w = self._previous if self._previous else (None, None)
-        step, valid = secant_pair(frame.tool_px, prev_px, frame.weights, prev_w)
-        move = frame.moved_mm
         moved = np.any(move != 0.0, axis=1)  # the Jacobian drifts only when the robot moves
         self.P = self.P + np.eye(3) * (s.q * moved)[:, None, None, None]
         Pm = np.einsum("brij,bj->bri", self.P, move)  # (B, 2J, 3)
@@ -73,5 +63,3 @@ class KalmanJacobianBaseline(Estimator):
         innovation = step - np.einsum("bri,bi->br", self.jacobian, move)
         self.jacobian = self.jacobian + gain * innovation[..., None]
         self.P = self.P - gain[..., :, None] * Pm[..., None, :]
-        self._previous = (frame.tool_px, frame.weights)
-        return image_based_estimate(self.jacobian, frame.z, frame.weights, self.test_moves)
