@@ -46,38 +46,13 @@ from eyefuse.core.termination import (
     Termination,
 )
 from eyefuse.experiments.paper_settings import AS_PRINTED, REPRODUCED, PaperSettings
+from eyefuse.experiments.paper_sim import CRITERIA, PAPER_TABLE1, PAPER_TABLE2
 from eyefuse.servo import ServoResult, servo
 
 FloatArray = NDArray[np.float64]
 
-CRITERIA = ("2p", "5p", "3mm", "5mm", "5p|5mm")
-
-# Table 1 as printed: (method, criterion) -> (n_r, n_i, d, d_m)
-TABLE1: dict[tuple[str, str], tuple[int, float, float, float | None]] = {
-    ("LS", "2p"): (371, 97, 7.2, 8.5),
-    ("LS", "5p"): (1000, 34, 7.1, None),
-    ("LS", "3mm"): (166, 106, 5.5, 8.4),
-    ("LS", "5mm"): (909, 57, 6.8, 10.1),
-    ("LS", "5p|5mm"): (1000, 29, 7.2, None),
-    ("KF", "2p"): (380, 97, 6.4, 7.5),
-    ("KF", "5p"): (1000, 32, 6.9, None),
-    ("KF", "3mm"): (573, 92, 6.0, 8.3),
-    ("KF", "5mm"): (1000, 28, 6.6, None),
-    ("KF", "5p|5mm"): (1000, 22, 6.9, None),
-}
-# Table 2 as printed (KF): (cameras, criterion) -> (n_i, d)
-TABLE2: dict[tuple[int, str], tuple[float, float]] = {
-    (2, "2p"): (161, 7.1),
-    (2, "5p"): (32, 6.9),
-    (2, "3mm"): (138, 7.0),
-    (2, "5mm"): (28, 6.6),
-    (2, "5p|5mm"): (22, 6.9),
-    (3, "2p"): (196, 6.0),
-    (3, "5p"): (84, 5.4),
-    (3, "3mm"): (78, 5.0),
-    (3, "5mm"): (19, 5.6),
-    (3, "5p|5mm"): (19, 5.7),
-}
+# the paper's printed tables, one copy for the whole project
+TABLE1, TABLE2 = PAPER_TABLE1, PAPER_TABLE2
 BATCHES = (("LS", 2), ("KF", 2), ("KF", 3))
 READINGS = {"reproduced": REPRODUCED, "as_printed": AS_PRINTED}
 
