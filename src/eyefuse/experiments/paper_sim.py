@@ -76,15 +76,25 @@ def _reported(cell: Cell, over: str) -> dict[str, Any]:
     }
 
 
-def _table1_cells(settings: PaperSettings, options: Options, label: str) -> list[dict[str, Any]]:
+def _cells(
+    grid: list[tuple[str, int, str]],
+    over: str,
+    settings: PaperSettings,
+    options: Options,
+    label: str,
+) -> list[dict[str, Any]]:
+    """Run every (method, cameras, criterion) of `grid`; n_i and d averaged `over`."""
     cells = []
-    grid = [(m, c) for m in ("LS", "KF") for c in CRITERIA]
-    for method, criterion in progress(grid, len(grid), f"table1 {label}", options.progress):
-        cell, _, _ = run_cell(settings, method, criterion, 2, _runs(options), options.seed)
-        cells.append(
-            {"method": method, "criterion": criterion, **_reported(cell, settings.table1_average)}
-        )
+    for method, cameras, criterion in progress(grid, len(grid), label, options.progress):
+        cell, _, _ = run_cell(settings, method, criterion, cameras, _runs(options), options.seed)
+        record = {"method": method, "cameras": cameras, "criterion": criterion}
+        cells.append({**record, **_reported(cell, over)})
     return cells
+
+
+def _table1_cells(settings: PaperSettings, options: Options, label: str) -> list[dict[str, Any]]:
+    grid = [(m, 2, c) for m in ("LS", "KF") for c in CRITERIA]
+    return _cells(grid, settings.table1_average, settings, options, f"table1 {label}")
 
 
 def _difference_rows(cells: list[dict[str, Any]]) -> list[list[Any]]:
@@ -163,19 +173,8 @@ def table1(options: Options) -> Report:
 
 
 def _table2_cells(settings: PaperSettings, options: Options, label: str) -> list[dict[str, Any]]:
-    cells = []
-    grid = [(j, c) for j in (2, 3) for c in CRITERIA]
-    for cameras, criterion in progress(grid, len(grid), f"table2 {label}", options.progress):
-        cell, _, _ = run_cell(settings, "KF", criterion, cameras, _runs(options), options.seed)
-        cells.append(
-            {
-                "method": "KF",
-                "cameras": cameras,
-                "criterion": criterion,
-                **_reported(cell, settings.table2_average),
-            }
-        )
-    return cells
+    grid = [("KF", j, c) for j in (2, 3) for c in CRITERIA]
+    return _cells(grid, settings.table2_average, settings, options, f"table2 {label}")
 
 
 def _table2_rows(cells: list[dict[str, Any]]) -> list[list[Any]]:
