@@ -19,6 +19,7 @@ def load_all() -> None:
 # one line per experiment module; a module that needs an extra imports it lazily
 _MODULES: list[str] = [
     "paper_sim",
+    "paper_figures",
     "table4",
     "compare",
     "fig4",

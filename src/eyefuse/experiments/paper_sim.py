@@ -1,4 +1,4 @@
-"""The paper's Section 3 simulation: Tables 1-2 and Figures 1-3.
+"""The paper's Section 3 simulation: Tables 1-2 (Figures 1-3: `paper_figures`).
 
 Every table is computed twice: at the `REPRODUCED` reading of the paper's open choices
 (the tables' "cells") and at its `AS_PRINTED` reading ("as_printed"), so that both are
@@ -11,12 +11,9 @@ from dataclasses import asdict
 from enum import Enum
 from typing import Any
 
-import numpy as np
-
 from .cells import Cell, run_cell
 from .output import compare_table, progress, relative_difference, write_csv, write_json
 from .paper_settings import AS_PRINTED, REPRODUCED, PaperSettings
-from .plots import approach_figure, end_distribution_figure
 from .registry import Options, Report, register
 
 __all__ = ["CRITERIA", "PAPER_TABLE1", "PAPER_TABLE2"]
@@ -56,7 +53,7 @@ def settings_dict(settings: PaperSettings) -> dict[str, Any]:
     return {k: (v.value if isinstance(v, Enum) else v) for k, v in asdict(settings).items()}
 
 
-def _runs(options: Options, default: int = 1000) -> int:
+def runs_or_default(options: Options, default: int = 1000) -> int:
     return options.runs if options.runs is not None else default
 
 
@@ -86,7 +83,9 @@ def _cells(
     """Run every (method, cameras, criterion) of `grid`; n_i and d averaged `over`."""
     cells = []
     for method, cameras, criterion in progress(grid, len(grid), label, options.progress):
-        cell, _, _ = run_cell(settings, method, criterion, cameras, _runs(options), options.seed)
+        cell, _, _ = run_cell(
+            settings, method, criterion, cameras, runs_or_default(options), options.seed
+        )
         record = {"method": method, "cameras": cameras, "criterion": criterion}
         cells.append({**record, **_reported(cell, over)})
     return cells
@@ -151,7 +150,7 @@ def table1(options: Options) -> Report:
         "cells": cells,
         "settings": {
             **settings_dict(REPRODUCED),
-            "runs": _runs(options),
+            "runs": runs_or_default(options),
             "seed": options.seed,
             "cameras": 2,
             "reading": "reproduced",
@@ -233,7 +232,7 @@ def table2(options: Options) -> Report:
         "cells": cells,
         "settings": {
             **settings_dict(REPRODUCED),
-            "runs": _runs(options),
+            "runs": runs_or_default(options),
             "seed": options.seed,
             "reading": "reproduced",
             "averaged_over": REPRODUCED.table2_average,
@@ -255,87 +254,3 @@ def table2(options: Options) -> Report:
         + compare_table(_T2_HEADER, _table2_rows(printed))
     )
     return Report(text, files, data)
-
-
-@register(
-    "fig1",
-    "Figure 1: one simulated point-to-point approach under noise",
-    1,
-    ("paper", "section3", "figure"),
-)
-def fig1(options: Options) -> Report:
-    cell, result, world = run_cell(REPRODUCED, "KF", "5p|5mm", 2, 1, options.seed)
-    options.out.mkdir(parents=True, exist_ok=True)
-    png = approach_figure(
-        result.trajectory_mm[:, 0],
-        world.target[0],
-        result.log.tool_px[:, 0],
-        result.log.goal_px[:, 0],
-        options.out / "fig1.png",
-        f"KF, 5p|5mm, 2 cameras: {cell.n_i_all:.0f} iterations, residual {cell.d_all:.1f} mm",
-    )
-    data = {
-        "iterations": int(result.iterations[0]),
-        "residual_mm": cell.d_all,
-        "status": result.statuses()[0].name,
-        "trajectory_mm": result.trajectory_mm[:, 0],
-        "target_mm": world.target[0],
-        "settings": {**settings_dict(REPRODUCED), "seed": options.seed},
-    }
-    files = (write_json(options.out, "fig1", data), png)
-    text = (
-        f"one approach: {data['status']} after {data['iterations']} iterations, "
-        f"residual {cell.d_all:.2f} mm"
-    )
-    return Report(text, files, data)
-
-
-def _end_distribution(name: str, cameras: int, options: Options) -> Report:
-    runs = _runs(options)
-    cell, _result, world = run_cell(REPRODUCED, "KF", "5p|5mm", cameras, runs, options.seed)
-    end = world.tool - world.target
-    options.out.mkdir(parents=True, exist_ok=True)
-    png = end_distribution_figure(
-        end,
-        options.out / f"{name}.png",
-        f"End positions, KF, 5p|5mm, {cameras} cameras, {runs} runs (target at origin)",
-    )
-    cov = np.cov(end.T)
-    data = {
-        "cameras": cameras,
-        "runs": runs,
-        "mean_mm": end.mean(axis=0),
-        "covariance_mm2": cov,
-        "std_mm": np.sqrt(np.diag(cov)),
-        "d": cell.d_all,
-        "n_i": cell.n_i_all,
-        "settings": {**settings_dict(REPRODUCED), "seed": options.seed},
-    }
-    rows = [{"x_mm": e[0], "y_mm": e[1], "z_mm": e[2]} for e in end]
-    files = (write_json(options.out, name, data), write_csv(options.out, name, rows), png)
-    std = data["std_mm"]
-    text = (
-        f"{cameras} cameras: std x/y/z = {std[0]:.2f}/{std[1]:.2f}/{std[2]:.2f} mm, "
-        f"mean residual {cell.d_all:.2f} mm, {cell.n_i_all:.1f} iterations"
-    )
-    return Report(text, files, data)
-
-
-@register(
-    "fig2",
-    "Figure 2: end-position distribution with 2 cameras",
-    1000,
-    ("paper", "section3", "figure"),
-)
-def fig2(options: Options) -> Report:
-    return _end_distribution("fig2", 2, options)
-
-
-@register(
-    "fig3",
-    "Figure 3: end-position distribution with 3 cameras",
-    1000,
-    ("paper", "section3", "figure"),
-)
-def fig3(options: Options) -> Report:
-    return _end_distribution("fig3", 3, options)

@@ -1,0 +1,99 @@
+"""The paper's Section 3 figures: one approach (Figure 1) and end-position distributions
+with 2 and 3 cameras (Figures 2-3), at the `REPRODUCED` reading."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .cells import run_cell
+from .output import write_csv, write_json
+from .paper_settings import REPRODUCED
+from .paper_sim import runs_or_default, settings_dict
+from .plots import approach_figure, end_distribution_figure
+from .registry import Options, Report, register
+
+__all__: list[str] = []
+
+
+@register(
+    "fig1",
+    "Figure 1: one simulated point-to-point approach under noise",
+    1,
+    ("paper", "section3", "figure"),
+)
+def fig1(options: Options) -> Report:
+    cell, result, world = run_cell(REPRODUCED, "KF", "5p|5mm", 2, 1, options.seed)
+    options.out.mkdir(parents=True, exist_ok=True)
+    png = approach_figure(
+        result.trajectory_mm[:, 0],
+        world.target[0],
+        result.log.tool_px[:, 0],
+        result.log.goal_px[:, 0],
+        options.out / "fig1.png",
+        f"KF, 5p|5mm, 2 cameras: {cell.n_i_all:.0f} iterations, residual {cell.d_all:.1f} mm",
+    )
+    data = {
+        "iterations": int(result.iterations[0]),
+        "residual_mm": cell.d_all,
+        "status": result.statuses()[0].name,
+        "trajectory_mm": result.trajectory_mm[:, 0],
+        "target_mm": world.target[0],
+        "settings": {**settings_dict(REPRODUCED), "seed": options.seed},
+    }
+    files = (write_json(options.out, "fig1", data), png)
+    text = (
+        f"one approach: {data['status']} after {data['iterations']} iterations, "
+        f"residual {cell.d_all:.2f} mm"
+    )
+    return Report(text, files, data)
+
+
+def _end_distribution(name: str, cameras: int, options: Options) -> Report:
+    runs = runs_or_default(options)
+    cell, _result, world = run_cell(REPRODUCED, "KF", "5p|5mm", cameras, runs, options.seed)
+    end = world.tool - world.target
+    options.out.mkdir(parents=True, exist_ok=True)
+    png = end_distribution_figure(
+        end,
+        options.out / f"{name}.png",
+        f"End positions, KF, 5p|5mm, {cameras} cameras, {runs} runs (target at origin)",
+    )
+    cov = np.cov(end.T)
+    data = {
+        "cameras": cameras,
+        "runs": runs,
+        "mean_mm": end.mean(axis=0),
+        "covariance_mm2": cov,
+        "std_mm": np.sqrt(np.diag(cov)),
+        "d": cell.d_all,
+        "n_i": cell.n_i_all,
+        "settings": {**settings_dict(REPRODUCED), "seed": options.seed},
+    }
+    rows = [{"x_mm": e[0], "y_mm": e[1], "z_mm": e[2]} for e in end]
+    files = (write_json(options.out, name, data), write_csv(options.out, name, rows), png)
+    std = data["std_mm"]
+    text = (
+        f"{cameras} cameras: std x/y/z = {std[0]:.2f}/{std[1]:.2f}/{std[2]:.2f} mm, "
+        f"mean residual {cell.d_all:.2f} mm, {cell.n_i_all:.1f} iterations"
+    )
+    return Report(text, files, data)
+
+
+@register(
+    "fig2",
+    "Figure 2: end-position distribution with 2 cameras",
+    1000,
+    ("paper", "section3", "figure"),
+)
+def fig2(options: Options) -> Report:
+    return _end_distribution("fig2", 2, options)
+
+
+@register(
+    "fig3",
+    "Figure 3: end-position distribution with 3 cameras",
+    1000,
+    ("paper", "section3", "figure"),
+)
+def fig3(options: Options) -> Report:
+    return _end_distribution("fig3", 3, options)
