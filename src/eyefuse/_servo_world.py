@@ -40,13 +40,18 @@ def checked(obs: Observation, B: int, J: int) -> Observation:
             )
     tool = np.asarray(obs.tool_px, dtype=float)
     target = np.asarray(obs.target_px, dtype=float)
+    valid = np.array(obs.valid, dtype=bool)
     with np.errstate(invalid="ignore"):
-        sane = np.all(np.abs(tool) <= MAX_ABS_PX, axis=-1) & np.all(
-            np.abs(target) <= MAX_ABS_PX, axis=-1
-        )
-    valid = np.asarray(obs.valid, dtype=bool) & sane
-    nan = np.where(valid[..., None], 0.0, np.nan)
-    return Observation(np.nan_to_num(tool) + nan, np.nan_to_num(target) + nan, valid)
+        # the common frame, every pixel finite and sane, is told by two flat reductions
+        # (NaN fails them); then nan_to_num is the identity and `sane` all True
+        all_sane = np.abs(tool).max(initial=0.0) <= MAX_ABS_PX
+        all_sane &= np.abs(target).max(initial=0.0) <= MAX_ABS_PX
+        if not all_sane:
+            valid &= np.all(np.abs(tool) <= MAX_ABS_PX, axis=-1)
+            valid &= np.all(np.abs(target) <= MAX_ABS_PX, axis=-1)
+            tool, target = np.nan_to_num(tool), np.nan_to_num(target)
+    nan = 0.0 if valid.all() else np.where(valid[..., None], 0.0, np.nan)
+    return Observation(tool + nan, target + nan, valid)
 
 
 @dataclass(frozen=True)

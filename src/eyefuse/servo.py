@@ -28,12 +28,13 @@ from .core.affine import affine_from_test_moves, project_displacement
 from .core.estimators.base import Estimate, Estimator, Frame
 from .core.fusion import image_error
 from .core.health import CameraMonitor, Evidence, HealthSettings
+from .core.lastaxis import norm_last
 from .core.rank import RankWatch, determinacy
 from .core.safety import DivergenceWatch, SafetyLimits, bound_move
 from .core.status import Status
 from .core.termination import Progress, Termination
 from .errors import ConfigError, RankDeficientError
-from .servo_result import IterationLog, ServoResult
+from .servo_result import IterationLog, LogRecorder, ServoResult
 from .world import Observation, World
 
 __all__ = ["IterationLog", "ServoConfig", "ServoResult", "servo"]
@@ -190,6 +191,7 @@ def _servo(world: World, estimator: Estimator, config: ServoConfig) -> ServoResu
     cond = _check_test_moves(H, h_valid, safety)
     status[(cond < safety.min_conditioning) & (status == Status.RUNNING)] = Status.UNDETERMINED
     affine = affine_from_test_moves(H, D)
+    offset_px = project_displacement(affine, offset)  # (B, J, 2) image of Δc, px
     estimator.reset(B)
     estimator.set_jacobian(H, D)
 
@@ -197,7 +199,7 @@ def _servo(world: World, estimator: Estimator, config: ServoConfig) -> ServoResu
     steps = np.full((K, B, 3), np.nan)  # correction moves for d3; NaN where a run held
     divergence = DivergenceWatch(B, safety)
     rank = RankWatch()
-    records: dict[str, list[FloatArray]] = {k: [] for k in IterationLog.__dataclass_fields__}
+    log = LogRecorder(K)
     estimate: Estimate | None = None
     last_move = np.zeros((B, 3))
     held = np.zeros(B, dtype=bool)
@@ -209,12 +211,12 @@ def _servo(world: World, estimator: Estimator, config: ServoConfig) -> ServoResu
     while True:
         obs = robot.observe()
         seen = obs.valid & h_valid
-        goal_px = obs.target_px + project_displacement(affine, offset)
+        goal_px = obs.target_px + offset_px
+        z_seen = image_error(obs.tool_px, goal_px, seen)
         health = monitor.assess(
             Evidence(
                 k, obs.tool_px, obs.target_px, seen, previous.tool_px, previous.target_px,
-                previous.valid & h_valid, last_move, affine, H,
-                image_error(obs.tool_px, goal_px, seen),
+                previous.valid & h_valid, last_move, affine, H, z_seen,
                 status == Status.RUNNING,
             )
         )  # fmt: skip
@@ -241,11 +243,12 @@ def _servo(world: World, estimator: Estimator, config: ServoConfig) -> ServoResu
         # rank watch: hold still while the cameras in use do not determine a 3D move
         held = active & (rank(H, weights) < safety.min_conditioning)
         holding_for = np.where(held, holding_for + 1, 0)
-        z = image_error(obs.tool_px, goal_px, in_use)
+        # the cameras in use are the seen ones unless the monitor rejected some
+        z = z_seen if np.array_equal(in_use, seen) else image_error(obs.tool_px, goal_px, in_use)
         estimate = estimator.update(Frame(z, obs.tool_px, goal_px, weights, last_move))
         proposal = np.where(held[:, None], 0.0, -config.gain * estimate.error_mm)
         move, bad = bound_move(proposal, robot.position, safety)
-        divergence.add(np.where(held | ~active, np.nan, np.linalg.norm(estimate.error_mm, axis=1)))
+        divergence.add(np.where(held | ~active, np.nan, norm_last(estimate.error_mm)))
         status[active & bad & ~held] = Status.ABORTED
         # a diverging run, or one held too long, makes new test moves (a fresh H may be
         # free of the noise accident or the bad camera behind it) if it has some left
@@ -264,21 +267,20 @@ def _servo(world: World, estimator: Estimator, config: ServoConfig) -> ServoResu
         last_move = move
         no_step = held.copy()
         iterations += moving & ~still
-        for name, value in (
-            ("z", z),
-            ("xi", estimate.xi),
-            ("error_mm", estimate.error_mm),
-            ("move_mm", move),
-            ("weights", weights),
-            ("tool_px", obs.tool_px),
-            ("goal_px", goal_px),
-            ("active", moving),
-            ("camera_state", health.state),
-            ("flags", health.flags),
-            ("sigma_px", health.sigma_px),
-            ("held", held & moving),
-        ):
-            records[name].append(np.array(value))
+        log.add(
+            z=z,
+            xi=estimate.xi,
+            error_mm=estimate.error_mm,
+            move_mm=move,
+            weights=weights,
+            tool_px=obs.tool_px,
+            goal_px=goal_px,
+            active=moving,
+            camera_state=health.state,
+            flags=health.flags,
+            sigma_px=health.sigma_px,
+            held=held & moving,
+        )
         previous = obs
         k += 1
         again = moving & (rescue | (k == config.retest_after))
@@ -289,6 +291,7 @@ def _servo(world: World, estimator: Estimator, config: ServoConfig) -> ServoResu
             H = np.where(again[:, None, None], H_new, H)
             h_valid = np.where(again[:, None], valid_new, h_valid)
             affine = affine_from_test_moves(H, D)
+            offset_px = project_displacement(affine, offset)
             estimator.set_jacobian(H, D)
             previous = Observation(
                 np.where(again[:, None, None], last.tool_px, obs.tool_px),
@@ -301,13 +304,12 @@ def _servo(world: World, estimator: Estimator, config: ServoConfig) -> ServoResu
             no_step |= again
             steps[:k, again] = np.nan
 
-    log = IterationLog(**{name: np.stack(v) for name, v in records.items()})  # type: ignore[arg-type]
     return ServoResult(
         status,
         iterations,
         np.stack(robot.trajectory),
         H,
-        log,
+        log.log(),
         camera_state,
         monitor.events(),
     )

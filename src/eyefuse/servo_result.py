@@ -52,6 +52,41 @@ class IterationLog:
     held: BoolArray
 
 
+class LogRecorder:
+    """Builds an `IterationLog` row by row into preallocated arrays.
+
+    Each field's array is made on its first row (shape and dtype of that row) with room
+    for `capacity` rows, doubled when full; `log()` returns the leading rows, exactly
+    what stacking the rows would give, without a copy per row or a final stack.
+    """
+
+    def __init__(self, capacity: int) -> None:
+        self.rows = 0
+        self._capacity = max(1, capacity)
+        self._arrays: dict[str, NDArray[np.generic]] = {}
+
+    def add(self, **row: NDArray[np.generic]) -> None:
+        """Append one iteration: every `IterationLog` field, as a (B, ...) array."""
+        if self.rows == self._capacity:
+            self._capacity *= 2
+            for name, old in self._arrays.items():
+                self._arrays[name] = np.empty((self._capacity, *old.shape[1:]), old.dtype)
+                self._arrays[name][: self.rows] = old
+        for name, value in row.items():
+            if name not in self._arrays:
+                self._arrays[name] = np.empty(
+                    (self._capacity, *np.shape(value)), np.asarray(value).dtype
+                )
+            self._arrays[name][self.rows] = value
+        self.rows += 1
+
+    def log(self) -> IterationLog:
+        """The (K, B, ...) log of the K rows added."""
+        if self.rows == 0:
+            raise ValueError("need at least one iteration to make a log")
+        return IterationLog(**{name: a[: self.rows] for name, a in self._arrays.items()})  # type: ignore[arg-type]
+
+
 @dataclass(frozen=True)
 class ServoResult:
     """The outcome of B runs.

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from .lastaxis import max_last
 from .linalg3 import det3, eigvalsh3, inv3
 
 __all__ = [
@@ -96,7 +97,7 @@ def weighted_least_squares(H: FloatArray, z: FloatArray, camera_weights: FloatAr
     A, b = normal_equations(H, z, camera_weights)
     # relative test: with huge (garbage) pixels an exactly singular A has a rounding-
     # sized det far above any absolute threshold, and LAPACK refuses it
-    scale = np.max(np.abs(A), axis=(1, 2))
+    scale = max_last(np.abs(A).reshape(-1, 9))
     det = det3(A)
     singular = ~np.isfinite(det) | ~np.isfinite(scale) | (np.abs(det) <= 1e-12 * scale**3)
     A = np.where(singular[:, None, None], np.eye(3), A)

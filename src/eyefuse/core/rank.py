@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .fusion import conditioning
+from .lastaxis import any_last
 
 __all__ = ["RankWatch", "determinacy"]
 
@@ -55,7 +56,7 @@ class RankWatch:
         """(B,) `determinacy(H, camera_weights)`."""
         usable = camera_weights > 0
         if H is self._H and usable.shape == self._usable.shape:
-            changed = np.any(usable != self._usable, axis=1)
+            changed = any_last(usable != self._usable)
             if changed.any():
                 self._value = self._value.copy()
                 self._value[changed] = determinacy(H[changed], camera_weights[changed])

@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import ConfigError
+from .lastaxis import all_last, min_last, norm_last
 
 __all__ = [
     "DivergenceWatch",
@@ -134,14 +135,14 @@ def bound_move(
     Returns:
         (B, 3) bounded finite moves and (B,) True where the proposal was not finite.
     """
-    bad = ~np.all(np.isfinite(move_mm), axis=1)
+    bad = ~all_last(np.isfinite(move_mm))
     move = np.where(bad[:, None], 0.0, move_mm)
     if limits.workspace_min_mm is not None and limits.workspace_max_mm is not None:
         # the box is convex and the position inside it, so every point of the clipped
         # segment stays inside, and the length bound below keeps that true
         target = np.clip(position_mm + move, limits.workspace_min_mm, limits.workspace_max_mm)
         move = target - position_mm
-    length = np.linalg.norm(move, axis=1)
+    length = norm_last(move)
     # a hair below the limit, so that rounding never lands a move above it
     cap = limits.max_step_mm * (1.0 - 1e-12)
     move = move * np.where(length > cap, cap / np.maximum(length, 1e-300), 1.0)[:, None]
@@ -216,5 +217,5 @@ class DivergenceWatch:
         limits = self.limits
         full = self._count >= limits.divergence_window
         threshold = limits.divergence_factor * self._before_min + limits.divergence_margin_mm
-        recent_min = self._ring.min(axis=1)
+        recent_min = min_last(self._ring)
         return full & np.isfinite(self._before_min) & (recent_min > threshold)

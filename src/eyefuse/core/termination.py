@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 
 from ..errors import ConfigError
 from .estimators.base import Estimate
+from .lastaxis import all_last, any_last, norm_last
 from .status import Status
 
 __all__ = [
@@ -108,9 +109,9 @@ class ImageStep(Criterion):
         else:
             last = progress.moves_mm[-1]
             step = np.einsum("bjuk,bk->bju", progress.affine, last)
-        length = np.linalg.norm(np.where(progress.in_use[..., None], step, 0.0), axis=-1)
+        length = norm_last(np.where(progress.in_use[..., None], step, 0.0))
         small = (length < self.px) | ~progress.in_use
-        return np.all(small, axis=1) & np.any(progress.in_use, axis=1)
+        return all_last(small) & any_last(progress.in_use)
 
 
 @dataclass(frozen=True)
@@ -134,7 +135,7 @@ class CartesianStep(Criterion):
     def fired(self, progress: Progress) -> BoolArray:
         if progress.iteration < self.count:
             return np.zeros(progress.tool_px.shape[0], dtype=bool)
-        recent = np.linalg.norm(progress.moves_mm[-self.count :], axis=-1)
+        recent = norm_last(progress.moves_mm[-self.count :])
         return np.all(recent < self.mm, axis=0)
 
 

@@ -58,6 +58,8 @@ class SimWorld:
         self.target = np.array(scenario.target, dtype=float)
         self.noise_px = float(noise_px)
         self.rng = rng
+        # camera j -> (its camera object, the target array, true target image, seen)
+        self._target_images: dict[int, tuple[object, FloatArray, FloatArray, BoolArray]] = {}
 
     @property
     def n_runs(self) -> int:
@@ -82,12 +84,27 @@ class SimWorld:
         `frame` picks the cameras' poses (None: the next frame's).
         """
         cameras = self.cameras_at(self.frame if frame is None else frame)
-        pairs = [camera.project(points_mm) for camera in cameras]
-        return np.stack([p for p, _ in pairs], axis=1), np.stack([s for _, s in pairs], axis=1)
+        return _stacked([camera.project(points_mm) for camera in cameras])
+
+    def _project_target(self) -> tuple[FloatArray, BoolArray]:
+        """`project(self.target)` for the next frame, each camera's part reused.
+
+        The target does not move, so camera j's true target image stays the same for as
+        long as camera j keeps the same pose (the same camera object; a bumped camera
+        is a new one) and `self.target` the same array.
+        """
+        pairs = []
+        for j, camera in enumerate(self.cameras_at(self.frame)):
+            cached = self._target_images.get(j)
+            if cached is None or cached[0] is not camera or cached[1] is not self.target:
+                px, seen = camera.project(self.target)
+                cached = self._target_images[j] = (camera, self.target, px, seen)
+            pairs.append((cached[2], cached[3]))
+        return _stacked(pairs)
 
     def observe(self) -> Observation:
         tool_px, tool_seen = self.project(self.tool)
-        target_px, target_seen = self.project(self.target)
+        target_px, target_seen = self._project_target()
         if self.noise_px:
             tool_px = tool_px + self.rng.normal(0.0, self.noise_px, tool_px.shape)
             target_px = target_px + self.rng.normal(0.0, self.noise_px, target_px.shape)
@@ -109,3 +126,12 @@ class SimWorld:
     def residual_mm(self) -> FloatArray:
         """(B,) true 3D distance tool-target, mm (evaluation only)."""
         return np.linalg.norm(self.tool - self.target, axis=1)
+
+
+def _stacked(pairs: list[tuple[FloatArray, BoolArray]]) -> tuple[FloatArray, BoolArray]:
+    """J per-camera (B, 2) images and (B,) seen flags -> (B, J, 2) and (B, J), fresh arrays."""
+    px = np.empty((pairs[0][0].shape[0], len(pairs), 2))
+    seen = np.empty(px.shape[:2], dtype=bool)
+    for j, (p, s) in enumerate(pairs):
+        px[:, j], seen[:, j] = p, s
+    return px, seen
