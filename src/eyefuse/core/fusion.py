@@ -11,14 +11,17 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from .lastaxis import max_last
+from .lastaxis import any_last, max_last
 from .linalg3 import det3, eigvalsh3, inv3
 
 __all__ = [
+    "NormalMatrix",
     "conditioning",
     "image_error",
     "normal_equations",
+    "normal_inverse",
     "row_weights",
+    "solve_normal",
     "stack_H",
     "weighted_least_squares",
 ]
@@ -63,11 +66,46 @@ def normal_equations(
     H: FloatArray, z: FloatArray, camera_weights: FloatArray
 ) -> tuple[FloatArray, FloatArray]:
     """Weighted normal equations A = Hᵀ W H (B, 3, 3) and b = Hᵀ W z (B, 3)."""
-    w = row_weights(camera_weights)
-    Hw_T = np.swapaxes(H * w[..., None], 1, 2)
-    A = Hw_T @ H
-    b = np.einsum("bir,br->bi", Hw_T, z)
-    return A, b
+    A, WH = _normal_matrix(H, camera_weights)
+    return A, np.einsum("bir,br->bi", np.swapaxes(WH, 1, 2), z)
+
+
+def _normal_matrix(H: FloatArray, camera_weights: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """A = Hᵀ W H (B, 3, 3) and W H (B, 2J, 3)."""
+    WH = H * row_weights(camera_weights)[..., None]
+    return np.swapaxes(WH, 1, 2) @ H, WH
+
+
+class NormalMatrix:
+    """`normal_equations` for a sequence of frames with one H: A = Hᵀ W H is kept.
+
+    A depends on H and the camera weights only, which stay the same from frame to frame
+    in nearly every run; it is recomputed for the runs whose weights changed, and for
+    all runs after a new H (a different array object). Gives exactly what
+    `normal_equations` gives.
+    """
+
+    def __init__(self) -> None:
+        self._H: FloatArray | None = None
+        self._weights = np.zeros((0, 0))
+        self._A = np.zeros((0, 3, 3))
+        self._WH = np.zeros((0, 0, 3))
+
+    def __call__(
+        self, H: FloatArray, z: FloatArray, camera_weights: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """A (B, 3, 3) and b (B, 3); A is the same array object while it is unchanged."""
+        if H is self._H and camera_weights.shape == self._weights.shape:
+            changed = any_last(camera_weights != self._weights)
+            if changed.any():
+                self._A, self._WH = self._A.copy(order="K"), self._WH.copy(order="K")
+                self._A[changed], self._WH[changed] = _normal_matrix(
+                    H[changed], camera_weights[changed]
+                )
+        else:
+            self._A, self._WH = _normal_matrix(H, camera_weights)
+        self._H, self._weights = H, np.array(camera_weights)
+        return self._A, np.einsum("bir,br->bi", np.swapaxes(self._WH, 1, 2), z)
 
 
 def conditioning(H: FloatArray, camera_weights: FloatArray) -> FloatArray:
@@ -95,11 +133,22 @@ def weighted_least_squares(H: FloatArray, z: FloatArray, camera_weights: FloatAr
         (B, 3) ξ.
     """
     A, b = normal_equations(H, z, camera_weights)
+    return solve_normal(normal_inverse(A), b)
+
+
+def normal_inverse(A: FloatArray) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """(B, 3, 3) A⁻¹ of normal matrices, and (B,) True where A is singular (A⁻¹ = I there)."""
     # relative test: with huge (garbage) pixels an exactly singular A has a rounding-
     # sized det far above any absolute threshold, and LAPACK refuses it
     scale = max_last(np.abs(A).reshape(-1, 9))
     det = det3(A)
     singular = ~np.isfinite(det) | ~np.isfinite(scale) | (np.abs(det) <= 1e-12 * scale**3)
     A = np.where(singular[:, None, None], np.eye(3), A)
-    xi = np.einsum("bik,bk->bi", inv3(A), b)
+    return inv3(A), singular
+
+
+def solve_normal(inverse: tuple[FloatArray, NDArray[np.bool_]], b: FloatArray) -> FloatArray:
+    """(B, 3) ξ = A⁻¹ b from `normal_inverse(A)`, NaN where A is singular."""
+    A_inv, singular = inverse
+    xi = np.einsum("bik,bk->bi", A_inv, b)
     return np.where(singular[:, None], np.nan, xi)

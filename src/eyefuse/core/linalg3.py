@@ -15,19 +15,27 @@ __all__ = ["det3", "eigvalsh3", "inv3"]
 FloatArray = NDArray[np.float64]
 
 
+# cofactor C[r, c] = a[i] a[j] - a[k] a[l] (indices into the flattened 3x3 matrix), in
+# the order C00, C01, ..., C22; rows i, j, k, l
+_COFACTOR_TERMS = np.array(
+    [
+        [4, 5, 3, 2, 0, 1, 1, 2, 0],
+        [8, 6, 7, 7, 8, 6, 5, 3, 4],
+        [5, 3, 4, 1, 2, 0, 2, 0, 1],
+        [7, 8, 6, 8, 6, 7, 4, 5, 3],
+    ]
+)
+
+
 def _cofactors(A: FloatArray) -> FloatArray:
-    """(B, 3, 3) cofactor matrix C, with A @ C.T = det(A) I."""
-    a = A
-    C = np.empty_like(a)
-    C[:, 0, 0] = a[:, 1, 1] * a[:, 2, 2] - a[:, 1, 2] * a[:, 2, 1]
-    C[:, 0, 1] = a[:, 1, 2] * a[:, 2, 0] - a[:, 1, 0] * a[:, 2, 2]
-    C[:, 0, 2] = a[:, 1, 0] * a[:, 2, 1] - a[:, 1, 1] * a[:, 2, 0]
-    C[:, 1, 0] = a[:, 0, 2] * a[:, 2, 1] - a[:, 0, 1] * a[:, 2, 2]
-    C[:, 1, 1] = a[:, 0, 0] * a[:, 2, 2] - a[:, 0, 2] * a[:, 2, 0]
-    C[:, 1, 2] = a[:, 0, 1] * a[:, 2, 0] - a[:, 0, 0] * a[:, 2, 1]
-    C[:, 2, 0] = a[:, 0, 1] * a[:, 1, 2] - a[:, 0, 2] * a[:, 1, 1]
-    C[:, 2, 1] = a[:, 0, 2] * a[:, 1, 0] - a[:, 0, 0] * a[:, 1, 2]
-    C[:, 2, 2] = a[:, 0, 0] * a[:, 1, 1] - a[:, 0, 1] * a[:, 1, 0]
+    """(B, 3, 3) cofactor matrix C, with A @ C.T = det(A) I (all nine at once).
+
+    C has A's memory layout: the einsum and matmul that use it (and the inverse made
+    from it) round as they always did only with the same strides.
+    """
+    t = A.reshape(-1, 9)[:, _COFACTOR_TERMS]
+    C = np.empty_like(A)
+    C[...] = (t[:, 0] * t[:, 1] - t[:, 2] * t[:, 3]).reshape(-1, 3, 3)
     return C
 
 

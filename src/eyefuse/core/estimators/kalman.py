@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...errors import ConfigError
-from ..fusion import normal_equations
+from ..fusion import NormalMatrix
 from ..linalg3 import inv3
 from .base import Estimate, Estimator, Frame
 
@@ -62,12 +62,13 @@ class KalmanFilter(Estimator):
         s = self.settings
         self.xi = np.tile(np.asarray(s.xi0, dtype=float), (n_runs, 1))
         self.P = np.tile(np.eye(3) * s.p0, (n_runs, 1, 1))
+        self._normal = NormalMatrix()
 
     def update(self, frame: Frame) -> Estimate:
         s = self.settings
         P_prior = self.P + np.eye(3) * s.q
         innovation = frame.z - np.einsum("bri,bi->br", self.H, self.xi)
-        A, b = normal_equations(self.H, innovation, frame.weights)
+        A, b = self._normal(self.H, innovation, frame.weights)
         info = inv3(P_prior) + A / s.r
         P = inv3(info)
         self.P = np.asarray(0.5 * (P + np.swapaxes(P, 1, 2)), dtype=float)
