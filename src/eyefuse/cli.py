@@ -76,6 +76,13 @@ def _parser() -> argparse.ArgumentParser:
         action="store_true",
         help="the pinhole simulation instead of the MuJoCo scene (no scene extra needed)",
     )
+    demo.add_argument(
+        "--method",
+        choices=("paper", "km-rls"),
+        default="paper",
+        help="the paper's Kalman filter and 2p|1mm (default) or eyefuse's km-rls estimator "
+        "with the covariance stop (scene only; docs/scene.md)",
+    )
     return parser
 
 
@@ -100,9 +107,11 @@ def _demo(args: argparse.Namespace) -> int:
 
         print(run_sim_demo(out=args.out, seed=args.seed))
         return 0
-    from .experiments.demo import run_demo
+    from .experiments.demo import load_demo_config, run_demo
+    from .experiments.table4 import with_method
 
-    print(run_demo(args.config, args.out, args.seed).text())
+    config = with_method(load_demo_config(args.config), args.method)
+    print(run_demo(config, args.out, args.seed).text())
     return 0
 
 
