@@ -6,30 +6,132 @@ sensor-noise level (1, 2, 3, 4 grey levels); each run starts from the paper's st
 position plus a uniform offset of +-40 mm per axis and draws fresh image noise. The
 procedure is `eyefuse demo`'s. Reported per series, as in the paper: the mean residual d
 (mm) from the goal, the mean number of iterations n_i, and the number of insertions.
+
+Every run is made twice, with common random numbers: with the paper's procedure (the
+default, reported as in the paper) and with eyefuse's estimator in it (`EyefuseProcedure`:
+km-rls and the covariance stopping rule, issue 5), reported beside it (docs/scene.md).
 """
 
 from __future__ import annotations
 
 import dataclasses
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from eyefuse.errors import EyefuseError
-from eyefuse.experiments.demo import DemoConfig, run_peg_in_hole
+from eyefuse.core.affine import affine_from_test_moves, project_displacement
+from eyefuse.core.estimators import Estimator, KnownMotionRLS
+from eyefuse.core.stopping import CovarianceStop
+from eyefuse.core.termination import Termination
+from eyefuse.errors import ConfigError, EyefuseError
+from eyefuse.experiments.demo import DemoConfig, ProcedureConfig, run_peg_in_hole
 from eyefuse.experiments.output import compare_table, progress, write_csv, write_json
 from eyefuse.experiments.registry import Options, Report, register
 from eyefuse.scene.config import CameraConfig
+from eyefuse.servo import ServoConfig
 
-__all__ = ["PAPER_TABLE4", "run_table4", "series_config"]
+__all__ = [
+    "METHODS",
+    "PAPER_TABLE4",
+    "EyefuseProcedure",
+    "GoalRebasingRLS",
+    "eyefuse_procedure",
+    "run_table4",
+    "series_config",
+    "with_method",
+]
 
 PAPER_TABLE4 = ((1, 2.5, 12), (2, 2.5, 11), (3, 2.5, 9), (4, 3.0, 9))
 """(series, d [mm], n_i) as printed in the paper's Table 4 (mean: 2.6 mm, 10)."""
 
 SERIES_NOISE = (1.0, 2.0, 3.0, 4.0)
-_BUDGET = ("stop_mm", "goal_image_mm", "tool_mark_mm")
+_BUDGET = ("stop_mm", "goal_image_mm", "tool_mark_mm", "target_mark_mm", "goal_offset_mm")
 START_JITTER_MM = 40.0
+
+
+@dataclass(frozen=True)
+class EyefuseProcedure(ProcedureConfig):
+    """The paper's procedure with eyefuse's estimator and stopping rule (issue 5).
+
+    The test moves, goal offset, new test moves near the target, I_max, the box and the
+    insertion stay the paper procedure's; the Kalman filter becomes `KnownMotionRLS`
+    ("km-rls": known motion, the static target filtered, the image Jacobian refined by
+    every correction move), the gain 0.7, and the criterion d2|d3 becomes
+    `CovarianceStop`: stop when km-rls's predicted 3D error sqrt(|p|^2 + tr C) is below
+    `covariance_mm`, or when one more frame would improve it by less than
+    `covariance_min_gain_mm` while the estimate asks for less than `covariance_mm` of
+    motion. The inherited `termination` string is not used.
+
+    Attributes:
+        gain: s; 0.7, picked on `--seed 7` (4 runs per series: mean d 1.02 mm against
+            1.22 mm at the paper's 0.5), then fixed.
+        covariance_mm: η_max of the covariance rule, mm.
+        covariance_min_gain_mm: δ of the covariance rule, mm (0: off).
+    """
+
+    estimator: str = "km-rls"
+    gain: float = 0.7
+    covariance_mm: float = 0.3
+    covariance_min_gain_mm: float = 0.0
+
+    def servo_config(self) -> ServoConfig:
+        paper = super().servo_config()
+        stop = CovarianceStop(self.covariance_mm, self.covariance_min_gain_mm)
+        return dataclasses.replace(paper, termination=Termination((stop,), self.max_iterations))
+
+    def make_estimator(self) -> Estimator:
+        if self.estimator != "km-rls":
+            raise ConfigError("procedure.estimator", self.estimator, "'km-rls'")
+        return GoalRebasingRLS(self.goal_offset_mm)
+
+
+class GoalRebasingRLS(KnownMotionRLS):
+    """km-rls that knows the goal offset Δc and re-bases its goal mean on new test moves.
+
+    The servo's goal image is f_g + R̂ Δc with R̂ from the latest test moves, so new test
+    moves shift every camera's goal image by (R̂_new − R̂_old) Δc at once. km-rls assumes
+    a static goal: it would read that shift as three bumped cameras (outliers, all weights
+    0, no estimate). Shifting its running goal mean by the same amount keeps the frames
+    averaged so far and the static-goal screening intact.
+    """
+
+    def __init__(self, goal_offset_mm: tuple[float, float, float]) -> None:
+        super().__init__()
+        self.goal_offset_mm = np.asarray(goal_offset_mm, dtype=float)
+
+    def set_jacobian(self, H: np.ndarray, test_moves: np.ndarray) -> None:
+        if getattr(self, "_started", False):
+            shift = project_displacement(
+                affine_from_test_moves(H, test_moves)
+                - affine_from_test_moves(self.H, self.test_moves),
+                self.goal_offset_mm,
+            )
+            seen = self.target.count > 0
+            self.target.mean_px = self.target.mean_px + np.where(seen[..., None], shift, 0.0)
+        super().set_jacobian(H, test_moves)
+
+
+def eyefuse_procedure(paper: ProcedureConfig, **changes: Any) -> EyefuseProcedure:
+    """`paper` with eyefuse's estimator, gain and stopping rule (and any `changes`)."""
+    fields = {f.name: getattr(paper, f.name) for f in dataclasses.fields(ProcedureConfig)}
+    for own in ("estimator", "gain"):
+        fields.pop(own)
+    return EyefuseProcedure(**{**fields, **changes})
+
+
+METHODS = ("paper", "km-rls")
+"""The procedures the scene offers: the paper's, and eyefuse's estimator in it."""
+
+
+def with_method(config: DemoConfig, method: str) -> DemoConfig:
+    """`config` with the procedure of `method` ("paper": unchanged; "km-rls": eyefuse's)."""
+    if method not in METHODS:
+        raise ConfigError("method", method, "one of " + ", ".join(METHODS))
+    if method == "paper":
+        return config
+    return dataclasses.replace(config, procedure=eyefuse_procedure(config.procedure))
 
 
 def _jitter(cam: CameraConfig, rng: np.random.Generator, noise: float) -> CameraConfig:
@@ -70,6 +172,8 @@ def _one_run(cfg: DemoConfig, series: int, run: int, rng: np.random.Generator) -
         "stop_mm": res.budget.stop_mm.round(3),
         "goal_image_mm": res.budget.goal_image_mm.round(3),
         "tool_mark_mm": res.budget.tool_mark_mm.round(3),
+        "target_mark_mm": res.budget.target_mark_mm.round(3),
+        "goal_offset_mm": res.budget.goal_offset_mm.round(3),
         "seconds": round(res.seconds["setup"] + res.seconds["servo"] + res.seconds["insertion"], 2),
         "error": "",
     }
@@ -92,14 +196,65 @@ def _summary(rows: list[dict[str, Any]], series: int) -> dict[str, Any]:
     }
 
 
+def _block(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Per-series summaries, the mean and the error budget of one configuration's runs."""
+    ok = [r for r in rows if r["status"] != "FAILED"]
+    total = {
+        "runs": len(rows),
+        "d": float(np.mean([r["d"] for r in ok])) if ok else float("nan"),
+        "n_i": float(np.mean([r["iterations"] for r in ok])) if ok else float("nan"),
+        "inserted": int(sum(bool(r["inserted"]) for r in rows)),
+        "failed": len(rows) - len(ok),
+    }
+    budget = {
+        part: float(np.sqrt(np.mean([np.sum(np.square(r[part])) for r in ok]))) if ok else None
+        for part in _BUDGET
+    }
+    return {
+        "series": [_summary(rows, k + 1) for k in range(len(PAPER_TABLE4))],
+        "mean": total,
+        "runs": rows,
+        "error_budget_rms_mm": budget,
+    }
+
+
+def _figure(rows: list[dict[str, Any]], path: Path, title: str) -> Path | None:
+    from eyefuse.experiments.plots import end_distribution_figure
+
+    ok = [r for r in rows if r["status"] != "FAILED"]
+    if not ok:
+        return None
+    ends = np.array([r["end_offset_mm"] for r in ok], dtype=float)
+    groups = np.array([r["series"] for r in ok])
+    return end_distribution_figure(ends, path, title, groups)
+
+
+def _budget_text(name: str, budget: dict[str, float | None]) -> str:
+    if budget["stop_mm"] is None:
+        return f"{name}: no successful run"
+    b = {k: float(v or 0.0) for k, v in budget.items()}
+    return (
+        f"{name}: stop {b['stop_mm']:.2f}, goal image {b['goal_image_mm']:.2f} "
+        f"(target mark {b['target_mark_mm']:.2f}, goal offset {b['goal_offset_mm']:.2f}), "
+        f"tool mark {b['tool_mark_mm']:.2f}"
+    )
+
+
 def run_table4(
     runs_per_series: int = 16,
     seed: int = 1,
     out_dir: str | Path = "out",
     show_progress: bool = True,
     base: DemoConfig | None = None,
+    eyefuse: EyefuseProcedure | bool | None = True,
 ) -> Report:
     """Run the four series; write table4.json, table4.csv and figure5.png into `out_dir`.
+
+    The paper's procedure (`base.procedure`) always runs; its results are the top-level
+    `series`, `mean`, `runs` of table4.json, figure5.png. With `eyefuse`, the same runs
+    (same camera placements, starts and noise seeds) are repeated with eyefuse's estimator
+    (`EyefuseProcedure`: km-rls and the covariance stopping rule), reported beside them
+    in the `"eyefuse"` block (same schema), table4_eyefuse.csv and figure5_eyefuse.png.
 
     Args:
         runs_per_series: runs in each of the four series (16 in the paper).
@@ -107,36 +262,37 @@ def run_table4(
         out_dir: output directory.
         show_progress: show a tqdm progress bar.
         base: the configuration to vary (default: the demo's).
+        eyefuse: the eyefuse procedure to run beside the paper's (True: the default one,
+            built from `base.procedure`; False or None: the paper's procedure only).
 
     Returns:
         The report: the table beside the paper's, the files, the data.
     """
-    from eyefuse.experiments.plots import end_distribution_figure
-
     base = base or DemoConfig()
+    if eyefuse is True:
+        eyefuse = eyefuse_procedure(base.procedure)
     out = Path(out_dir)
     series_seeds = np.random.SeedSequence(seed).spawn(len(PAPER_TABLE4))
     jobs = []
     for k, ss in enumerate(series_seeds):
         cam_seed, *run_seeds = ss.spawn(1 + runs_per_series)
         cfg = series_config(base, k, np.random.default_rng(cam_seed))
-        jobs += [(cfg, k, r, np.random.default_rng(s)) for r, s in enumerate(run_seeds)]
-    rows = [
-        _one_run(*job)
-        for job in progress(jobs, len(jobs), "table4 peg-in-hole runs", show_progress)
+        jobs += [(cfg, k, r, s) for r, s in enumerate(run_seeds)]
+    configs = [("paper", base.procedure)]
+    if isinstance(eyefuse, EyefuseProcedure):
+        configs.append(("eyefuse", eyefuse))
+    all_jobs = [
+        (name, dataclasses.replace(cfg, procedure=proc), k, r, s)
+        for name, proc in configs
+        for cfg, k, r, s in jobs
     ]
-    series = [_summary(rows, k + 1) for k in range(len(PAPER_TABLE4))]
-    ok = [r for r in rows if r["status"] != "FAILED"]
-    total = {
-        "runs": len(rows),
-        "d": float(np.mean([r["d"] for r in ok])) if ok else float("nan"),
-        "n_i": float(np.mean([r["iterations"] for r in ok])) if ok else float("nan"),
-        "inserted": int(sum(bool(r["inserted"]) for r in rows)),
-    }
-    data = {
-        "series": series,
-        "mean": total,
-        "runs": rows,
+    rows: dict[str, list[dict[str, Any]]] = {name: [] for name, _ in configs}
+    label = "table4 peg-in-hole runs" + (" (paper, eyefuse)" if len(configs) > 1 else "")
+    for name, cfg, k, r, s in progress(all_jobs, len(all_jobs), label, show_progress):
+        rows[name].append(_one_run(cfg, k, r, np.random.default_rng(s)))
+    paper = _block(rows["paper"])
+    data: dict[str, Any] = {
+        **paper,
         "paper": [{"series": s, "d": d, "n_i": n} for s, d, n in PAPER_TABLE4],
         "paper_mean": {"d": 2.6, "n_i": 10, "inserted": "all 64"},
         "settings": {
@@ -147,55 +303,72 @@ def run_table4(
             "procedure": dataclasses.asdict(base.procedure),
         },
     }
-    budget = {
-        part: float(np.sqrt(np.mean([np.sum(np.square(r[part])) for r in ok]))) if ok else None
-        for part in _BUDGET
-    }
-    data["error_budget_rms_mm"] = budget
-    csv_rows = [{k: v for k, v in r.items() if k not in ("end_offset_mm", *_BUDGET)} for r in rows]
-    files = [write_json(out, "table4", data), write_csv(out, "table4", csv_rows)]
-    if ok:
-        ends = np.array([r["end_offset_mm"] for r in ok], dtype=float)
-        groups = np.array([r["series"] for r in ok])
-        files.append(
-            end_distribution_figure(
-                ends,
-                out / "figure5.png",
-                "Figure 5: end points relative to the goal, 1σ ellipse per series",
-                groups,
-            )
-        )
-    table = [
-        [s["series"], s["runs"], s["d"], p[1], s["n_i"], p[2], s["inserted"], s["failed"]]
-        for s, p in zip(series, PAPER_TABLE4, strict=True)
-    ]
-    table.append(
-        [
-            "mean",
-            total["runs"],
-            total["d"],
-            2.6,
-            total["n_i"],
-            10,
-            total["inserted"],
-            len(rows) - len(ok),
-        ]
+    files = [write_csv(out, "table4", _csv_rows(rows["paper"]))]
+    figure = _figure(
+        rows["paper"],
+        out / "figure5.png",
+        "Figure 5: end points relative to the goal, 1σ ellipse per series (paper's procedure)",
     )
-    header = ["series", "runs", "d [mm]", "paper", "n_i", "paper", "inserted", "failed"]
+    blocks = [("paper procedure (KF)", paper)]
+    if "eyefuse" in rows:
+        assert isinstance(eyefuse, EyefuseProcedure)
+        ours = _block(rows["eyefuse"])
+        data["eyefuse"] = {
+            "method": f"{eyefuse.estimator} + {eyefuse.servo_config().termination.label}",
+            **ours,
+            "procedure": {
+                **{k: v for k, v in dataclasses.asdict(eyefuse).items() if k != "termination"},
+                "stopping": eyefuse.servo_config().termination.label,
+            },
+        }
+        blocks.append((f"eyefuse ({eyefuse.estimator})", ours))
+        files.append(write_csv(out, "table4_eyefuse", _csv_rows(rows["eyefuse"])))
+        ours_figure = _figure(
+            rows["eyefuse"],
+            out / "figure5_eyefuse.png",
+            "Figure 5, eyefuse's estimator (km-rls, covariance stop): end points, 1σ ellipses",
+        )
+        files += [f for f in (ours_figure,) if f is not None]
+    files.insert(0, write_json(out, "table4", data))
+    if figure is not None:
+        files.insert(2, figure)
+    return Report(_table_text(blocks), tuple(files), data)
+
+
+def _csv_rows(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    return [{k: v for k, v in r.items() if k not in ("end_offset_mm", *_BUDGET)} for r in rows]
+
+
+def _table_text(blocks: list[tuple[str, dict[str, Any]]]) -> str:
+    """The table: per series d, n_i and insertions of every configuration beside the paper's."""
+    header = ["series", "runs"]
+    for name, _ in blocks:
+        short = "paper-proc" if name.startswith("paper") else "eyefuse"
+        header += [f"d {short}", f"n_i {short}", f"ins {short}"]
+    header += ["d paper", "n_i paper"]
+    table = []
+    for k, (s, d, n) in enumerate(PAPER_TABLE4):
+        row: list[Any] = [s, blocks[0][1]["series"][k]["runs"]]
+        for _, block in blocks:
+            mine = block["series"][k]
+            row += [mine["d"], mine["n_i"], mine["inserted"]]
+        table.append([*row, d, n])
+    row = ["mean", blocks[0][1]["mean"]["runs"]]
+    for _, block in blocks:
+        row += [block["mean"]["d"], block["mean"]["n_i"], block["mean"]["inserted"]]
+    table.append([*row, 2.6, 10])
+    failed = {name: block["mean"]["failed"] for name, block in blocks}
     text = (
         "Table 4: peg-in-hole on the simulated PUMA 560, 3 rendered cameras "
-        "(d = residual from the goal 50 mm above the hole; paper: hole found in all runs)\n"
-        + compare_table(header, table)
+        "(d [mm] = residual from the goal 50 mm above the hole; paper: hole found in all "
+        "runs)\n" + " | ".join(name for name, _ in blocks) + "\n" + compare_table(header, table)
     )
-    if ok:
-        text += (
-            "\nwhere the residual comes from (rms over the runs, mm): "
-            + ", ".join(
-                f"{p.removesuffix('_mm').replace('_', ' ')} {budget[p]:.2f}" for p in _BUDGET
-            )
-            + " (docs/scene.md)"
-        )
-    return Report(text, tuple(files), data)
+    if any(failed.values()):
+        text += "\nfailed runs: " + ", ".join(f"{k} {v}" for k, v in failed.items())
+    text += "\nwhere the residual comes from (rms over the runs, mm; docs/scene.md):\n" + "\n".join(
+        "  " + _budget_text(name, block["error_budget_rms_mm"]) for name, block in blocks
+    )
+    return text
 
 
 @register(

@@ -10,6 +10,11 @@ P_j the true projection: the error the controller still saw when it stopped (*st
 error of its goal image (*goal image*: the target's tracking and R^j dc), and the error of
 the tracked tool point (*tool mark*). Mapping each through the pseudo-inverse of the true
 image Jacobian at m gives its share of e in mm; the three shares sum to e (to first order).
+
+The goal-image share splits once more, with the tracked target f_g of the last frame:
+(f_g - P_j(g)) is the target mark's error (*target mark*), and the rest,
+(f_goal - f_g) - (P_j(g + dc) - P_j(g)), is the error of the projected goal offset
+R^j dc (*goal offset*); they sum to the goal-image share exactly.
 """
 
 from __future__ import annotations
@@ -37,12 +42,16 @@ class ErrorBudget:
         goal_image_mm: the error of its goal images (target tracking and R dc).
         tool_mark_mm: the tracked tool point's offset from the ball centre's image.
         total_mm: the sum, equal to m - (g + dc) to first order.
+        target_mark_mm: the part of `goal_image_mm` due to the tracked target's error.
+        goal_offset_mm: the rest of `goal_image_mm`: the error of the projected R dc.
     """
 
     stop_mm: FloatArray
     goal_image_mm: FloatArray
     tool_mark_mm: FloatArray
     total_mm: FloatArray
+    target_mark_mm: FloatArray
+    goal_offset_mm: FloatArray
 
 
 def error_budget(
@@ -51,6 +60,7 @@ def error_budget(
     goal_px: FloatArray,
     goal_mm: FloatArray,
     valid: NDArray[np.bool_],
+    target_px: FloatArray | None = None,
 ) -> ErrorBudget:
     """Split the final error of an approach into its sources.
 
@@ -61,10 +71,14 @@ def error_budget(
         goal_mm: (3,) the true goal g + dc, task frame, mm.
         valid: (J,) the cameras the servo used in the end (seen in the last frame and
             weighted > 0); the others are left out.
+        target_px: (J, 2) the tracked target in the last frame, px (default: the
+            world's last observation); it splits the goal-image share.
     """
     m = world.tool_true_mm()
     cams = [j for j in range(world.n_cameras) if valid[j]]
-    tool_px, goal_px = tool_px[cams], goal_px[cams]
+    if target_px is None:
+        target_px = world.observations[-1].target_px[0]
+    tool_px, goal_px, target_px = tool_px[cams], goal_px[cams], target_px[cams]
     jac = np.vstack(
         [
             np.stack(
@@ -80,7 +94,10 @@ def error_budget(
     pinv = np.linalg.pinv(jac)
     true_m = np.stack([world.project_true(j, m)[0] for j in cams])
     true_goal = np.stack([world.project_true(j, goal_mm)[0] for j in cams])
+    hole = np.asarray(world.config.hole_mm, dtype=float)
+    true_target = np.stack([world.project_true(j, hole)[0] for j in cams])
     stop = pinv @ (tool_px - goal_px).ravel()
     goal = pinv @ (goal_px - true_goal).ravel()
     tool = -pinv @ (tool_px - true_m).ravel()
-    return ErrorBudget(stop, goal, tool, stop + goal + tool)
+    target = pinv @ (target_px - true_target).ravel()
+    return ErrorBudget(stop, goal, tool, stop + goal + tool, target, goal - target)
