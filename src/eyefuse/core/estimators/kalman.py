@@ -12,12 +12,14 @@ need no special case:
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from ...errors import ConfigError
 from ..fusion import NormalMatrix
+from ..lastaxis import all_last
 from ..linalg3 import inv3
 from .base import Estimate, Estimator, Frame
 
@@ -63,14 +65,73 @@ class KalmanFilter(Estimator):
         self.xi = np.tile(np.asarray(s.xi0, dtype=float), (n_runs, 1))
         self.P = np.tile(np.eye(3) * s.p0, (n_runs, 1, 1))
         self._normal = NormalMatrix()
+        self._Q = np.eye(3) * s.q
+        self._A: np.ndarray | None = None  # the A the settled runs' P was last made with
+        self._settled = np.zeros(n_runs, dtype=bool)
+        self._cov_mm2: np.ndarray | None = None  # D P Dᵀ of the current P
+
+    def set_jacobian(self, H: np.ndarray, test_moves: np.ndarray) -> None:
+        super().set_jacobian(H, test_moves)
+        self._A, self._cov_mm2 = None, None  # P and D P Dᵀ are made anew for every run
 
     def update(self, frame: Frame) -> Estimate:
         s = self.settings
-        P_prior = self.P + np.eye(3) * s.q
         innovation = frame.z - np.einsum("bri,bi->br", self.H, self.xi)
         A, b = self._normal(self.H, innovation, frame.weights)
-        info = inv3(P_prior) + A / s.r
+        P, redone = self._covariance(A)
+        self.xi = self.xi + np.einsum("bik,bk->bi", P, b) / s.r
+        D = self.test_moves
+        if P is not self.P or self._cov_mm2 is None:
+            self._cov_mm2 = _rows(lambda P_: D @ P_ @ D.T, P, redone, self._cov_mm2)
+        self.P = P
+        return Estimate(xi=self.xi, error_mm=self.xi @ D.T, covariance_mm2=self._cov_mm2)
+
+    def _covariance(self, A: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """The new P (B, 3, 3) from the old one and A = HᵀWH, and the runs it was
+        computed for (None: all).
+
+        P's update does not depend on the measurements: with the same A it reaches a
+        fixed point (to the last bit) after a few dozen iterations in most runs. Runs
+        whose P did not change last time, with the same A since, keep it; the others
+        are updated, each exactly as in a full update.
+        """
+        if A is not self._A:
+            self._A, self._settled = A, np.zeros(A.shape[0], dtype=bool)
+        todo = ~self._settled
+        if todo.all():
+            P, redone = self._posterior(self.P, A), None
+        elif todo.any():
+            P, redone = _rows(lambda P_: self._posterior(P_, A[todo]), self.P, todo, self.P), todo
+        else:
+            return self.P, todo
+        self._settled = all_last((P == self.P).reshape(P.shape[0], 9))
+        return P, redone
+
+    def _posterior(self, P: np.ndarray, A: np.ndarray) -> np.ndarray:
+        """P⁺ = ((P + Q)⁻¹ + A / σ_R²)⁻¹, symmetrised, for (n, 3, 3) P and A."""
+        info = inv3(P + self._Q) + A / self.settings.r
         P = inv3(info)
-        self.P = np.asarray(0.5 * (P + np.swapaxes(P, 1, 2)), dtype=float)
-        self.xi = self.xi + np.einsum("bik,bk->bi", self.P, b) / s.r
-        return self._estimate(self.xi, self.P)
+        return np.asarray(0.5 * (P + np.swapaxes(P, 1, 2)), dtype=float)
+
+
+def _rows(
+    f: Callable[[np.ndarray], np.ndarray],
+    x: np.ndarray,
+    rows: np.ndarray | None,
+    previous: np.ndarray | None,
+) -> np.ndarray:
+    """f(x) for a (B, ...) array x, computed for `rows` (B,) only (None: all rows) and
+    the other rows taken from `previous` = an earlier f(x).
+
+    The rows are handed to f in x's memory layout, so that every row comes out to the
+    last bit as in f(x) (numpy's small matrix products round differently with other
+    strides).
+    """
+    if rows is None or rows.all() or previous is None:
+        return f(x)
+    out = previous.copy(order="K")
+    if rows.any():
+        part = np.empty_like(x[: int(rows.sum())])
+        part[...] = x[rows]
+        out[rows] = f(part)
+    return out
