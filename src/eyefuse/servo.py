@@ -165,6 +165,15 @@ def servo(world: World, estimator: Estimator, config: ServoConfig | None = None)
         return _servo(world, estimator, config)
 
 
+# the statuses the loop sets, as plain ints: numpy compares and stores an int directly,
+# an IntEnum member only after looking its type up for array hooks (about 1.5 µs a use)
+_RUNNING = int(Status.RUNNING)
+_ABORTED = int(Status.ABORTED)
+_UNDETERMINED = int(Status.UNDETERMINED)
+_MAX_ITERATIONS = int(Status.MAX_ITERATIONS)
+_DIVERGED = int(Status.DIVERGED)
+
+
 def _servo(world: World, estimator: Estimator, config: ServoConfig) -> ServoResult:
     robot = ServoWorld(world, config.safety)
     B, J, D = robot.B, robot.J, config.D
@@ -177,19 +186,19 @@ def _servo(world: World, estimator: Estimator, config: ServoConfig) -> ServoResu
         config.h_noise,
         safety.min_conditioning,
     )
-    status = np.full(B, Status.RUNNING, dtype=np.int8)
+    status = np.full(B, _RUNNING, dtype=np.int8)
     iterations = np.zeros(B, dtype=np.int64)
     offset = np.asarray(config.goal_offset_mm, dtype=float)
 
     def test_moves(runs: BoolArray, k: int) -> tuple[FloatArray, BoolArray, Observation]:
         t = robot.test_moves(D, runs, config.test_repeats, config.frames_per_pose)
         monitor.calibrate(t.target_px, t.frame_valid, t.H, t.valid, runs, k)
-        status[runs & t.failed] = Status.ABORTED
+        status[runs & t.failed] = _ABORTED
         return t.H, t.valid, t.last
 
     H, h_valid, previous = test_moves(np.ones(B, dtype=bool), 0)
     cond = _check_test_moves(H, h_valid, safety)
-    status[(cond < safety.min_conditioning) & (status == Status.RUNNING)] = Status.UNDETERMINED
+    status[(cond < safety.min_conditioning) & (status == _RUNNING)] = _UNDETERMINED
     affine = affine_from_test_moves(H, D)
     offset_px = project_displacement(affine, offset)  # (B, J, 2) image of Δc, px
     estimator.reset(B)
@@ -217,7 +226,7 @@ def _servo(world: World, estimator: Estimator, config: ServoConfig) -> ServoResu
             Evidence(
                 k, obs.tool_px, obs.target_px, seen, previous.tool_px, previous.target_px,
                 previous.valid & h_valid, last_move, affine, H, z_seen,
-                status == Status.RUNNING,
+                status == _RUNNING,
             )
         )  # fmt: skip
         weights = health.weights
@@ -230,12 +239,12 @@ def _servo(world: World, estimator: Estimator, config: ServoConfig) -> ServoResu
         stop = termination.check(progress)
         # only I_max ends a coarse phase before new test moves, or a run without a step
         coarse = config.retest_after is not None and k < config.retest_after
-        stop[no_step | coarse] = Status.RUNNING
+        stop[no_step | coarse] = _RUNNING
         if k >= termination.max_iterations:
-            stop[stop == Status.RUNNING] = Status.MAX_ITERATIONS
-        newly = (status == Status.RUNNING) & (stop != Status.RUNNING)
+            stop[stop == _RUNNING] = _MAX_ITERATIONS
+        newly = (status == _RUNNING) & (stop != _RUNNING)
         status[newly] = stop[newly]
-        active = status == Status.RUNNING
+        active = status == _RUNNING
         camera_state = np.where(active[:, None], health.state, camera_state)
         if not active.any():
             break
@@ -249,17 +258,17 @@ def _servo(world: World, estimator: Estimator, config: ServoConfig) -> ServoResu
         proposal = np.where(held[:, None], 0.0, -config.gain * estimate.error_mm)
         move, bad = bound_move(proposal, robot.position, safety)
         divergence.add(np.where(held | ~active, np.nan, norm_last(estimate.error_mm)))
-        status[active & bad & ~held] = Status.ABORTED
+        status[active & bad & ~held] = _ABORTED
         # a diverging run, or one held too long, makes new test moves (a fresh H may be
         # free of the noise accident or the bad camera behind it) if it has some left
-        growing = active & divergence.diverging() & (status == Status.RUNNING)
-        waited = held & (holding_for > safety.hold_iterations) & (status == Status.RUNNING)
+        growing = active & divergence.diverging() & (status == _RUNNING)
+        waited = held & (holding_for > safety.hold_iterations) & (status == _RUNNING)
         rescue = (growing | waited) & (retests_left > 0)
         retests_left -= rescue
-        status[growing & ~rescue] = Status.DIVERGED
-        status[waited & ~rescue] = Status.UNDETERMINED
+        status[growing & ~rescue] = _DIVERGED
+        status[waited & ~rescue] = _UNDETERMINED
         divergence.restart(rescue)  # the new H starts a new divergence window
-        moving = status == Status.RUNNING
+        moving = status == _RUNNING
         still = held | rescue  # no correction move: waiting, or about to make test moves
         move = np.where((moving & ~still)[:, None], move, 0.0)
         robot.move(move, moving)

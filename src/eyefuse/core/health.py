@@ -192,7 +192,8 @@ class CameraMonitor:
         """Judge one frame: update σ̂, run the checks, isolate or re-admit, weigh."""
         s = self.settings
         if not s.detect:  # the paper's loop: every valid camera, weight 1, σ̂ not estimated
-            state = np.where(ev.valid, CameraState.IN_USE, CameraState.UNSEEN).astype(np.int8)
+            state = np.where(ev.valid, int(CameraState.IN_USE), int(CameraState.UNSEEN))
+            state = state.astype(np.int8)
             unchanged = np.zeros(state.shape[0], dtype=bool)
             return CameraHealth(
                 ev.valid.astype(float), state, np.zeros_like(state),

@@ -199,6 +199,8 @@ class DivergenceWatch:
 
     def restart(self, runs: BoolArray) -> None:
         """Forget the history of `runs` (B,) (their cameras or H changed)."""
+        if not runs.any():  # the common case: nothing to forget
+            return
         self._ring[runs] = np.inf
         self._count[runs] = 0
         self._before_min[runs] = np.inf
@@ -206,10 +208,12 @@ class DivergenceWatch:
     def add(self, error_norms_mm: FloatArray) -> None:
         """Fold in one iteration's ‖d_e‖ (B,), mm; NaN where a run made no estimate."""
         finite = np.isfinite(error_norms_mm)
-        slot = self._count % self.limits.divergence_window
-        evicted = self._ring[self._runs, slot]
+        W = self.limits.divergence_window
+        slot = self._runs * W + self._count % W  # flat index into the (B, W) ring
+        ring = self._ring.reshape(-1)
+        evicted = ring[slot]
         self._before_min = np.where(finite, np.minimum(self._before_min, evicted), self._before_min)
-        self._ring[self._runs, slot] = np.where(finite, error_norms_mm, evicted)
+        ring[slot] = np.where(finite, error_norms_mm, evicted)
         self._count += finite
 
     def diverging(self) -> BoolArray:

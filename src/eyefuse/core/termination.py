@@ -179,9 +179,10 @@ class Termination:
     def check(self, progress: Progress) -> NDArray[np.int8]:
         """(B,) the Status each run stops with now, RUNNING where none fires."""
         B = progress.tool_px.shape[0]
-        status = np.full(B, Status.RUNNING, dtype=np.int8)
+        running = int(Status.RUNNING)  # ints: numpy takes them without enum look-ups
+        status = np.full(B, running, dtype=np.int8)
         for criterion in reversed(self.criteria):
-            status[criterion.fired(progress)] = criterion.status
+            status[criterion.fired(progress)] = int(criterion.status)
         if progress.iteration >= self.max_iterations:
-            status[status == Status.RUNNING] = Status.MAX_ITERATIONS
+            status[status == running] = int(Status.MAX_ITERATIONS)
         return status

@@ -95,7 +95,7 @@ class PinholeCamera:
         pc = self.to_camera(points_mm)
         depth = pc[..., 2]
         in_front = depth > 1e-6
-        safe = np.where(in_front, depth, 1.0)
+        safe = depth if in_front.all() else np.where(in_front, depth, 1.0)
         xn = pc[..., :2] / safe[..., None]
         if self.k1:
             xn = xn * (1.0 + self.k1 * np.sum(xn**2, axis=-1, keepdims=True))

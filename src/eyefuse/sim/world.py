@@ -58,8 +58,8 @@ class SimWorld:
         self.target = np.array(scenario.target, dtype=float)
         self.noise_px = float(noise_px)
         self.rng = rng
-        # camera j -> (its camera object, the target array, true target image, seen)
-        self._target_images: dict[int, tuple[object, FloatArray, FloatArray, BoolArray]] = {}
+        # (the target array and cameras it was made with, true target image, seen)
+        self._target_image: tuple[list[object], FloatArray, BoolArray] | None = None
 
     @property
     def n_runs(self) -> int:
@@ -87,20 +87,18 @@ class SimWorld:
         return _stacked([camera.project(points_mm) for camera in cameras])
 
     def _project_target(self) -> tuple[FloatArray, BoolArray]:
-        """`project(self.target)` for the next frame, each camera's part reused.
+        """`project(self.target)` for the next frame, reused while nothing changed.
 
-        The target does not move, so camera j's true target image stays the same for as
-        long as camera j keeps the same pose (the same camera object; a bumped camera
-        is a new one) and `self.target` the same array.
+        The target does not move, so its true images stay the same for as long as every
+        camera keeps its pose (the same camera objects; a bumped camera is a new one)
+        and `self.target` is the same array. The arrays returned are shared: read only.
         """
-        pairs = []
-        for j, camera in enumerate(self.cameras_at(self.frame)):
-            cached = self._target_images.get(j)
-            if cached is None or cached[0] is not camera or cached[1] is not self.target:
-                px, seen = camera.project(self.target)
-                cached = self._target_images[j] = (camera, self.target, px, seen)
-            pairs.append((cached[2], cached[3]))
-        return _stacked(pairs)
+        key: list[object] = [self.target, *self.cameras_at(self.frame)]
+        cached = self._target_image
+        if cached is None or any(a is not b for a, b in zip(cached[0], key, strict=True)):
+            px, seen = self.project(self.target)
+            cached = self._target_image = (key, px, seen)
+        return cached[1], cached[2]
 
     def observe(self) -> Observation:
         tool_px, tool_seen = self.project(self.tool)
@@ -108,6 +106,8 @@ class SimWorld:
         if self.noise_px:
             tool_px = tool_px + self.rng.normal(0.0, self.noise_px, tool_px.shape)
             target_px = target_px + self.rng.normal(0.0, self.noise_px, target_px.shape)
+        else:
+            target_px = target_px.copy()
         valid = tool_seen & target_seen
         for j, fault in self.faults.items():
             m = fault.corrupt(
