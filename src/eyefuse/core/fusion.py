@@ -53,7 +53,9 @@ def image_error(tool_px: FloatArray, goal_px: FloatArray, valid: NDArray[np.bool
     Returns:
         (B, 2J) z, px, finite everywhere.
     """
-    e = np.where(valid[..., None], tool_px - goal_px, 0.0)
+    e = tool_px - goal_px
+    if not valid.all():
+        e = np.where(valid[..., None], e, 0.0)
     return e.reshape(e.shape[0], -1)
 
 

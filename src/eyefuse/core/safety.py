@@ -135,8 +135,13 @@ def bound_move(
     Returns:
         (B, 3) bounded finite moves and (B,) True where the proposal was not finite.
     """
-    bad = ~all_last(np.isfinite(move_mm))
-    move = np.where(bad[:, None], 0.0, move_mm)
+    finite = np.isfinite(move_mm)
+    if finite.all():  # the common case, told by one flat reduction
+        bad = np.zeros(finite.shape[0], dtype=bool)
+        move = np.array(move_mm, dtype=float)
+    else:
+        bad = ~all_last(finite)
+        move = np.where(bad[:, None], 0.0, move_mm)
     if limits.workspace_min_mm is not None and limits.workspace_max_mm is not None:
         # the box is convex and the position inside it, so every point of the clipped
         # segment stays inside, and the length bound below keeps that true
@@ -145,7 +150,9 @@ def bound_move(
     length = norm_last(move)
     # a hair below the limit, so that rounding never lands a move above it
     cap = limits.max_step_mm * (1.0 - 1e-12)
-    move = move * np.where(length > cap, cap / np.maximum(length, 1e-300), 1.0)[:, None]
+    too_long = length > cap
+    if too_long.any():  # else every factor is 1 and the move stays as it is
+        move = move * np.where(too_long, cap / np.maximum(length, 1e-300), 1.0)[:, None]
     return move, bad
 
 

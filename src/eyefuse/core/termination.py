@@ -109,7 +109,9 @@ class ImageStep(Criterion):
         else:
             last = progress.moves_mm[-1]
             step = np.einsum("bjuk,bk->bju", progress.affine, last)
-        length = norm_last(np.where(progress.in_use[..., None], step, 0.0))
+        if not progress.in_use.all():
+            step = np.where(progress.in_use[..., None], step, 0.0)
+        length = norm_last(step)
         small = (length < self.px) | ~progress.in_use
         return all_last(small) & any_last(progress.in_use)
 
