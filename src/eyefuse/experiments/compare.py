@@ -249,7 +249,16 @@ def done_check(rows: list[dict[str, Any]], bounds: list[dict[str, Any]]) -> dict
     ratio_bound = best["d_mean"]["50"] / bound[0]["affine"]["50"]
     ratio_kf = kf["d_mean"]["20"] / best["d_mean"]["20"]
     full = next((r for r in cell if r["method"] == "km-rls-s1"), None)
+    # eyefuse's estimators with their own gain too (km-rls-s1 takes full moves)
+    anyg = min(ours + ([full] if full else []), key=lambda r: r["d_mean"]["50"])
+    anyg_bound = anyg["d_mean"]["50"] / bound[0]["affine"]["50"]
+    anyg_kf = kf["d_mean"]["20"] / anyg["d_mean"]["20"]
     return {
+        "best_any_gain": anyg["method"],
+        "any_gain_d50_over_affine_bound": anyg_bound,
+        "any_gain_within_15_percent": anyg_bound <= 1.15,
+        "any_gain_paper_kf_d20_over_best_d20": anyg_kf,
+        "any_gain_twice_as_close": anyg_kf >= 2.0,
         "km_rls_s1_d20": full["d_mean"]["20"] if full else None,
         "paper_kf_d20_over_km_rls_s1_d20": kf["d_mean"]["20"] / full["d_mean"]["20"]
         if full
@@ -350,7 +359,15 @@ def _text(
     lines = [compare_table(header, table, digits=2), f"({elapsed:.0f} s)"]
     if done:
         lines.append(
-            f"Done check (paper J=2, σ=5): best {done['best']} d50/affine bound = "
+            f"Done check (paper J=2, σ=5), best eyefuse estimator at any gain, "
+            f"{done['best_any_gain']}: d50/affine bound = "
+            f"{done['any_gain_d50_over_affine_bound']:.3f} "
+            f"(≤ 1.15: {done['any_gain_within_15_percent']}); paper-kf d20 / its d20 = "
+            f"{done['any_gain_paper_kf_d20_over_best_d20']:.2f} "
+            f"(≥ 2: {done['any_gain_twice_as_close']})"
+        )
+        lines.append(
+            f"At the paper's gain s: best {done['best']} d50/affine bound = "
             f"{done['d50_over_affine_bound']:.3f} (≤ 1.15: {done['within_15_percent']}); "
             f"paper-kf d20 / best d20 = {done['paper_kf_d20_over_best_d20']:.2f} "
             f"(≥ 2: {done['twice_as_close']}; "
