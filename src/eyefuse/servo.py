@@ -294,13 +294,13 @@ def _servo(world: World, estimator: Estimator, config: ServoConfig) -> ServoResu
         k += 1
         again = moving & (rescue | (k == config.retest_after))
         if again.any():
-            before_tests = robot.position.copy()
+            before_tests, before_offset_px = robot.position.copy(), offset_px
             H_new, valid_new, last = test_moves(again, k)
-            estimator.displaced(robot.position - before_tests)
             H = np.where(again[:, None, None], H_new, H)
             h_valid = np.where(again[:, None], valid_new, h_valid)
             affine = affine_from_test_moves(H, D)
             offset_px = project_displacement(affine, offset)
+            estimator.displaced(robot.position - before_tests, offset_px - before_offset_px)
             estimator.set_jacobian(H, D)
             previous = Observation(
                 np.where(again[:, None, None], last.tool_px, obs.tool_px),

@@ -21,7 +21,6 @@ from typing import Any
 
 import numpy as np
 
-from eyefuse.core.affine import affine_from_test_moves, project_displacement
 from eyefuse.core.estimators import Estimator, KnownMotionRLS
 from eyefuse.core.stopping import CovarianceStop
 from eyefuse.core.termination import Termination
@@ -36,7 +35,6 @@ __all__ = [
     "METHODS",
     "PAPER_TABLE4",
     "EyefuseProcedure",
-    "GoalRebasingRLS",
     "eyefuse_procedure",
     "run_table4",
     "series_config",
@@ -84,33 +82,7 @@ class EyefuseProcedure(ProcedureConfig):
     def make_estimator(self) -> Estimator:
         if self.estimator != "km-rls":
             raise ConfigError("procedure.estimator", self.estimator, "'km-rls'")
-        return GoalRebasingRLS(self.goal_offset_mm)
-
-
-class GoalRebasingRLS(KnownMotionRLS):
-    """km-rls that knows the goal offset Δc and re-bases its goal mean on new test moves.
-
-    The servo's goal image is f_g + R̂ Δc with R̂ from the latest test moves, so new test
-    moves shift every camera's goal image by (R̂_new − R̂_old) Δc at once. km-rls assumes
-    a static goal: it would read that shift as three bumped cameras (outliers, all weights
-    0, no estimate). Shifting its running goal mean by the same amount keeps the frames
-    averaged so far and the static-goal screening intact.
-    """
-
-    def __init__(self, goal_offset_mm: tuple[float, float, float]) -> None:
-        super().__init__()
-        self.goal_offset_mm = np.asarray(goal_offset_mm, dtype=float)
-
-    def set_jacobian(self, H: np.ndarray, test_moves: np.ndarray) -> None:
-        if getattr(self, "_started", False):
-            shift = project_displacement(
-                affine_from_test_moves(H, test_moves)
-                - affine_from_test_moves(self.H, self.test_moves),
-                self.goal_offset_mm,
-            )
-            seen = self.target.count > 0
-            self.target.mean_px = self.target.mean_px + np.where(seen[..., None], shift, 0.0)
-        super().set_jacobian(H, test_moves)
+        return KnownMotionRLS()
 
 
 def eyefuse_procedure(paper: ProcedureConfig, **changes: Any) -> EyefuseProcedure:

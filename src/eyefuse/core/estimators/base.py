@@ -68,9 +68,17 @@ class Estimator(ABC):
         self.H = H
         self.test_moves = test_moves
 
-    def displaced(self, delta_mm: FloatArray) -> None:  # noqa: B027 (a no-op by default)
-        """The tool moved by `delta_mm` (B, 3), mm, outside the correction moves (new test
-        moves, which `Frame.moved_mm` does not include); called before `set_jacobian`.
+    def displaced(  # noqa: B027 (a no-op by default)
+        self, delta_mm: FloatArray, goal_shift_px: FloatArray | None = None
+    ) -> None:
+        """New test moves were made: called before `set_jacobian` with their effects.
+
+        Args:
+            delta_mm: (B, 3) how far the tool moved, mm (`Frame.moved_mm` does not
+                include test moves).
+            goal_shift_px: (B, J, 2) how far every goal image moved, px: the goal is the
+                target plus Δc projected through the test moves' R̂, so a new R̂ moves it
+                although the target did not (None: it did not move).
 
         Estimators without a motion model have nothing to do.
         """

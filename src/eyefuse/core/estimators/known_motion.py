@@ -87,9 +87,13 @@ class KnownMotionKalman(Estimator):
         super().reset(n_runs)
         self._started = False
 
-    def displaced(self, delta_mm: np.ndarray) -> None:
+    def displaced(self, delta_mm: np.ndarray, goal_shift_px: np.ndarray | None = None) -> None:
         if getattr(self, "_started", False):  # new test moves, unseen by `moved_mm`
             self.x[:, :3] += delta_mm
+            if goal_shift_px is not None:
+                self.target.shift(goal_shift_px)
+                if self.settings.filter_target:  # the goal images b are in the state
+                    self.x[:, 3:] += goal_shift_px.reshape(self.x.shape[0], -1)
 
     def set_jacobian(self, H: np.ndarray, test_moves: np.ndarray) -> None:
         super().set_jacobian(H, test_moves)

@@ -96,9 +96,11 @@ class KnownMotionRLS(Estimator):
         super().reset(n_runs)
         self._started = False
 
-    def displaced(self, delta_mm: np.ndarray) -> None:
+    def displaced(self, delta_mm: np.ndarray, goal_shift_px: np.ndarray | None = None) -> None:
         if getattr(self, "_started", False):  # new test moves, unseen by `moved_mm`
             self._predict(delta_mm)
+            if goal_shift_px is not None:  # else the static-goal screening sees a jump
+                self.target.shift(goal_shift_px)
 
     def set_jacobian(self, H: np.ndarray, test_moves: np.ndarray) -> None:
         if getattr(self, "_started", False):

@@ -71,6 +71,13 @@ class StaticTarget:
         scale = self.noise_var_px2[:, None] * (1.0 + 1.0 / np.maximum(self.count, 1))
         return np.asarray(np.where(seen, weights * np.sum(d**2, axis=-1) / scale, 0.0))
 
+    def shift(self, shift_px: FloatArray) -> None:
+        """Move the running goal means by `shift_px` (B, J, 2) px (the goal image moved
+        by a known amount: new test moves re-projected Δc); the frames seen so far and σ̂
+        are kept."""
+        seen = self.count > 0
+        self.mean_px = self.mean_px + np.where(seen[..., None], shift_px, 0.0)
+
     def restart(self, cameras: NDArray[np.bool_]) -> None:
         """Forget the goal images of `cameras` (B, J) (the camera moved); σ̂ is kept."""
         self.count = np.where(cameras, 0.0, self.count)
