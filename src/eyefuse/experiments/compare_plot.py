@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from .plots import pyplot
+from .plots import pyplot, save_figure
 
 __all__ = ["residual_figure"]
 
@@ -35,8 +35,4 @@ def residual_figure(curves: dict[int, dict[str, Any]], path: Path) -> Path:
         ax.set_title(f"paper placement, J = {J}, σ = 5 px")
         ax.grid(alpha=0.3, which="both")
     axes[0][0].legend(fontsize=8)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=150)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from .plots import pyplot
+from .plots import pyplot, save_figure
 
 __all__ = ["ApproachTrace", "faults_figure", "fig4_figure", "table3_figure"]
 
@@ -45,10 +45,7 @@ def fig4_figure(
     axes[1, 0].set_ylabel("distance to target [mm]")
     axes[1, 0].legend(fontsize=7, loc="upper right")
     fig.suptitle(title, fontsize=11)
-    fig.tight_layout()
-    fig.savefig(path, dpi=150)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def faults_figure(rows: Sequence[dict[str, Any]], path: Path, threshold_mm: float) -> Path:
@@ -82,10 +79,7 @@ def faults_figure(rows: Sequence[dict[str, Any]], path: Path, threshold_mm: floa
         ax.grid(alpha=0.3, axis="y")
         ax.legend(fontsize=8, loc=where, framealpha=0.95)
     fig.suptitle("One failing camera among three (KF, 5p|5mm)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=150)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def table3_figure(
@@ -118,7 +112,4 @@ def table3_figure(
     first.set_ylabel("residual to the goal d [mm]")
     first.legend(fontsize=8)
     fig.suptitle(title, fontsize=11)
-    fig.tight_layout()
-    fig.savefig(path, dpi=150)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)

@@ -9,7 +9,13 @@ import numpy as np
 
 from ..errors import NotInstalledError
 
-__all__ = ["approach_figure", "covariance_ellipse", "end_distribution_figure", "pyplot"]
+__all__ = [
+    "approach_figure",
+    "covariance_ellipse",
+    "end_distribution_figure",
+    "pyplot",
+    "save_figure",
+]
 
 PLANES = (("x", "y", 0, 1), ("x", "z", 0, 2), ("y", "z", 1, 2))
 
@@ -24,6 +30,15 @@ def pyplot() -> Any:
     except ImportError:
         raise NotInstalledError("matplotlib", "cli") from None
     return plt
+
+
+def save_figure(fig: Any, path: Path) -> Path:
+    """Lay out, write as PNG (150 dpi, the directory created) and close a figure."""
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=150)
+    pyplot().close(fig)
+    return path
 
 
 def covariance_ellipse(points: np.ndarray, n_std: float = 1.0) -> np.ndarray:
@@ -56,10 +71,7 @@ def end_distribution_figure(
         ax.set_aspect("equal", adjustable="datalim")
         ax.grid(alpha=0.3)
     fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=150)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def approach_figure(
@@ -96,7 +108,4 @@ def approach_figure(
         a.set_aspect("equal", adjustable="datalim")
         a.legend(fontsize=8)
     fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=150)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
