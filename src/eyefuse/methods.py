@@ -1,0 +1,158 @@
+"""THE estimator registry: every estimator eyefuse offers, named once.
+
+Every other place that turns a name into an estimator (the command line's `--method`
+choices, the TOML `estimator` key, the experiments, the fit and the tests) reads this
+table, the way qpsolvers' `solve_function` is the one map from a solver's name to its code.
+Old names stay as aliases, so stored results keep their labels ("KF" in `table1.json`).
+
+| name | aliases | what |
+|---|---|---|
+| `paper-ls` | `LS`, `least_squares` | the paper's least squares, eq. (9) |
+| `paper-kf` | `KF`, `kalman`, `paper` | the paper's Kalman filter, eq. (10)-(11) |
+| `broyden` | | baseline: Broyden Jacobian updates (Jägersand et al. 1997) |
+| `kf-jacobian` | | baseline: Kalman-filter Jacobian (Qian & Su 2002) |
+| `calibrated` | | baseline: triangulation with the TRUE cameras (needs `cameras`) |
+| `km-kf` | | known-motion Kalman filter on p, H fixed |
+| `km-kf-target` | | the same with the static target in the state |
+| `km-rls` | | known motion + filtered target + H refined by every move |
+| `km-rls-s1` | | `km-rls` with full correction moves, s = 1 |
+
+Adding an estimator: one module with the class, one `_register(MethodSpec(...))` line here.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+from .baselines import BroydenBaseline, CalibratedTriangulation, KalmanJacobianBaseline
+from .core.estimators import (
+    Estimator,
+    KalmanFilter,
+    KalmanSettings,
+    KnownMotionKalman,
+    KnownMotionRLS,
+    KnownMotionSettings,
+    LeastSquares,
+)
+from .errors import ConfigError
+
+if TYPE_CHECKING:
+    from .sim.camera import PinholeCamera
+
+__all__ = ["ESTIMATORS", "MethodSpec", "estimator_names", "make_estimator", "method_spec"]
+
+
+@dataclass(frozen=True)
+class MethodSpec:
+    """One registered estimator.
+
+    Attributes:
+        name: the canonical name (lower case, hyphenated).
+        summary: one line for `--help` and the docs.
+        factory: builds a fresh estimator from the keyword arguments of `make_estimator`
+            (`cameras`, `kalman`); factories ignore what they do not need.
+        gain: the gain s this method runs at when it names its own (None: the caller's).
+        aliases: older names that resolve to this one.
+        needs_cameras: True for the calibrated oracle, which must be given the TRUE cameras.
+    """
+
+    name: str
+    summary: str
+    factory: Callable[..., Estimator]
+    gain: float | None = None
+    aliases: tuple[str, ...] = ()
+    needs_cameras: bool = False
+
+
+ESTIMATORS: dict[str, MethodSpec] = {}
+"""Canonical name → spec, in the order the comparison tables list them."""
+_ALIASES: dict[str, str] = {}
+
+
+def _register(spec: MethodSpec) -> None:
+    for key in (spec.name, *spec.aliases):
+        if key in _ALIASES:
+            raise ConfigError("method name", key, "a name not registered yet")
+        _ALIASES[key] = spec.name
+    ESTIMATORS[spec.name] = spec
+
+
+def _kalman(kalman: KalmanSettings | None = None, **_: Any) -> Estimator:
+    return KalmanFilter(kalman)
+
+
+def _calibrated(cameras: Sequence[PinholeCamera] | None = None, **_: Any) -> Estimator:
+    if cameras is None:
+        raise ConfigError("cameras", None, "the TRUE cameras for the calibrated oracle")
+    return CalibratedTriangulation(cameras)
+
+
+_register(MethodSpec(
+    "paper-ls", "the paper's least squares, eq. (9)", lambda **_: LeastSquares(),
+    aliases=("LS", "least_squares"),
+))  # fmt: skip
+_register(MethodSpec(
+    "paper-kf", "the paper's Kalman filter, eq. (10)-(11)", _kalman,
+    aliases=("KF", "kalman", "paper"),
+))  # fmt: skip
+_register(MethodSpec(
+    "broyden", "baseline: Broyden Jacobian updates (Jägersand et al. 1997)",
+    lambda **_: BroydenBaseline(),
+))  # fmt: skip
+_register(MethodSpec(
+    "kf-jacobian", "baseline: Kalman-filter image Jacobian (Qian & Su 2002)",
+    lambda **_: KalmanJacobianBaseline(),
+))  # fmt: skip
+_register(MethodSpec(
+    "calibrated", "baseline: triangulation with the TRUE cameras (an oracle)", _calibrated,
+    needs_cameras=True,
+))  # fmt: skip
+_register(MethodSpec(
+    "km-kf", "known-motion Kalman filter on the error p, H fixed",
+    lambda **_: KnownMotionKalman(KnownMotionSettings(filter_target=False)),
+))  # fmt: skip
+_register(MethodSpec(
+    "km-kf-target", "known-motion Kalman filter with the static target in the state",
+    lambda **_: KnownMotionKalman(KnownMotionSettings(filter_target=True)),
+))  # fmt: skip
+_register(MethodSpec(
+    "km-rls", "known motion, filtered target, H refined by every correction move",
+    lambda **_: KnownMotionRLS(),
+))  # fmt: skip
+_register(MethodSpec(
+    "km-rls-s1", "km-rls with full correction moves (s = 1)", lambda **_: KnownMotionRLS(),
+    gain=1.0,
+))  # fmt: skip
+
+
+def method_spec(name: str) -> MethodSpec:
+    """The spec registered as `name` or as one of its aliases."""
+    try:
+        return ESTIMATORS[_ALIASES[name]]
+    except (KeyError, TypeError):
+        raise ConfigError(
+            "method", name, "one of " + ", ".join(estimator_names(aliases=True))
+        ) from None
+
+
+def estimator_names(aliases: bool = False) -> list[str]:
+    """The canonical names (and, with `aliases`, every accepted name)."""
+    return list(_ALIASES) if aliases else list(ESTIMATORS)
+
+
+def make_estimator(
+    name: str,
+    *,
+    cameras: Sequence[PinholeCamera] | None = None,
+    kalman: KalmanSettings | None = None,
+) -> Estimator:
+    """A fresh estimator called `name` (canonical or alias).
+
+    Args:
+        name: a registered name, e.g. "paper-kf" or its alias "KF".
+        cameras: the TRUE cameras; only the calibrated oracle reads them.
+        kalman: the Kalman filter's settings (None: `KalmanSettings()`); only "paper-kf".
+    """
+    return method_spec(name).factory(cameras=cameras, kalman=kalman)
