@@ -13,8 +13,8 @@ import numpy as np
 from eyefuse.core.status import Status
 from eyefuse.core.stopping import CovarianceStop
 from eyefuse.core.termination import Termination
-from eyefuse.experiments.compare_methods import make_estimator
-from eyefuse.experiments.paper_settings import REPRODUCED
+from eyefuse.experiments.paper.settings import REPRODUCED
+from eyefuse.methods import make_estimator
 from eyefuse.servo import ServoConfig, servo
 from eyefuse.sim import SimWorld, paper_cameras, sample_scenario
 
@@ -35,7 +35,7 @@ def main(runs: int = 1000, seed: int = 1) -> None:
             cameras = paper_cameras(2, distance_mm=s.camera_distance_mm)
             world = SimWorld(cameras, scenario, s.noise_px, rng)
             config = ServoConfig(gain=s.gain, termination=termination)
-            result = servo(world, make_estimator(method, cameras, s), config)
+            result = servo(world, make_estimator(method, cameras=cameras, kalman=s.kalman), config)
             d = world.residual_mm()
             by = {Status(k).name: int(n) for k, n in enumerate(np.bincount(result.status)) if n}
             print(

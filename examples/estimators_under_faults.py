@@ -14,8 +14,8 @@ import numpy as np
 
 from eyefuse.core.estimators import KnownMotionRLS, RLSSettings
 from eyefuse.core.termination import Termination
-from eyefuse.experiments.compare_methods import make_estimator
-from eyefuse.experiments.paper_settings import REPRODUCED
+from eyefuse.experiments.paper.settings import REPRODUCED
+from eyefuse.methods import make_estimator
 from eyefuse.servo import ServoConfig, servo
 from eyefuse.sim import SimWorld, paper_cameras, sample_scenario
 from eyefuse.sim.faults import FAULTS
@@ -36,7 +36,7 @@ def main(runs: int = 500, seed: int = 1, noise_px: float = 2.2) -> None:
             if method == "km-rls unscreened":  # the goal-jump test switched off
                 estimator = KnownMotionRLS(RLSSettings(jump_chi2=np.inf))
             else:
-                estimator = make_estimator(method, cameras, REPRODUCED)
+                estimator = make_estimator(method, cameras=cameras, kalman=REPRODUCED.kalman)
             servo(world, estimator, config)
             d = world.residual_mm()
             cells.append(f"{np.median(d):.2f} / {d.mean():.1f}")

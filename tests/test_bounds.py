@@ -101,7 +101,7 @@ def test_mean_distance_against_closed_forms_and_sampling(rng):
 def test_no_method_beats_the_calibrated_bound(noise):
     """Every method's mean residual after n moves stays above the calibrated bound on the
     mean distance, up to three standard errors (a check on the methods and the bound)."""
-    from eyefuse.experiments.compare import cell_rows, run_cell
+    from eyefuse.experiments.beyond.compare import cell_rows, run_cell
 
     cell = run_cell("paper", 2, noise, 300, seed=11)
     rows, bounds = cell_rows(cell, {"cameras": 2, "placement": "paper", "noise_px": noise})

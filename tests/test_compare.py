@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from eyefuse.experiments import Options, get, load_all
-from eyefuse.experiments.compare import _moves_to, run_cell
-from eyefuse.experiments.compare_methods import METHODS, cameras_for, paper_extended_cameras
+from eyefuse.experiments.beyond.compare import METHODS, _moves_to, cameras_for, run_cell
+from eyefuse.sim import paper6_cameras
 
 
 @pytest.fixture(scope="module")
@@ -65,8 +65,8 @@ def test_moves_to_goal_is_a_median_first_passage():
 
 
 def test_six_camera_extension_keeps_the_paper_views():
-    six = paper_extended_cameras(6, 2000.0)
-    three = paper_extended_cameras(3, 2000.0)
+    six = paper6_cameras(6, 2000.0)
+    three = paper6_cameras(3, 2000.0)
     assert len(six) == 6
     for a, b in zip(six[:3], three, strict=True):
         np.testing.assert_allclose(a.centre_mm, b.centre_mm)

@@ -56,7 +56,7 @@ def test_table3_has_every_criterion_with_and_without_new_tests(tmp_path):
 
 
 def test_same_seed_same_numbers():
-    from eyefuse.experiments.table3 import _cell
+    from eyefuse.experiments.paper.table3 import _cell
 
     a, b, c = (_cell("5p|5mm", True, 2.0, 20, seed) for seed in (7, 7, 8))
     assert a == b and a != c

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from eyefuse.core.status import Status
-from eyefuse.experiments.fault_runs import run_fault_cell
-from eyefuse.experiments.paper_settings import REPRODUCED
+from eyefuse.experiments.beyond.fault_runs import run_fault_cell
+from eyefuse.experiments.paper.settings import REPRODUCED
 from eyefuse.sim.faults import FAULTS
 
 pytestmark = pytest.mark.slow

@@ -5,7 +5,7 @@ import pytest
 
 from eyefuse.core.termination import CartesianStep, ImageStep, StepMeasure
 from eyefuse.errors import ConfigError
-from eyefuse.experiments.paper_settings import (
+from eyefuse.experiments.paper.settings import (
     AS_PRINTED,
     PAPER_SAFETY,
     REPRODUCED,

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from eyefuse.core.status import Status
-from eyefuse.experiments.cells import run_cell
-from eyefuse.experiments.paper_settings import REPRODUCED
-from eyefuse.experiments.paper_sim import PAPER_TABLE1
+from eyefuse.experiments.paper.cells import run_cell
+from eyefuse.experiments.paper.settings import REPRODUCED
+from eyefuse.experiments.paper.tables12 import PAPER_TABLE1
 
 pytestmark = pytest.mark.slow
 

@@ -18,11 +18,23 @@ from .errors import EyefuseError
 __all__ = ["main"]
 
 
-def _positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{value} is not allowed: an integer >= 1")
+def _int_at_least(low: int, text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not allowed: an integer >= {low}") from None
+    if value < low:
+        raise argparse.ArgumentTypeError(f"{value} is not allowed: an integer >= {low}")
     return value
+
+
+def _positive_int(text: str) -> int:
+    return _int_at_least(1, text)
+
+
+def _seed(text: str) -> int:
+    """A seed numpy accepts: an integer >= 0."""
+    return _int_at_least(0, text)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -54,7 +66,7 @@ def _parser() -> argparse.ArgumentParser:
         default=None,
         help="Monte Carlo runs per cell (default: the experiment's own)",
     )
-    rep.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
+    rep.add_argument("--seed", type=_seed, default=1, help="random seed >= 0 (default 1)")
     rep.add_argument(
         "--out",
         type=Path,
@@ -84,6 +96,20 @@ def _parser() -> argparse.ArgumentParser:
         "with the covariance stop (scene only; docs/scene.md)",
     )
     return parser
+
+
+def _list() -> int:
+    """The experiments, grouped by the folder they live in (paper, beyond)."""
+    from .experiments import EXPERIMENTS, GROUPS
+
+    width = max(len(n) for n in EXPERIMENTS)
+    for group in GROUPS:
+        print(f"{group}:")
+        for e in EXPERIMENTS.values():
+            if e.group == group:
+                runs = f"{e.default_runs} run" + ("s" if e.default_runs != 1 else "")
+                print(f"  {e.name.ljust(width)}  {e.summary}  [{runs}]")
+    return 0
 
 
 def _reproduce(args: argparse.Namespace) -> int:
@@ -120,13 +146,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
         if args.command == "list":
-            from .experiments import EXPERIMENTS
-
-            width = max(len(n) for n in EXPERIMENTS)
-            for e in EXPERIMENTS.values():
-                runs = f"{e.default_runs} run" + ("s" if e.default_runs != 1 else "")
-                print(f"{e.name.ljust(width)}  {e.summary}  [{runs}]")
-            return 0
+            return _list()
         if args.command == "reproduce":
             return _reproduce(args)
         return _demo(args)

@@ -13,8 +13,8 @@ import numpy as np
 
 from .core.estimators import KalmanFilter
 from .core.status import Status
-from .experiments.output import write_json
-from .experiments.paper_settings import REPRODUCED
+from .experiments.common import write_json
+from .experiments.paper.settings import REPRODUCED
 from .experiments.plots import approach_figure
 from .servo import servo
 

@@ -64,8 +64,8 @@ def test_importing_the_scene_does_not_import_heavy_dependencies():
 @pytest.mark.parametrize(
     ("module", "function", "package"),
     [
-        ("eyefuse.scene._deps", "import_mujoco", "mujoco"),
-        ("eyefuse.vision._deps", "import_cv2", "cv2"),
+        ("eyefuse._optional", "import_mujoco", "mujoco"),
+        ("eyefuse._optional", "import_cv2", "cv2"),
     ],
 )
 def test_a_missing_extra_names_the_install_command(monkeypatch, module, function, package):

@@ -1,19 +1,96 @@
-"""Writing results the same way for every experiment: JSON, CSV, PNG, a printed table."""
+"""What every experiment shares: its options and report, the settings record, writing
+JSON/CSV/PNG atomically, the checks made before any work, a printed table, a progress bar."""
 
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
-from collections.abc import Iterable, Iterator, Sequence
+import os
+import tempfile
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from dataclasses import asdict, dataclass, is_dataclass
+from enum import Enum
 from pathlib import Path
 from typing import Any, TypeVar
 
 import numpy as np
 
-__all__ = ["compare_table", "progress", "relative_difference", "write_csv", "write_json"]
+from ..errors import EyefuseError
+
+__all__ = [
+    "Options",
+    "OutputError",
+    "Report",
+    "ResourceError",
+    "atomic_write",
+    "available_memory",
+    "check_memory",
+    "check_out",
+    "compare_table",
+    "estimated_memory",
+    "progress",
+    "relative_difference",
+    "settings_record",
+    "write_csv",
+    "write_json",
+]
 
 T = TypeVar("T")
+
+
+@dataclass(frozen=True)
+class Options:
+    """What every experiment accepts from the command line.
+
+    Attributes:
+        runs: Monte Carlo runs per cell (None: the experiment's default, declared in
+            `register`; the experiment itself always sees a count).
+        seed: seed of the one `numpy.random.Generator` the experiment uses.
+        out: directory the experiment writes its JSON, CSV and PNG files into.
+        progress: show a progress bar.
+    """
+
+    runs: int | None = None
+    seed: int = 1
+    out: Path = Path("out")
+    progress: bool = True
+
+    @property
+    def n_runs(self) -> int:
+        """The run count the experiment was given (`Experiment.run` resolves it)."""
+        if self.runs is None:
+            raise ValueError("Options.runs is resolved by Experiment.run; call that")
+        return self.runs
+
+
+@dataclass(frozen=True)
+class Report:
+    """What an experiment hands back: a text table to print and the files it wrote."""
+
+    text: str
+    files: tuple[Path, ...]
+    data: Mapping[str, Any]
+
+
+class OutputError(EyefuseError):
+    """The output folder cannot be written; raised before any work starts."""
+
+
+class ResourceError(EyefuseError):
+    """The requested runs would not fit in the machine's memory."""
+
+
+def settings_record(settings: Any, leave_out: tuple[str, ...] = ()) -> dict[str, Any]:
+    """A frozen settings dataclass as JSON-ready values (enums by value), `leave_out`
+    fields dropped."""
+    assert is_dataclass(settings) and not isinstance(settings, type)
+    return {
+        k: (v.value if isinstance(v, Enum) else v)
+        for k, v in asdict(settings).items()
+        if k not in leave_out
+    }
 
 
 def _plain(value: Any) -> Any:
@@ -31,24 +108,117 @@ def _plain(value: Any) -> Any:
     return value
 
 
-def write_json(out: Path, name: str, data: dict[str, Any]) -> Path:
-    """Write `out/name.json` (numpy values converted, NaN as null)."""
-    out.mkdir(parents=True, exist_ok=True)
-    path = out / f"{name}.json"
-    path.write_text(json.dumps(_plain(data), indent=2) + "\n")
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def atomic_write(path: Path, write: Callable[[Path], object]) -> Path:
+    """Make `path` by `write(temporary)` in the same folder, then `os.replace`: the file is
+    either the old one or the whole new one, never a half-written one.
+
+    Args:
+        path: the file to make; its folder must exist.
+        write: writes the whole file to the path it is given.
+    """
+    fd, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    temporary = Path(name)
+    try:
+        write(temporary)
+        os.chmod(temporary, 0o666 & ~_umask())
+        os.replace(temporary, path)
+    except BaseException:
+        temporary.unlink(missing_ok=True)
+        raise
     return path
+
+
+def write_json(out: Path, name: str, data: dict[str, Any]) -> Path:
+    """Write `out/name.json` atomically (numpy values converted, NaN as null)."""
+    out.mkdir(parents=True, exist_ok=True)
+    text = json.dumps(_plain(data), indent=2) + "\n"
+    return atomic_write(out / f"{name}.json", lambda p: p.write_text(text))
 
 
 def write_csv(out: Path, name: str, rows: Sequence[dict[str, Any]]) -> Path:
-    """Write `out/name.csv` with one row per dict (columns from the first row)."""
+    """Write `out/name.csv` atomically, one row per dict (columns from the first row)."""
     out.mkdir(parents=True, exist_ok=True)
-    path = out / f"{name}.csv"
-    with path.open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]) if rows else [])
-        writer.writeheader()
-        for row in rows:
-            writer.writerow({k: _plain(v) for k, v in row.items()})
-    return path
+    buffer = io.StringIO(newline="")
+    writer = csv.DictWriter(buffer, fieldnames=list(rows[0]) if rows else [])
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({k: _plain(v) for k, v in row.items()})
+    text = buffer.getvalue()
+    return atomic_write(out / f"{name}.csv", lambda p: p.write_text(text, newline=""))
+
+
+def check_out(out: Path) -> None:
+    """Make sure `out` is a folder this process can write, creating it if needed.
+
+    Raises:
+        OutputError: `out` is an existing file, lies under one, or cannot be written.
+    """
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"--out {out} is an existing file, not a folder: choose a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(dir=out, prefix=".eyefuse-probe.")
+    except OSError as error:
+        raise OutputError(
+            f"--out {out} cannot be written ({error.strerror or error}): choose a writable folder"
+        ) from None
+    os.close(fd)
+    os.unlink(probe)
+
+
+BYTES_PER_RUN_ITERATION = 8 * (8 * 6 + 12) + 2 * 6 + 2
+"""What the servo keeps per run and iteration with J = 6 cameras (the most any experiment
+uses): the log's z, tool and goal images (2J floats each), weights and σ̂ (J), ξ, d_e,
+the move, the step history and the trajectory (3 each), float64; the int8 camera state
+and flags (J each) and two booleans."""
+
+
+def estimated_memory(runs: int, iterations: int = 201) -> int:
+    """Bytes the servo needs for `runs` runs of `iterations` iterations in one call, twice
+    the log rows (the log doubles its capacity when full)."""
+    return 2 * iterations * runs * BYTES_PER_RUN_ITERATION
+
+
+def available_memory() -> int | None:
+    """MemAvailable of /proc/meminfo in bytes, else the free physical pages, else None."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
+def check_memory(runs: int, available: int | None = None) -> None:
+    """Refuse `runs` before anything is allocated when the servo would not fit.
+
+    Args:
+        runs: Monte Carlo runs per cell (B of one servo call, at most).
+        available: bytes free (None: `available_memory()`; unknown: no check).
+
+    Raises:
+        ResourceError: the estimate exceeds the available memory.
+    """
+    available = available_memory() if available is None else available
+    need = estimated_memory(runs)
+    if available is not None and need > available:
+        raise ResourceError(
+            f"--runs {runs} would need about {need / 1e9:.1f} GB ({need} bytes) for the "
+            f"servo's arrays, more than the {available / 1e9:.1f} GB ({available} bytes) "
+            "of memory available: use fewer runs"
+        )
 
 
 def progress(items: Iterable[T], total: int | None, desc: str, enabled: bool) -> Iterator[T]:

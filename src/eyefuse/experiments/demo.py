@@ -300,7 +300,7 @@ def _grid(images: list[NDArray[np.uint8]], columns: int = 3) -> list[list[NDArra
 
 def _write_images(res: PegInHoleResult, out: Path) -> list[Path]:
     """Per camera: first and last image with the tracked trajectory; figure 6 montages."""
-    from eyefuse.vision._deps import import_cv2
+    from eyefuse._optional import import_cv2
     from eyefuse.vision.draw import draw_trajectory, montage
 
     cv2 = import_cv2()
@@ -330,7 +330,7 @@ def run_demo(
         out_dir: output directory (created).
         seed: seed of the image noise.
     """
-    from eyefuse.experiments.output import write_json
+    from eyefuse.experiments.common import write_json
 
     t0 = time.perf_counter()
     cfg = config if isinstance(config, DemoConfig) else load_demo_config(config)

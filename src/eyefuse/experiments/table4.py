@@ -25,9 +25,16 @@ from eyefuse.core.estimators import Estimator, KnownMotionRLS
 from eyefuse.core.stopping import CovarianceStop
 from eyefuse.core.termination import Termination
 from eyefuse.errors import ConfigError, EyefuseError
+from eyefuse.experiments import register
+from eyefuse.experiments.common import (
+    Options,
+    Report,
+    compare_table,
+    progress,
+    write_csv,
+    write_json,
+)
 from eyefuse.experiments.demo import DemoConfig, ProcedureConfig, run_peg_in_hole
-from eyefuse.experiments.output import compare_table, progress, write_csv, write_json
-from eyefuse.experiments.registry import Options, Report, register
 from eyefuse.scene.config import CameraConfig
 from eyefuse.servo import ServoConfig
 
@@ -347,7 +354,6 @@ def _table_text(blocks: list[tuple[str, dict[str, Any]]]) -> str:
     "table4",
     "Table 4 / Fig. 5: peg-in-hole on the simulated PUMA (MuJoCo)",
     16,
-    ("paper", "section4", "scene"),
 )
 def table4(options: Options) -> Report:
     return run_table4(options.runs or 16, options.seed, options.out, options.progress)

@@ -15,9 +15,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from eyefuse._optional import import_cv2
 from eyefuse.scene.config import CameraConfig
 from eyefuse.scene.mjcf import HIDDEN_GROUP
-from eyefuse.vision._deps import import_cv2
 
 __all__ = ["CameraRig"]
 

@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from eyefuse._optional import import_mujoco
 from eyefuse.errors import EyefuseError
-from eyefuse.scene._deps import import_mujoco
 from eyefuse.scene.arm import Arm
 from eyefuse.scene.cameras import CameraRig
 from eyefuse.scene.config import SceneConfig

@@ -12,7 +12,7 @@ from .faults import (
     SamePoint,
     WrongMatches,
 )
-from .placements import PLACEMENTS, paper_cameras, random_cameras
+from .placements import PLACEMENTS, paper6_cameras, paper_cameras, random_cameras
 from .scenario import Scenario, sample_scenario
 from .world import SimWorld
 
@@ -32,6 +32,7 @@ __all__ = [
     "SimWorld",
     "WrongMatches",
     "look_at",
+    "paper6_cameras",
     "paper_cameras",
     "random_cameras",
     "sample_scenario",

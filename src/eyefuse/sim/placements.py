@@ -3,6 +3,10 @@
 `paper`: the set-ups of the paper's simulation (Section 3): cameras about 2 m from the
 scene, f = 20 mm, 70 px/mm; camera 1 sees the xz plane (looks along +y), camera 2 the yz
 plane (looks along -x), camera 3 the xy plane (looks down along -z).
+`paper6`: the paper's cameras for J = 2, 3 and, for J = 6, an extension (the paper has
+no six-camera set-up): the three paper views plus the three views half-way between each
+pair of them (directions (1, −1, 0)/√2, (0, −1, 1)/√2 and (1, 0, 1)/√2 from the scene
+centre, same distance and lens).
 `random`: cameras at random directions on the upper hemisphere around the scene, about
 the same distance, no two optical axes closer than `min_angle_deg`.
 """
@@ -17,7 +21,7 @@ from numpy.typing import NDArray
 from ..errors import ConfigError
 from .camera import PinholeCamera, look_at
 
-__all__ = ["PLACEMENTS", "paper_cameras", "random_cameras"]
+__all__ = ["PLACEMENTS", "paper6_cameras", "paper_cameras", "random_cameras"]
 
 FloatArray = NDArray[np.float64]
 
@@ -48,6 +52,33 @@ def paper_cameras(
     for direction, up in _PAPER_VIEWS[:n_cameras]:
         position = centre + distance_mm * direction
         cameras.append(PinholeCamera(look_at(position, centre, up), position, focal_mm, px_per_mm))
+    return cameras
+
+
+_EXTRA_VIEWS = (
+    np.array([1.0, -1.0, 0.0]) / np.sqrt(2.0),
+    np.array([0.0, -1.0, 1.0]) / np.sqrt(2.0),
+    np.array([1.0, 0.0, 1.0]) / np.sqrt(2.0),
+)
+
+
+def paper6_cameras(
+    n_cameras: int = 6,
+    distance_mm: float = 2000.0,
+    rng: np.random.Generator | None = None,
+) -> list[PinholeCamera]:
+    """The paper's cameras (J = 2, 3) or the six-camera extension (J = 6) around the origin.
+
+    `rng` is accepted for a uniform placement signature and not used.
+    """
+    if n_cameras in (2, 3):
+        return paper_cameras(n_cameras, distance_mm=distance_mm)
+    if n_cameras != 6:
+        raise ConfigError("cameras", n_cameras, "2, 3 or 6 for the paper6 placement")
+    cameras = paper_cameras(3, distance_mm=distance_mm)
+    for direction in _EXTRA_VIEWS:
+        centre = distance_mm * direction
+        cameras.append(PinholeCamera(look_at(centre, np.zeros(3)), centre))
     return cameras
 
 
@@ -98,5 +129,7 @@ def random_cameras(
 
 PLACEMENTS: dict[str, Callable[..., list[PinholeCamera]]] = {
     "paper": paper_cameras,
+    "paper6": paper6_cameras,
     "random": random_cameras,
 }
+"""Placement name -> `f(n_cameras, distance_mm=..., rng=...)` returning the cameras."""

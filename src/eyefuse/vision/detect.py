@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from eyefuse.vision._deps import import_cv2
+from eyefuse._optional import import_cv2
 from eyefuse.vision.features import MarkColour
 
 __all__ = ["Blob", "detect_mark"]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from eyefuse.vision._deps import import_cv2
+from eyefuse._optional import import_cv2
 
 __all__ = ["draw_trajectory", "montage"]
 

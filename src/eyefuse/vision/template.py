@@ -21,8 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from eyefuse._optional import import_cv2
 from eyefuse.errors import ConfigError
-from eyefuse.vision._deps import import_cv2
 from eyefuse.vision.detect import detect_mark
 from eyefuse.vision.features import MarkColour
 

@@ -17,6 +17,13 @@ stopped as DIVERGED or ABORTED or farther from the target after 50 moves than be
 first. Bounds: the mean distance E‖x‖, x ~ N(0, CRB), averaged
 over the same runs, for the affine model and for calibrated cameras, along the noise-free
 approach (`bounds.nominal_offsets`).
+
+Methods: every estimator of `eyefuse.methods`, each at the reproduced gain s unless its
+spec names its own (`km-rls-s1`, s = 1: with a fixed s < 1 the residual after n moves lags
+the estimate by about 1/s frames, which no estimator can avoid; that row shows what the
+estimate itself is worth). Placements: `paper` is `sim.PLACEMENTS["paper6"]` (the paper's
+xz and yz cameras for J = 2, plus the xy camera for J = 3, and the six-camera extension
+for J = 6); `random` draws `random_cameras(J)` afresh for every group of runs.
 """
 
 from __future__ import annotations
@@ -27,27 +34,37 @@ from typing import Any
 
 import numpy as np
 
-from ..baselines.calibrated import CameraRig
-from ..bounds import affine_bound, calibrated_bound, mean_distance, nominal_offsets
-from ..core.estimators import Estimate, Estimator, Frame
-from ..core.status import Status
-from ..core.termination import Termination
-from ..servo import ServoConfig, servo
-from ..sim import SimWorld, sample_scenario
-from .compare_methods import (
-    GAIN_OVERRIDES,
-    METHODS,
-    OURS,
-    PLACEMENT_NAMES,
-    cameras_for,
-    make_estimator,
-)
-from .compare_plot import residual_figure
-from .output import compare_table, progress, write_csv, write_json
-from .paper_settings import REPRODUCED, PaperSettings
-from .registry import Options, Report, register
+from ...baselines.calibrated import CameraRig
+from ...bounds import affine_bound, calibrated_bound, mean_distance, nominal_offsets
+from ...core.estimators import Estimate, Estimator, Frame
+from ...core.status import Status
+from ...core.termination import Termination
+from ...errors import ConfigError
+from ...methods import estimator_names, make_estimator, method_spec
+from ...servo import ServoConfig, servo
+from ...sim import PLACEMENTS, PinholeCamera, SimWorld, sample_scenario
+from .. import register
+from ..common import Options, Report, compare_table, progress, write_csv, write_json
+from ..paper.settings import REPRODUCED, PaperSettings
+from ..plots import residual_figure
 
-__all__ = ["CAMERAS", "MOVES", "NOISES", "CellResult", "run_cell"]
+__all__ = [
+    "CAMERAS",
+    "METHODS",
+    "MOVES",
+    "NOISES",
+    "OURS",
+    "PLACEMENT_NAMES",
+    "CellResult",
+    "cameras_for",
+    "run_cell",
+]
+
+METHODS = tuple(estimator_names())
+OURS = ("km-kf", "km-kf-target", "km-rls")
+"""eyefuse's estimators at the common gain (the Done criteria of issue 5 look at these)."""
+PLACEMENT_NAMES = {"paper": "paper6", "random": "random"}
+"""This experiment's placement label -> the `sim.PLACEMENTS` entry it uses."""
 
 CAMERAS = (2, 3, 6)
 NOISES = (1.0, 2.2, 5.0)
@@ -100,6 +117,21 @@ class _TruePositions(Estimator):
         return self.inner.update(frame)
 
 
+def _gain(method: str, settings: PaperSettings) -> float:
+    """The method's own gain s where its spec names one, else the reproduced s."""
+    own = method_spec(method).gain
+    return own if own is not None else settings.gain
+
+
+def cameras_for(
+    placement: str, n_cameras: int, distance_mm: float, rng: np.random.Generator
+) -> list[PinholeCamera]:
+    """The cameras of one group of runs (`placement` one of `PLACEMENT_NAMES`)."""
+    if placement not in PLACEMENT_NAMES:
+        raise ConfigError("placement", placement, "one of " + ", ".join(PLACEMENT_NAMES))
+    return PLACEMENTS[PLACEMENT_NAMES[placement]](n_cameras, distance_mm=distance_mm, rng=rng)
+
+
 def _bounds(
     cameras: list[Any],
     start: np.ndarray,
@@ -147,7 +179,7 @@ def run_cell(
     configs = {
         m: ServoConfig(
             test_moves_mm=tuple(tuple(float(v) for v in row) for row in D.T),  # type: ignore[misc]
-            gain=GAIN_OVERRIDES.get(m, settings.gain),
+            gain=_gain(m, settings),
             termination=Termination((), MOVES),
         )
         for m in methods
@@ -165,7 +197,8 @@ def run_cell(
         for method in methods:
             world = SimWorld(cameras, scenario, noise, np.random.default_rng(world_seed))
             t0 = time.perf_counter()
-            recorder = _TruePositions(make_estimator(method, cameras, settings), world)
+            estimator = make_estimator(method, cameras=cameras, kalman=settings.kalman)
+            recorder = _TruePositions(estimator, world)
             result = servo(world, recorder, configs[method])
             seconds[method] += time.perf_counter() - t0
             positions = [*recorder.positions, world.tool.copy()]
@@ -277,10 +310,9 @@ def done_check(rows: list[dict[str, Any]], bounds: list[dict[str, Any]]) -> dict
     "compare",
     "paper LS/KF, baselines and eyefuse's estimators against the Cramér–Rao bounds",
     1000,
-    ("beyond", "bounds"),
 )
 def compare(options: Options) -> Report:
-    runs = options.runs if options.runs is not None else 1000
+    runs = options.n_runs
     grid = [(p, J, s) for J in CAMERAS for p in PLACEMENT_NAMES for s in NOISES]
     rows: list[dict[str, Any]] = []
     bounds: list[dict[str, Any]] = []

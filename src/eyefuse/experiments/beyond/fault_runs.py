@@ -10,23 +10,23 @@ with the failing camera removed ("the two healthy cameras alone").
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, replace
-from enum import Enum
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from ..core.health import Decision, HealthSettings
-from ..core.safety import SafetyLimits
-from ..core.status import Status
-from ..servo import ServoConfig, ServoResult, servo
-from ..sim import SimWorld, paper_cameras, sample_scenario
-from ..sim.faults import Fault
-from .cells import estimator_for
-from .paper_settings import PaperSettings
+from ...core.health import Decision, HealthSettings
+from ...core.safety import SafetyLimits
+from ...core.status import Status
+from ...methods import make_estimator
+from ...servo import ServoConfig, ServoResult, servo
+from ...sim import SimWorld, paper_cameras, sample_scenario
+from ...sim.faults import Fault
+from ..common import settings_record
+from ..paper.settings import PaperSettings
 
-__all__ = ["CRITERION", "FaultCell", "Group", "fault_config", "run_fault_cell", "settings_record"]
+__all__ = ["CRITERION", "FaultCell", "Group", "fault_config", "fault_settings", "run_fault_cell"]
 
 CRITERION = "5p|5mm"
 """The paper's combined criterion, used in its experiment and here."""
@@ -78,14 +78,10 @@ class FaultCell:
         return np.isin(self.status, [s for s in Status if s.converged])
 
 
-def settings_record(settings: PaperSettings) -> dict[str, Any]:
-    """The settings as JSON-ready values (enums by value; the safety limits these
-    experiments replace left out)."""
-    return {
-        k: (v.value if isinstance(v, Enum) else v)
-        for k, v in asdict(settings).items()
-        if k != "safety"
-    }
+def fault_settings(settings: PaperSettings) -> dict[str, Any]:
+    """The settings as JSON-ready values, the safety limits these experiments replace
+    left out."""
+    return settings_record(settings, leave_out=("safety",))
 
 
 def fault_config(
@@ -136,7 +132,7 @@ def run_fault_cell(
         else:
             faults = {j: fault} if fault is not None else None
             world = SimWorld(cameras, scenario, settings.noise_px, rng, faults)
-        result = servo(world, estimator_for("KF", settings), config)
+        result = servo(world, make_estimator("KF", kalman=settings.kalman), config)
         groups.append(Group(j, result, world))
     return _collect(tuple(groups), fault is not None and not drop_failing)
 

@@ -15,13 +15,13 @@ from typing import Any
 
 import numpy as np
 
-from ..core.status import Status
-from ..sim.faults import FAULTS
-from .fault_plots import faults_figure
-from .fault_runs import CRITERION, FaultCell, run_fault_cell, settings_record
-from .output import compare_table, progress, write_csv, write_json
-from .paper_settings import REPRODUCED
-from .registry import Options, Report, register
+from ...core.status import Status
+from ...sim.faults import FAULTS
+from .. import register
+from ..common import Options, Report, compare_table, progress, write_csv, write_json
+from ..paper.settings import REPRODUCED
+from ..plots import faults_figure
+from .fault_runs import CRITERION, FaultCell, fault_settings, run_fault_cell
 
 __all__ = ["fault_row"]
 
@@ -94,10 +94,9 @@ def _table_rows(rows: list[dict[str, Any]]) -> list[list[Any]]:
     "faults",
     "Beyond the paper: each failure mode of one camera among three, detection on vs off",
     1000,
-    ("beyond", "faults"),
 )
 def faults(options: Options) -> Report:
-    runs = options.runs if options.runs is not None else 1000
+    runs = options.n_runs
     settings = REPRODUCED
     grid = [(m, det) for m in (*BASELINES, *FAULTS) for det in (False, True)]
     cells: dict[tuple[str, bool], FaultCell] = {}
@@ -113,14 +112,13 @@ def faults(options: Options) -> Report:
         row = fault_row(mode, detect, cells[(mode, detect)], threshold)
         row["d_over_two_healthy"] = row["d_mean"] / float(two.residual_mm.mean())
         rows.append(row)
-    options.out.mkdir(parents=True, exist_ok=True)
     png = faults_figure(rows, options.out / "faults.png", threshold)
     data = {
         "rows": rows,
         "success_threshold_mm": threshold,
         "faults": {name: repr(fault) for name, fault in FAULTS.items()},
         "settings": {
-            **settings_record(settings),
+            **fault_settings(settings),
             "criterion": CRITERION,
             "estimator": "KF",
             "cameras": 3,

@@ -5,23 +5,17 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 
-from ..core.estimators import Estimator, KalmanFilter, LeastSquares
-from ..core.status import Status
-from ..servo import ServoResult, servo
-from ..sim import SimWorld
-from .paper_settings import PaperSettings
+from ...core.affine import affine_from_test_moves
+from ...core.status import Status
+from ...core.termination import Progress, Termination
+from ...methods import make_estimator
+from ...servo import ServoResult, servo
+from ...sim import SimWorld
+from .settings import PaperSettings
 
-__all__ = ["Cell", "estimator_for", "run_cell"]
-
-
-def estimator_for(method: str, settings: PaperSettings) -> Estimator:
-    """The paper's estimator called `method` ('LS' or 'KF')."""
-    if method == "LS":
-        return LeastSquares()
-    if method == "KF":
-        return KalmanFilter(settings.kalman)
-    raise ValueError(f"method {method!r}: expected 'LS' or 'KF'")
+__all__ = ["Cell", "run_cell", "stops_on_trajectory"]
 
 
 @dataclass(frozen=True)
@@ -91,5 +85,58 @@ def run_cell(
     """Run one cell. Every cell with the same seed sees the same starts and targets."""
     rng = np.random.default_rng(seed)
     world = settings.world(n_cameras, runs, rng)
-    result = servo(world, estimator_for(method, settings), settings.servo_config(criterion))
+    estimator = make_estimator(method, kalman=settings.kalman)
+    result = servo(world, estimator, settings.servo_config(criterion))
     return summarise(result, world.residual_mm(), settings), result, world
+
+
+def stops_on_trajectory(
+    result: ServoResult, test_moves_mm: NDArray[np.float64], termination: Termination
+) -> tuple[NDArray[np.int8], NDArray[np.int64]]:
+    """Where `termination` would have stopped each run of one batch that ran uncapped.
+
+    `result` comes from a servo call with no convergence criterion and more iterations
+    than `termination.max_iterations`. A criterion only stops runs, and the world draws
+    its noise for all runs alike, so applying `termination` to the logged frames gives
+    what a servo call with it would have given (`tests/experiments/test_fit.py` checks
+    this against direct calls). A run the safety checks stopped in the batch stops there
+    too, unless the criterion fired first.
+
+    Args:
+        result: the uncapped batch (B runs).
+        test_moves_mm: (3, 3) D, the batch's test moves as columns, mm.
+        termination: the criteria and the cap I_max to evaluate.
+
+    Returns:
+        status: (B,) the `Status` each run would have ended with.
+        at: (B,) the correction moves it would have made.
+    """
+    log = result.log
+    affine = affine_from_test_moves(result.H, test_moves_mm)
+    in_use = log.weights > 0
+    ended, ended_at = result.status, result.iterations
+    cap = termination.max_iterations
+    B = ended.size
+    status = np.full(B, Status.RUNNING, dtype=np.int8)
+    at = np.full(B, cap, dtype=np.int64)
+    for k in range(cap + 1):
+        running = status == Status.RUNNING
+        safety_stop = running & (ended != Status.MAX_ITERATIONS) & (ended_at == k)
+        progress = Progress(
+            k,
+            log.tool_px[k],
+            log.tool_px[k - 1] if k else log.tool_px[k],
+            in_use[k] & (in_use[k - 1] if k else in_use[k]),
+            log.move_mm[:k],
+            affine,
+        )
+        fire = termination.check(progress)
+        new = running & (fire != Status.RUNNING)
+        status[new] = fire[new]
+        at[new] = k
+        late = safety_stop & (status == Status.RUNNING)
+        status[late] = ended[late]
+        at[late] = k
+        if not np.any(status == Status.RUNNING):
+            break
+    return status, at

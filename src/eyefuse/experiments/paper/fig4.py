@@ -24,12 +24,12 @@ from typing import Any
 
 import numpy as np
 
-from ..sim.faults import Fault, Noisy, SameDifferentPoints, SamePoint
-from .fault_plots import fig4_figure
-from .fault_runs import CRITERION, FaultCell, run_fault_cell, settings_record
-from .output import compare_table, progress, write_csv, write_json
-from .paper_settings import REPRODUCED
-from .registry import Options, Report, register
+from ...sim.faults import Fault, Noisy, SameDifferentPoints, SamePoint
+from .. import register
+from ..beyond.fault_runs import CRITERION, FaultCell, fault_settings, run_fault_cell
+from ..common import Options, Report, compare_table, progress, write_csv, write_json
+from ..plots import fig4_figure
+from .settings import REPRODUCED
 
 __all__ = ["SITUATIONS", "Situation"]
 
@@ -119,10 +119,9 @@ def _first(repeats: int) -> int:
     "fig4",
     "Figure 4: one failing camera among three (same point, different points, noisy, repeated)",
     1000,
-    ("paper", "section3", "figure", "faults"),
 )
 def fig4(options: Options) -> Report:
-    runs = options.runs if options.runs is not None else 1000
+    runs = options.n_runs
     seed = options.seed
     healthy = _cell(None, False, runs, seed)
     two = _cell(None, False, runs, seed, drop_failing=True)
@@ -164,7 +163,6 @@ def fig4(options: Options) -> Report:
             "residual_mm_detection_on": float(on.residual_mm[0]),
             "trajectory_mm": g.result.trajectory_mm[:, 0],
         })  # fmt: skip
-    options.out.mkdir(parents=True, exist_ok=True)
     png = fig4_figure(
         panels,
         options.out / "fig4.png",
@@ -175,7 +173,7 @@ def fig4(options: Options) -> Report:
         "examples": examples,
         "paper": {s.title: s.paper for s in SITUATIONS},
         "settings": {
-            **settings_record(REPRODUCED),
+            **fault_settings(REPRODUCED),
             "criterion": CRITERION,
             "estimator": "KF",
             "noisy_sigma_px": NOISY_SIGMA_PX,

@@ -5,25 +5,18 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import register
+from ..common import Options, Report, settings_record, write_csv, write_json
+from ..plots import approach_figure, end_distribution_figure
 from .cells import run_cell
-from .output import write_csv, write_json
-from .paper_settings import REPRODUCED
-from .paper_sim import runs_or_default, settings_dict
-from .plots import approach_figure, end_distribution_figure
-from .registry import Options, Report, register
+from .settings import REPRODUCED
 
 __all__: list[str] = []
 
 
-@register(
-    "fig1",
-    "Figure 1: one simulated point-to-point approach under noise",
-    1,
-    ("paper", "section3", "figure"),
-)
+@register("fig1", "Figure 1: one simulated point-to-point approach under noise", 1)
 def fig1(options: Options) -> Report:
     cell, result, world = run_cell(REPRODUCED, "KF", "5p|5mm", 2, 1, options.seed)
-    options.out.mkdir(parents=True, exist_ok=True)
     png = approach_figure(
         result.trajectory_mm[:, 0],
         world.target[0],
@@ -38,7 +31,7 @@ def fig1(options: Options) -> Report:
         "status": result.statuses()[0].name,
         "trajectory_mm": result.trajectory_mm[:, 0],
         "target_mm": world.target[0],
-        "settings": {**settings_dict(REPRODUCED), "seed": options.seed},
+        "settings": {**settings_record(REPRODUCED), "seed": options.seed},
     }
     files = (write_json(options.out, "fig1", data), png)
     text = (
@@ -49,10 +42,9 @@ def fig1(options: Options) -> Report:
 
 
 def _end_distribution(name: str, cameras: int, options: Options) -> Report:
-    runs = runs_or_default(options)
+    runs = options.n_runs
     cell, _result, world = run_cell(REPRODUCED, "KF", "5p|5mm", cameras, runs, options.seed)
     end = world.tool - world.target
-    options.out.mkdir(parents=True, exist_ok=True)
     png = end_distribution_figure(
         end,
         options.out / f"{name}.png",
@@ -67,7 +59,7 @@ def _end_distribution(name: str, cameras: int, options: Options) -> Report:
         "std_mm": np.sqrt(np.diag(cov)),
         "d": cell.d_all,
         "n_i": cell.n_i_all,
-        "settings": {**settings_dict(REPRODUCED), "seed": options.seed},
+        "settings": {**settings_record(REPRODUCED), "seed": options.seed},
     }
     rows = [{"x_mm": e[0], "y_mm": e[1], "z_mm": e[2]} for e in end]
     files = (write_json(options.out, name, data), write_csv(options.out, name, rows), png)
@@ -79,21 +71,11 @@ def _end_distribution(name: str, cameras: int, options: Options) -> Report:
     return Report(text, files, data)
 
 
-@register(
-    "fig2",
-    "Figure 2: end-position distribution with 2 cameras",
-    1000,
-    ("paper", "section3", "figure"),
-)
+@register("fig2", "Figure 2: end-position distribution with 2 cameras", 1000)
 def fig2(options: Options) -> Report:
     return _end_distribution("fig2", 2, options)
 
 
-@register(
-    "fig3",
-    "Figure 3: end-position distribution with 3 cameras",
-    1000,
-    ("paper", "section3", "figure"),
-)
+@register("fig3", "Figure 3: end-position distribution with 3 cameras", 1000)
 def fig3(options: Options) -> Report:
     return _end_distribution("fig3", 3, options)

@@ -1,43 +1,34 @@
-"""Fit the paper's open choices (Section 3) against its Tables 1 and 2.
+"""Fit the paper's open choices (Section 3) against its Tables 1 and 2: `eyefuse reproduce fit`.
 
-For every reading on a grid (gain s, pixel noise σ, scenario geometry) the script runs
-three Monte Carlo batches through the real servo loop (LS with 2 cameras, KF with 2 and 3
-cameras) with no convergence criterion and I_max + 1 iterations, then applies every
-termination criterion of the tables to the logged trajectory with the real criterion
-classes (`Termination.check`) — exactly what a servo call with that criterion does,
-because a criterion only stops runs and the world draws its noise for all runs alike
-(`--verify` checks this against direct servo calls). Post-hoc choices — what d2
-measures, what n_i and d average over, whether n_i counts the three test moves — are
-evaluated on the same batches.
+For every reading on a grid (gain s, pixel noise σ, scenario geometry) three Monte Carlo
+batches run through the real servo loop (LS with 2 cameras, KF with 2 and 3 cameras) with
+no convergence criterion and I_max + 1 iterations; every termination criterion of the
+tables is then applied to the logged trajectory with the real criterion classes
+(`cells.stops_on_trajectory`), which is exactly what a servo call with that criterion
+does (tests/experiments/test_fit.py checks it against direct calls). Post-hoc choices —
+what d2 measures, what n_i and d average over, whether n_i counts the three test moves —
+are evaluated on the same batches.
 
 Each reading gets a loss: the sum over table cells of ((ours − paper) / SE)², SE combining
-the Monte Carlo standard error of our cell, that of the paper's (same size, same
-spread), and the paper's rounding. Results go to OUT/grid.json and OUT/grid.csv; the best
-readings are printed.
-
-    .venv/bin/python scripts/fit_paper.py --out out/fit --seed 1
+the Monte Carlo standard error of our cell, that of the paper's (same size, same spread),
+and the paper's rounding. This produced the `REPRODUCED` reading of `settings.py`
+(docs/reproduction.md). Files: fit.json (every reading with its z-scores, every cell),
+fit.csv (the readings), fit_cells.csv (the cells).
 """
 
 from __future__ import annotations
 
-import argparse
-import csv
 import itertools
-import json
 import math
-import sys
 import time
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from eyefuse.core.affine import affine_from_test_moves
-from eyefuse.core.estimators import KalmanFilter, LeastSquares
-from eyefuse.core.status import Status
-from eyefuse.core.termination import (
+from ...core.status import Status
+from ...core.termination import (
     CartesianStep,
     Criterion,
     ImageStep,
@@ -45,16 +36,49 @@ from eyefuse.core.termination import (
     StepMeasure,
     Termination,
 )
-from eyefuse.experiments.paper_settings import AS_PRINTED, REPRODUCED, PaperSettings
-from eyefuse.experiments.paper_sim import CRITERIA, PAPER_TABLE1, PAPER_TABLE2
-from eyefuse.servo import ServoResult, servo
+from ...methods import make_estimator
+from ...servo import ServoResult, servo
+from .. import register
+from ..common import Options, Report, progress, write_csv, write_json
+from .cells import stops_on_trajectory
+from .settings import PaperSettings
+from .tables12 import CRITERIA, PAPER_TABLE1, PAPER_TABLE2
+
+__all__ = ["GRID", "MEASURES", "Reading", "evaluate", "fit_grid", "run_batch", "score"]
 
 FloatArray = NDArray[np.float64]
 
 # the paper's printed tables, one copy for the whole project
 TABLE1, TABLE2 = PAPER_TABLE1, PAPER_TABLE2
 BATCHES = (("LS", 2), ("KF", 2), ("KF", 3))
-READINGS = {"reproduced": REPRODUCED, "as_printed": AS_PRINTED}
+
+
+@dataclass(frozen=True)
+class Reading:
+    """One point of the grid: the open choices the batches are run at."""
+
+    gain: float
+    noise_px: float
+    travel_mm: float = 375.0
+    target_spread_mm: float = 50.0
+    camera_distance_mm: float = 2000.0
+
+    def settings(self) -> PaperSettings:
+        return PaperSettings(
+            gain=self.gain,
+            noise_px=self.noise_px,
+            travel_mm=self.travel_mm,
+            target_spread_mm=self.target_spread_mm,
+            camera_distance_mm=self.camera_distance_mm,
+        )
+
+
+GRID = tuple(
+    Reading(gain, noise)
+    for gain in (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9)
+    for noise in (math.sqrt(5.0), 3.0, 4.0, 5.0, 6.0)
+)
+"""The grid `eyefuse reproduce fit` searches: s from 0.1 to 0.9, σ from √5 to 6 px."""
 
 
 class ErrorStep(Criterion):
@@ -105,7 +129,7 @@ class Batch:
 
     result: ServoResult
     target: FloatArray
-    stops: dict[tuple[str, str], tuple[NDArray[np.int8], NDArray[np.int64], FloatArray]]
+    stops: dict[tuple[str, str, int], tuple[NDArray[np.int8], NDArray[np.int64], FloatArray]]
 
 
 def run_batch(
@@ -133,47 +157,14 @@ def run_batch(
         termination=Termination((), settings.max_iterations + 1),
         safety=config.safety,
     )
-    estimator = LeastSquares() if method == "LS" else KalmanFilter(settings.kalman)
-    result = servo(world, estimator, config)
-    log = result.log
-    I_max = settings.max_iterations
-    D = config.D
-    affine = affine_from_test_moves(result.H, D)
-    moves = log.move_mm
-    in_use = log.weights > 0
-    error_px = log.tool_px - log.goal_px
+    result = servo(world, make_estimator(method, kalman=settings.kalman), config)
+    error_px = result.log.tool_px - result.log.goal_px
     positions = result.trajectory_mm[3:]  # after k correction moves: positions[k]
-    ended = result.status  # DIVERGED / ABORTED / UNDETERMINED / MAX_ITERATIONS
-    ended_at = result.iterations
-    B = runs
     stops = {}
     for measure, text, offset in itertools.product(measures, CRITERIA, offsets):
-        cap = I_max - offset
-        term = Termination(_criteria(text, measure, error_px), cap)
-        status = np.full(B, Status.RUNNING, dtype=np.int8)
-        at = np.full(B, cap, dtype=np.int64)
-        for k in range(cap + 1):
-            running = status == Status.RUNNING
-            # a run the safety checks stopped in the trajectory batch stops there too
-            safety_stop = running & (ended != Status.MAX_ITERATIONS) & (ended_at == k)
-            progress = Progress(
-                k,
-                log.tool_px[k],
-                log.tool_px[k - 1] if k else log.tool_px[k],
-                in_use[k] & (in_use[k - 1] if k else in_use[k]),
-                moves[:k],
-                affine,
-            )
-            fire = term.check(progress)
-            new = running & (fire != Status.RUNNING)
-            status[new] = fire[new]
-            at[new] = k
-            late = safety_stop & (status == Status.RUNNING)
-            status[late] = ended[late]
-            at[late] = k
-            if not np.any(status == Status.RUNNING):
-                break
-        residual = np.linalg.norm(positions[at, np.arange(B)] - target, axis=1)
+        term = Termination(_criteria(text, measure, error_px), settings.max_iterations - offset)
+        status, at = stops_on_trajectory(result, config.D, term)
+        residual = np.linalg.norm(positions[at, np.arange(runs)] - target, axis=1)
         stops[(measure, text, offset)] = (status, at, residual)
     return Batch(result, target, stops)
 
@@ -286,35 +277,6 @@ def evaluate(
     return out
 
 
-def verify(settings: PaperSettings, runs: int, seed: int) -> None:
-    """Post-hoc stops must equal direct servo calls with each criterion."""
-    from eyefuse.experiments.cells import run_cell
-
-    worst = 0
-    for method, cams in BATCHES:
-        for measure in ("observed", "predicted"):
-            s = settings.but(step_measure=StepMeasure(measure))
-            offset = 3 if s.count_test_moves else 0
-            batch = run_batch(s, method, cams, runs, seed, measures=(measure,), offsets=(offset,))
-            for crit in CRITERIA:
-                status, at, res = batch.stops[(measure, crit, offset)]
-                _, result, world = run_cell(s, method, crit, cams, runs, seed)
-                same = (
-                    np.array_equal(status, result.status)
-                    and np.array_equal(at, result.iterations)
-                    and np.allclose(res, world.residual_mm())
-                )
-                bad = int(np.sum(status != result.status) + np.sum(at != result.iterations))
-                worst = max(worst, bad)
-                print(
-                    f"verify {method} {cams}cam {measure:9s} {crit:7s}: "
-                    f"{'identical' if same else f'{bad} runs differ'}"
-                )
-    print("verify:", "all identical" if worst == 0 else "MISMATCH")
-    if worst:
-        sys.exit(1)
-
-
 def table2_identity(i_max: int = 200) -> str:
     """Table 2's 2-camera row recomputed from Table 1's KF row averaged over every run.
 
@@ -335,260 +297,84 @@ def table2_identity(i_max: int = 200) -> str:
     return "\n".join(lines)
 
 
-def _fmt(x: float | None, digits: int = 1) -> str:
-    return "-" if x is None else f"{x:.{digits}f}"
+def fit_grid(
+    grid: tuple[Reading, ...],
+    runs: int,
+    seed: int,
+    measures: tuple[str, ...] = MEASURES,
+    t2_averages: tuple[str, ...] = ("all",),
+    show_progress: bool = False,
+) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """Score every reading of `grid`.
 
-
-def show(settings: PaperSettings, runs: int, seed: int) -> tuple[str, dict[str, Any]]:
-    """Markdown Tables 1 and 2 of one reading beside the paper's numbers, and the cells.
-
-    The reading's own d2 measure, test-move counting and averages are applied.
+    Returns:
+        readings: one row per (reading, d2 measure, n_i offset, Table 2 average) with its
+            losses and z-scores, best (lowest loss) first.
+        cells: one row per (reading, batch, measure, criterion, offset) with its statistics.
     """
-    measure = settings.step_measure.value
-    offset = 3 if settings.count_test_moves else 0
-    stats = evaluate(settings, runs, seed, (measure,))
-
-    def means(c: dict[str, Any], average: str) -> tuple[float | None, float | None]:
-        return (c["n_i"], c["d"]) if average == "fired" else (c["n_i_all"], c["d_all"])
-
-    def pct(ours: float | None, paper: float) -> str:
-        return "-" if ours is None else f"{100 * (ours - paper) / paper:+.0f}"
-
-    lines = [
-        f"Table 1 (n_i, d over {settings.table1_average} runs)",
-        "",
-        "| method | criterion | n_r | paper | n_i | paper | Δ% | d | paper | Δ% | d_m | paper |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
-    ]
-    cells: dict[str, Any] = {}
-    for (method, crit), (n_r, n_i, d, d_m) in TABLE1.items():
-        c = stats[(method, 2, measure, crit, offset)]
-        cells[f"T1 {method} {crit}"] = c
-        ni, dd = means(c, settings.table1_average)
-        lines.append(
-            f"| {method} | {crit} | {c['n_r']} | {n_r} | {_fmt(ni)} | {n_i:g} | {pct(ni, n_i)} | "
-            f"{_fmt(dd, 2)} | {d:g} | {pct(dd, d)} | {_fmt(c['d_m'], 2)} | {_fmt(d_m)} |"
-        )
-    lines += [
-        "",
-        f"Table 2 (KF; n_i, d over {settings.table2_average} runs)",
-        "",
-        "| cameras | criterion | n_r | n_i | paper | Δ% | d | paper | Δ% |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
-    for (cams, crit), (n_i, d) in TABLE2.items():
-        c = stats[("KF", cams, measure, crit, offset)]
-        cells[f"T2 {cams}cam {crit}"] = c
-        ni, dd = means(c, settings.table2_average)
-        lines.append(
-            f"| {cams} | {crit} | {c['n_r']} | {_fmt(ni)} | {n_i:g} | {pct(ni, n_i)} | "
-            f"{_fmt(dd, 2)} | {d:g} | {pct(dd, d)} |"
-        )
-    sub = {(m, c, k): v for (m, c, ms, k, o), v in stats.items() if ms == measure and o == offset}
-    sc = score(sub, settings.table2_average)
-    worst = sorted(sc["z"].items(), key=lambda kv: -abs(kv[1]))[:8]
-    lines += [
-        "",
-        f"loss {sc['loss']:.0f} (Table 1 {sc['loss_t1']:.0f}, "
-        f"Table 2 both rows {sc['loss_t2']:.0f}); "
-        "largest |z|: " + ", ".join(f"{k} {v:+.1f}" for k, v in worst),
-    ]
-    return "\n".join(lines), {"cells": cells, "z": sc["z"], "loss": sc["loss"]}
-
-
-def _floats(text: str) -> list[float]:
-    out = []
-    for part in text.split(","):
-        part = part.strip()
-        out.append(math.sqrt(float(part[5:-1])) if part.startswith("sqrt(") else float(part))
-    return out
-
-
-def main(argv: list[str] | None = None) -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--out", type=Path, default=Path("out/fit"), help="directory for grid.json/csv")
-    p.add_argument("--seed", type=int, default=1, help="seed of every batch (same scenarios)")
-    p.add_argument("--runs", type=int, default=1000, help="Monte Carlo runs per batch")
-    p.add_argument(
-        "--gains", default="0.1,0.2,0.3,0.4,0.5,0.6,0.7,0.8,0.9", help="comma-separated s values"
-    )
-    p.add_argument(
-        "--noise", default="sqrt(5),3,4,5,6", help="comma-separated σ in px; sqrt(x) allowed"
-    )
-    p.add_argument("--travel", default="375", help="comma-separated start-target distances, mm")
-    p.add_argument("--spread", default="50", help="comma-separated target half-widths, mm")
-    p.add_argument("--distance", default="2000", help="comma-separated camera distances, mm")
-    p.add_argument("--top", type=int, default=10, help="best readings to print")
-    p.add_argument(
-        "--verify",
-        action="store_true",
-        help="check post-hoc stops against direct servo calls at the first reading",
-    )
-    p.add_argument(
-        "--show",
-        choices=sorted(READINGS),
-        help="print Tables 1-2 (markdown) at a named reading of "
-        "eyefuse.experiments.paper_settings and write OUT/tables_NAME.md/.json",
-    )
-    p.add_argument(
-        "--t2-average",
-        choices=("all", "fired", "both"),
-        default="all",
-        help="what Table 2's n_i and d average over (default all: see --identity)",
-    )
-    p.add_argument(
-        "--identity",
-        action="store_true",
-        help="print Table 2's 2-camera row recomputed from Table 1 and exit",
-    )
-    p.add_argument(
-        "--measures",
-        default=",".join(MEASURES),
-        help="comma-separated d2 readings to score: observed, predicted, error",
-    )
-    args = p.parse_args(argv)
-    measures = tuple(m.strip() for m in args.measures.split(","))
-    if not set(measures) <= set(MEASURES):
-        p.error(f"--measures: each of {', '.join(MEASURES)}")
-    if args.identity:
-        print(table2_identity())
-        return
-
-    grid = list(
-        itertools.product(
-            _floats(args.gains),
-            _floats(args.noise),
-            _floats(args.travel),
-            _floats(args.spread),
-            _floats(args.distance),
-        )
-    )
-    if args.verify:
-        if args.show:
-            settings = READINGS[args.show]
-        else:
-            g, s, t, w, dist = grid[0]
-            settings = PaperSettings(
-                gain=g, noise_px=s, travel_mm=t, target_spread_mm=w, camera_distance_mm=dist
-            )
-        verify(settings, args.runs, args.seed)
-        return
-    if args.show:
-        settings = READINGS[args.show]
-        text, shown = show(settings, args.runs, args.seed)
-        head = f"{args.show}: {settings}\n{args.runs} runs, seed {args.seed}\n"
-        print(head)
-        print(text)
-        args.out.mkdir(parents=True, exist_ok=True)
-        (args.out / f"tables_{args.show}.md").write_text(head + "\n" + text + "\n")
-        (args.out / f"tables_{args.show}.json").write_text(
-            json.dumps(
-                {"reading": str(settings), "runs": args.runs, "seed": args.seed, **shown},
-                indent=1,
-            )
-            + "\n"
-        )
-        return
-    args.out.mkdir(parents=True, exist_ok=True)
     rows: list[dict[str, Any]] = []
     cells: list[dict[str, Any]] = []
-    t0 = time.perf_counter()
-    for i, (gain, noise, travel, spread, dist) in enumerate(grid):
-        settings = PaperSettings(
-            gain=gain,
-            noise_px=noise,
-            travel_mm=travel,
-            target_spread_mm=spread,
-            camera_distance_mm=dist,
-        )
-        stats = evaluate(settings, args.runs, args.seed, measures)
-        n_scores = len(measures) * 2 * (2 if args.t2_average == "both" else 1)
-        reading = {
-            "gain": gain,
-            "noise_px": round(noise, 4),
-            "travel_mm": travel,
-            "target_spread_mm": spread,
-            "camera_distance_mm": dist,
+    for reading in progress(grid, len(grid), "fit", show_progress):
+        stats = evaluate(reading.settings(), runs, seed, measures)
+        record = {
+            "gain": reading.gain,
+            "noise_px": round(reading.noise_px, 4),
+            "travel_mm": reading.travel_mm,
+            "target_spread_mm": reading.target_spread_mm,
+            "camera_distance_mm": reading.camera_distance_mm,
         }
         for (method, cams, measure, crit, offset), c in stats.items():
-            cells.append(
-                {
-                    **reading,
-                    "method": method,
-                    "cameras": cams,
-                    "measure": measure,
-                    "criterion": crit,
-                    "n_i_offset": offset,
-                    **c,
-                }
-            )
-        for measure, offset, t2avg in itertools.product(
-            measures, (0, 3), ("all", "fired") if args.t2_average == "both" else (args.t2_average,)
-        ):
-            sub = {
-                (m, c, k): v
-                for (m, c, ms, k, o), v in stats.items()
-                if ms == measure and o == offset
-            }
+            cells.append({**record, "method": method, "cameras": cams, "measure": measure,
+                          "criterion": crit, "n_i_offset": offset, **c})  # fmt: skip
+        for measure, offset, t2avg in itertools.product(measures, (0, 3), t2_averages):
+            sub = {(m, c, k): v for (m, c, ms, k, o), v in stats.items()
+                   if ms == measure and o == offset}  # fmt: skip
             sc = score(sub, t2avg)
-            rows.append(
-                {
-                    **reading,
-                    "measure": measure,
-                    "n_i_offset": offset,
-                    "t2_average": t2avg,
-                    "loss": sc["loss"],
-                    "loss_t1": sc["loss_t1"],
-                    "loss_t2": sc["loss_t2"],
-                    "z": sc["z"],
-                }
-            )
-        print(
-            f"[{i + 1}/{len(grid)}] s={gain:g} σ={noise:.3g} travel={travel:g} "
-            f"spread={spread:g} dist={dist:g}  best loss here "
-            f"{min(r['loss'] for r in rows[-n_scores:]):.0f}  ({time.perf_counter() - t0:.0f} s)",
-            flush=True,
-        )
-
-    meta = {
-        "command": " ".join(sys.argv),
-        "seed": args.seed,
-        "runs": args.runs,
-        "paper_table1": {f"{m} {c}": v for (m, c), v in TABLE1.items()},
-        "paper_table2": {f"{j} {c}": v for (j, c), v in TABLE2.items()},
-    }
-    (args.out / "grid.json").write_text(
-        json.dumps({"meta": meta, "readings": rows, "cells": cells}, indent=1) + "\n"
-    )
-    with (args.out / "grid.csv").open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=[k for k in rows[0] if k != "z"])
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: v for k, v in r.items() if k != "z"})
-    with (args.out / "cells.csv").open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(cells[0]))
-        w.writeheader()
-        w.writerows(cells)
-
+            rows.append({**record, "measure": measure, "n_i_offset": offset, "t2_average": t2avg,
+                         "loss": sc["loss"], "loss_t1": sc["loss_t1"], "loss_t2": sc["loss_t2"],
+                         "z": sc["z"]})  # fmt: skip
     rows.sort(key=lambda r: r["loss"])
-    print(
-        f"\nbest {args.top} readings (loss = Table 1 + Table 2 3-camera row, Σ z²; "
+    return rows, cells
+
+
+def _text(rows: list[dict[str, Any]], runs: int, seconds: float, top: int = 10) -> str:
+    lines = [
+        f"best {min(top, len(rows))} readings of {len(rows)} ({runs} runs per batch, "
+        f"{seconds:.0f} s; loss = Table 1 + Table 2 3-camera row, Σ z² over "
         f"{sum(not k.startswith('T2 2cam') for k in rows[0]['z'])} numbers; Table 2's "
         "2-camera z's reported, not added)"
-    )
-    for r in rows[: args.top]:
-        print(
+    ]
+    for r in rows[:top]:
+        lines.append(
             f"  loss {r['loss']:8.1f} (T1 {r['loss_t1']:7.1f}, T2 both rows {r['loss_t2']:7.1f})  "
             f"s={r['gain']:g} σ={r['noise_px']:g} travel={r['travel_mm']:g} "
             f"spread={r['target_spread_mm']:g} dist={r['camera_distance_mm']:g} "
             f"d2={r['measure']} n_i+{r['n_i_offset']} T2 over {r['t2_average']}"
         )
-    best = rows[0]
-    print("\nworst cells at the best reading (z = (ours − paper)/SE):")
-    for k, v in sorted(best["z"].items(), key=lambda kv: -abs(kv[1]))[:12]:
-        print(f"  {k:24s} {v:+7.1f}")
-    print(f"\nwrote {args.out / 'grid.json'}, grid.csv, cells.csv")
+    lines.append("\nworst cells at the best reading (z = (ours − paper)/SE):")
+    for k, v in sorted(rows[0]["z"].items(), key=lambda kv: -abs(kv[1]))[:12]:
+        lines.append(f"  {k:24s} {v:+7.1f}")
+    lines += ["", "Table 2's 2-camera row from Table 1's KF row averaged over every run:",
+              table2_identity()]  # fmt: skip
+    return "\n".join(lines)
 
 
-if __name__ == "__main__":
-    main()
+@register("fit", "Fit the paper's open choices (s, σ, d2, averages) to Tables 1-2", 1000)
+def fit(options: Options) -> Report:
+    t0 = time.perf_counter()
+    rows, cells = fit_grid(GRID, options.n_runs, options.seed, show_progress=options.progress)
+    seconds = time.perf_counter() - t0
+    meta = {
+        "seed": options.seed,
+        "runs": options.n_runs,
+        "measures": MEASURES,
+        "paper_table1": {f"{m} {c}": v for (m, c), v in TABLE1.items()},
+        "paper_table2": {f"{j} {c}": v for (j, c), v in TABLE2.items()},
+    }
+    data = {"meta": meta, "readings": rows, "cells": cells}
+    files = (
+        write_json(options.out, "fit", data),
+        write_csv(options.out, "fit", [{k: v for k, v in r.items() if k != "z"} for r in rows]),
+        write_csv(options.out, "fit_cells", cells),
+    )
+    return Report(_text(rows, options.n_runs, seconds), files, data)

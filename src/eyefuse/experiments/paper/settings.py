@@ -2,8 +2,8 @@
 
 Two readings of the paper's open choices: `AS_PRINTED` (the numbers the paper states, open
 choices at their most literal) and `REPRODUCED` (the reading that best reproduces Tables 1
-and 2, fitted by `scripts/fit_paper.py`). docs/reproduction.md gives the evidence behind
-every number.
+and 2, fitted by `eyefuse reproduce fit`, `fit.py`). docs/reproduction.md gives the
+evidence behind every number.
 """
 
 from __future__ import annotations
@@ -13,12 +13,12 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from ..core.estimators import KalmanSettings
-from ..core.safety import SafetyLimits
-from ..core.termination import StepMeasure, Termination
-from ..errors import ConfigError
-from ..servo import ServoConfig
-from ..sim import SimWorld, paper_cameras, sample_scenario
+from ...core.estimators import KalmanSettings
+from ...core.safety import SafetyLimits
+from ...core.termination import StepMeasure, Termination
+from ...errors import ConfigError
+from ...servo import ServoConfig
+from ...sim import SimWorld, paper_cameras, sample_scenario
 
 __all__ = ["AS_PRINTED", "AVERAGES", "PAPER_SAFETY", "REPRODUCED", "PaperSettings"]
 

@@ -28,15 +28,23 @@ from typing import Any
 
 import numpy as np
 
-from ..servo import servo
-from ..sim import Scenario, SimWorld, paper_cameras
-from .cells import estimator_for
-from .fault_plots import table3_figure
-from .fault_runs import settings_record
-from .output import compare_table, progress, relative_difference, write_csv, write_json
-from .paper_settings import REPRODUCED
-from .paper_sim import CRITERIA
-from .registry import Options, Report, register
+from ...methods import make_estimator
+from ...servo import servo
+from ...sim import Scenario, SimWorld, paper_cameras
+from .. import register
+from ..common import (
+    Options,
+    Report,
+    compare_table,
+    progress,
+    relative_difference,
+    settings_record,
+    write_csv,
+    write_json,
+)
+from ..plots import table3_figure
+from .settings import REPRODUCED
+from .tables12 import CRITERIA
 
 __all__ = ["GOAL_OFFSET_MM", "HOLE_MM", "PAPER_TABLE3", "START_MM"]
 
@@ -72,7 +80,7 @@ def _cell(criterion: str, retest: bool, noise_px: float, runs: int, seed: int) -
         goal_offset_mm=GOAL_OFFSET_MM,
         retest_after=RETEST_AFTER if retest else None,
     )
-    result = servo(world, estimator_for("KF", REPRODUCED), config)
+    result = servo(world, make_estimator("KF", kalman=REPRODUCED.kalman), config)
     d = np.linalg.norm(world.tool - goal, axis=1)
     converged = np.isin(result.status, [1, 2, 7])
     return {
@@ -92,10 +100,9 @@ def _cell(criterion: str, retest: bool, noise_px: float, runs: int, seed: int) -
     "table3",
     "Table 3: relative goal (50 mm above the hole), residual without and with new test moves",
     1000,
-    ("paper", "section4"),
 )
 def table3(options: Options) -> Report:
-    runs = options.runs if options.runs is not None else 1000
+    runs = options.n_runs
     levels = _noise_levels()
     grid = [(n, c, r) for n in levels for c in CRITERIA for r in (False, True)]
     cells = []
@@ -119,7 +126,7 @@ def table3(options: Options) -> Report:
             {"criterion": c, "d_without": v[0], "d_with": v[1]} for c, v in PAPER_TABLE3.items()
         ],
         "settings": {
-            **settings_record(REPRODUCED),
+            **settings_record(REPRODUCED, leave_out=("safety",)),
             "estimator": "KF",
             "start_mm": START_MM,
             "hole_mm": HOLE_MM,
@@ -132,7 +139,6 @@ def table3(options: Options) -> Report:
             "seed": options.seed,
         },
     }
-    options.out.mkdir(parents=True, exist_ok=True)
     png = table3_figure(
         cells,
         PAPER_TABLE3,

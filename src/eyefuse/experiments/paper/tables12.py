@@ -1,4 +1,4 @@
-"""The paper's Section 3 simulation: Tables 1-2 (Figures 1-3: `paper_figures`).
+"""The paper's Section 3 simulation: Tables 1-2 (Figures 1-3: `figures123`).
 
 Every table is computed twice: at the `REPRODUCED` reading of the paper's open choices
 (the tables' "cells") and at its `AS_PRINTED` reading ("as_printed"), so that both are
@@ -8,13 +8,21 @@ always on view; docs/reproduction.md gives the evidence for each reading.
 from __future__ import annotations
 
 from dataclasses import asdict
-from enum import Enum
 from typing import Any
 
+from .. import register
+from ..common import (
+    Options,
+    Report,
+    compare_table,
+    progress,
+    relative_difference,
+    settings_record,
+    write_csv,
+    write_json,
+)
 from .cells import Cell, run_cell
-from .output import compare_table, progress, relative_difference, write_csv, write_json
-from .paper_settings import AS_PRINTED, REPRODUCED, PaperSettings
-from .registry import Options, Report, register
+from .settings import AS_PRINTED, REPRODUCED, PaperSettings
 
 __all__ = ["CRITERIA", "PAPER_TABLE1", "PAPER_TABLE2"]
 
@@ -49,14 +57,6 @@ PAPER_TABLE2: dict[tuple[int, str], tuple[float, float]] = {
 }
 
 
-def settings_dict(settings: PaperSettings) -> dict[str, Any]:
-    return {k: (v.value if isinstance(v, Enum) else v) for k, v in asdict(settings).items()}
-
-
-def runs_or_default(options: Options, default: int = 1000) -> int:
-    return options.runs if options.runs is not None else default
-
-
 def _reported(cell: Cell, over: str) -> dict[str, Any]:
     """A cell as the table reports it: n_i and d averaged `over` 'fired' or 'all' runs
     (both averages stay in the record as n_i_fired/d_fired and n_i_all/d_all)."""
@@ -83,9 +83,7 @@ def _cells(
     """Run every (method, cameras, criterion) of `grid`; n_i and d averaged `over`."""
     cells = []
     for method, cameras, criterion in progress(grid, len(grid), label, options.progress):
-        cell, _, _ = run_cell(
-            settings, method, criterion, cameras, runs_or_default(options), options.seed
-        )
+        cell, _, _ = run_cell(settings, method, criterion, cameras, options.n_runs, options.seed)
         record = {"method": method, "cameras": cameras, "criterion": criterion}
         cells.append({**record, **_reported(cell, over)})
     return cells
@@ -137,25 +135,20 @@ _T1_HEADER = [
 ]
 
 
-@register(
-    "table1",
-    "Table 1: LS vs KF under five termination criteria (2 cameras)",
-    1000,
-    ("paper", "section3"),
-)
+@register("table1", "Table 1: LS vs KF under five termination criteria (2 cameras)", 1000)
 def table1(options: Options) -> Report:
     cells = _table1_cells(REPRODUCED, options, "reproduced")
     printed = _table1_cells(AS_PRINTED, options, "as printed")
     data = {
         "cells": cells,
         "settings": {
-            **settings_dict(REPRODUCED),
-            "runs": runs_or_default(options),
+            **settings_record(REPRODUCED),
+            "runs": options.n_runs,
             "seed": options.seed,
             "cameras": 2,
             "reading": "reproduced",
         },
-        "as_printed": {"cells": printed, "settings": settings_dict(AS_PRINTED)},
+        "as_printed": {"cells": printed, "settings": settings_record(AS_PRINTED)},
         "paper": [
             {"method": m, "criterion": c, "n_r": v[0], "n_i": v[1], "d": v[2], "d_m": v[3]}
             for (m, c), v in PAPER_TABLE1.items()
@@ -220,9 +213,7 @@ _DIFF_HEADER = ["criterion", "n_i Δ% 3 vs 2", "paper", "d Δ% 3 vs 2", "paper"]
 _T2_HEADER = ["cameras", "criterion", "n_i", "paper", "Δ%", "d", "paper", "Δ%"]
 
 
-@register(
-    "table2", "Table 2: KF with 2 vs 3 cameras under five criteria", 1000, ("paper", "section3")
-)
+@register("table2", "Table 2: KF with 2 vs 3 cameras under five criteria", 1000)
 def table2(options: Options) -> Report:
     """Table 2 averages n_i and d over all runs (I_max runs included): the paper's
     2-camera row equals Table 1's KF row averaged that way (2p: 0.38·97 + 0.62·200 = 161)."""
@@ -231,13 +222,13 @@ def table2(options: Options) -> Report:
     data = {
         "cells": cells,
         "settings": {
-            **settings_dict(REPRODUCED),
-            "runs": runs_or_default(options),
+            **settings_record(REPRODUCED),
+            "runs": options.n_runs,
             "seed": options.seed,
             "reading": "reproduced",
             "averaged_over": REPRODUCED.table2_average,
         },
-        "as_printed": {"cells": printed, "settings": settings_dict(AS_PRINTED)},
+        "as_printed": {"cells": printed, "settings": settings_record(AS_PRINTED)},
         "paper": [
             {"cameras": j, "criterion": c, "n_i": v[0], "d": v[1]}
             for (j, c), v in PAPER_TABLE2.items()
