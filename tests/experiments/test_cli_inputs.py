@@ -1,0 +1,51 @@
+"""`eyefuse reproduce` refuses bad input before it computes anything."""
+
+import pytest
+
+import eyefuse.experiments.common as common
+from eyefuse.cli import main
+from eyefuse.experiments.common import ResourceError, check_memory, estimated_memory
+
+
+@pytest.mark.parametrize("seed", ["-1", "abc", "1.5"])
+def test_a_bad_seed_is_an_argparse_error(seed, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(["reproduce", "fig1", "--seed", seed])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert "--seed" in err and "integer >= 0" in err
+    assert "Traceback" not in err
+
+
+def test_seed_zero_is_allowed(tmp_path):
+    assert main(["reproduce", "fig1", "--seed", "0", "--out", str(tmp_path), "--no-progress"]) == 0
+
+
+def test_runs_beyond_the_memory_are_refused_with_both_numbers(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(common, "available_memory", lambda: 1_000_000_000)
+    runs = 10**7
+    code = main(["reproduce", "table1", "--runs", str(runs), "--out", str(tmp_path)])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert str(estimated_memory(runs)) in err
+    assert "1000000000 bytes" in err
+    assert list(tmp_path.iterdir()) == []  # refused before the output folder was touched
+
+
+def test_the_memory_estimate_grows_with_the_runs():
+    assert estimated_memory(2000) == 2 * estimated_memory(1000)
+    # 1000 runs of 201 iterations: well under a GB, so the default runs always pass
+    assert 10**7 < estimated_memory(1000) < 10**9
+
+
+def test_check_memory_passes_when_it_fits_or_is_unknown(monkeypatch):
+    check_memory(1000, available=10**12)
+    with pytest.raises(ResourceError):
+        check_memory(1000, available=10**6)
+    monkeypatch.setattr(common, "available_memory", lambda: None)
+    check_memory(10**12)  # unknown memory: no check
+
+
+def test_available_memory_reads_proc_meminfo():
+    memory = common.available_memory()
+    assert memory is None or memory > 0

@@ -1,0 +1,45 @@
+"""The fit of the paper's open choices: post-hoc stops equal direct servo calls."""
+
+import math
+
+import numpy as np
+import pytest
+
+import eyefuse.experiments.paper.fit as fit
+from eyefuse.core.termination import StepMeasure
+from eyefuse.experiments import Options, get
+from eyefuse.experiments.paper.cells import run_cell
+from eyefuse.experiments.paper.settings import REPRODUCED
+from eyefuse.experiments.paper.tables12 import CRITERIA
+
+
+@pytest.mark.parametrize(("method", "cameras"), [("LS", 2), ("KF", 3)])
+@pytest.mark.parametrize("measure", ["observed", "predicted"])
+def test_post_hoc_stops_equal_direct_servo_calls(method, cameras, measure):
+    """What `stops_on_trajectory` says of one uncapped batch is what every criterion's own
+    servo call gives: the same status and iterations per run, the same residual."""
+    settings = REPRODUCED.but(step_measure=StepMeasure(measure), count_test_moves=False)
+    runs, seed = 40, 5
+    batch = fit.run_batch(settings, method, cameras, runs, seed, (measure,), (0,))
+    for criterion in CRITERIA:
+        status, at, residual = batch.stops[(measure, criterion, 0)]
+        _, result, world = run_cell(settings, method, criterion, cameras, runs, seed)
+        np.testing.assert_array_equal(status, result.status)
+        np.testing.assert_array_equal(at, result.iterations)
+        np.testing.assert_allclose(residual, world.residual_mm(), rtol=1e-12, atol=1e-9)
+
+
+def test_the_grid_is_scored_and_sorted():
+    grid = (fit.Reading(0.3, math.sqrt(5.0)), fit.Reading(0.6, 4.0))
+    rows, cells = fit.fit_grid(grid, runs=20, seed=1, measures=("observed",))
+    assert len(rows) == 2 * 2  # readings x n_i offsets
+    assert [r["loss"] for r in rows] == sorted(r["loss"] for r in rows)
+    assert all(math.isfinite(r["loss"]) and r["loss"] >= 0 for r in rows)
+    assert len(cells) == 2 * len(fit.BATCHES) * len(CRITERIA) * 2
+
+
+def test_fit_is_registered_and_writes_its_files(tmp_path, monkeypatch):
+    monkeypatch.setattr(fit, "GRID", (fit.Reading(0.3, 3.0),))
+    report = get("fit").run(Options(runs=12, seed=1, out=tmp_path, progress=False))
+    assert {p.name for p in report.files} == {"fit.json", "fit.csv", "fit_cells.csv"}
+    assert "best" in report.text and report.data["meta"]["runs"] == 12
