@@ -1,4 +1,5 @@
-"""The fit of the paper's open choices: post-hoc stops equal direct servo calls."""
+"""Criteria evaluated on one uncapped trajectory equal direct servo calls (Tables 1-2 and
+the fit both rely on it); the fit of the paper's open choices."""
 
 import math
 
@@ -8,8 +9,8 @@ import pytest
 import eyefuse.experiments.paper.fit as fit
 from eyefuse.core.termination import StepMeasure
 from eyefuse.experiments import Options, get
-from eyefuse.experiments.paper.cells import run_cell
-from eyefuse.experiments.paper.settings import REPRODUCED
+from eyefuse.experiments.paper.cells import cells_on_one_trajectory, run_cell
+from eyefuse.experiments.paper.settings import AS_PRINTED, REPRODUCED
 from eyefuse.experiments.paper.tables12 import CRITERIA
 
 
@@ -26,7 +27,16 @@ def test_post_hoc_stops_equal_direct_servo_calls(method, cameras, measure):
         _, result, world = run_cell(settings, method, criterion, cameras, runs, seed)
         np.testing.assert_array_equal(status, result.status)
         np.testing.assert_array_equal(at, result.iterations)
-        np.testing.assert_allclose(residual, world.residual_mm(), rtol=1e-12, atol=1e-9)
+        np.testing.assert_array_equal(residual, world.residual_mm())
+
+
+@pytest.mark.parametrize("settings", [REPRODUCED, AS_PRINTED], ids=["reproduced", "as_printed"])
+def test_table_cells_from_one_trajectory_equal_one_servo_call_per_criterion(settings):
+    """Tables 1-2 evaluate every criterion on one batch: the same cells, bit for bit."""
+    for method, cameras in (("LS", 2), ("KF", 3)):
+        cells = cells_on_one_trajectory(settings, method, CRITERIA, cameras, 60, 2)
+        for criterion in CRITERIA:
+            assert cells[criterion] == run_cell(settings, method, criterion, cameras, 60, 2)[0]
 
 
 def test_the_grid_is_scored_and_sorted():

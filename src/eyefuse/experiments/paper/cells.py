@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -11,11 +12,11 @@ from ...core.affine import affine_from_test_moves
 from ...core.status import Status
 from ...core.termination import Progress, Termination
 from ...methods import make_estimator
-from ...servo import ServoResult, servo
+from ...servo import ServoConfig, ServoResult, servo
 from ...sim import SimWorld
 from .settings import PaperSettings
 
-__all__ = ["Cell", "run_cell", "stops_on_trajectory"]
+__all__ = ["Cell", "cells_on_one_trajectory", "run_cell", "run_uncapped", "stops_on_trajectory"]
 
 
 @dataclass(frozen=True)
@@ -58,11 +59,17 @@ def _se(x: np.ndarray) -> float | None:
     return float(np.std(x, ddof=1) / np.sqrt(x.size)) if x.size > 1 else None
 
 
-def summarise(result: ServoResult, residual_mm: np.ndarray, settings: PaperSettings) -> Cell:
-    """Table statistics of one servo result and the true final residuals (B,), mm."""
-    fired = np.isin(result.status, [s for s in Status if s.converged])
-    capped = result.status == Status.MAX_ITERATIONS
-    n = settings.reported_iterations(result.iterations).astype(float)
+def summarise(
+    status: NDArray[np.int8],
+    iterations: NDArray[np.int64],
+    residual_mm: np.ndarray,
+    settings: PaperSettings,
+) -> Cell:
+    """Table statistics of B runs: their final `Status` codes (B,), correction moves (B,)
+    and true final residuals (B,), mm."""
+    fired = np.isin(status, [s for s in Status if s.converged])
+    capped = status == Status.MAX_ITERATIONS
+    n = settings.reported_iterations(iterations).astype(float)
     return Cell(
         n_r=int(fired.sum()),
         n_i=_mean(n[fired]),
@@ -72,10 +79,8 @@ def summarise(result: ServoResult, residual_mm: np.ndarray, settings: PaperSetti
         d_all=float(residual_mm.mean()),
         n_i_se=_se(n[fired]),
         d_se=_se(residual_mm[fired]),
-        runs=int(result.status.size),
-        statuses={
-            s.name: int(np.sum(result.status == s)) for s in Status if np.any(result.status == s)
-        },
+        runs=int(status.size),
+        statuses={s.name: int(np.sum(status == s)) for s in Status if np.any(status == s)},
     )
 
 
@@ -87,12 +92,54 @@ def run_cell(
     world = settings.world(n_cameras, runs, rng)
     estimator = make_estimator(method, kalman=settings.kalman)
     result = servo(world, estimator, settings.servo_config(criterion))
-    return summarise(result, world.residual_mm(), settings), result, world
+    cell = summarise(result.status, result.iterations, world.residual_mm(), settings)
+    return cell, result, world
+
+
+def run_uncapped(
+    settings: PaperSettings, method: str, n_cameras: int, runs: int, seed: int
+) -> tuple[ServoResult, SimWorld, ServoConfig]:
+    """The batch `run_cell` would run, with no convergence criterion and I_max + 1
+    iterations: every criterion can be evaluated on it afterwards (`stops_on_trajectory`).
+    """
+    rng = np.random.default_rng(seed)
+    world = settings.world(n_cameras, runs, rng)
+    config = replace(
+        settings.servo_config("5p"),  # the criterion is replaced: none, I_max + 1
+        termination=Termination((), settings.max_iterations + 1),
+    )
+    result = servo(world, make_estimator(method, kalman=settings.kalman), config)
+    return result, world, config
+
+
+def cells_on_one_trajectory(
+    settings: PaperSettings,
+    method: str,
+    criteria: Sequence[str],
+    n_cameras: int,
+    runs: int,
+    seed: int,
+) -> dict[str, Cell]:
+    """`run_cell` for every criterion of `criteria`, from one uncapped batch.
+
+    Bit for bit what one `run_cell` per criterion gives (tests/experiments/test_fit.py):
+    a criterion only stops runs, and the world draws its noise for all runs alike.
+    """
+    result, world, config = run_uncapped(settings, method, n_cameras, runs, seed)
+    cells = {}
+    for criterion in criteria:
+        termination = Termination.parse(criterion, settings.correction_limit, settings.step_measure)
+        status, at, residual = stops_on_trajectory(result, world.target, config.D, termination)
+        cells[criterion] = summarise(status, at, residual, settings)
+    return cells
 
 
 def stops_on_trajectory(
-    result: ServoResult, test_moves_mm: NDArray[np.float64], termination: Termination
-) -> tuple[NDArray[np.int8], NDArray[np.int64]]:
+    result: ServoResult,
+    target_mm: NDArray[np.float64],
+    test_moves_mm: NDArray[np.float64],
+    termination: Termination,
+) -> tuple[NDArray[np.int8], NDArray[np.int64], NDArray[np.float64]]:
     """Where `termination` would have stopped each run of one batch that ran uncapped.
 
     `result` comes from a servo call with no convergence criterion and more iterations
@@ -103,13 +150,15 @@ def stops_on_trajectory(
     too, unless the criterion fired first.
 
     Args:
-        result: the uncapped batch (B runs).
+        result: the uncapped batch (B runs), e.g. from `run_uncapped`.
+        target_mm: (B, 3) the runs' targets, mm.
         test_moves_mm: (3, 3) D, the batch's test moves as columns, mm.
         termination: the criteria and the cap I_max to evaluate.
 
     Returns:
         status: (B,) the `Status` each run would have ended with.
         at: (B,) the correction moves it would have made.
+        residual_mm: (B,) its true distance to the target there, mm.
     """
     log = result.log
     affine = affine_from_test_moves(result.H, test_moves_mm)
@@ -139,4 +188,6 @@ def stops_on_trajectory(
         at[late] = k
         if not np.any(status == Status.RUNNING):
             break
-    return status, at
+    positions = result.trajectory_mm[3:]  # after k correction moves: positions[k]
+    residual = np.linalg.norm(positions[at, np.arange(B)] - target_mm, axis=1)
+    return status, at, residual

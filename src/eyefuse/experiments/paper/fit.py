@@ -36,11 +36,10 @@ from ...core.termination import (
     StepMeasure,
     Termination,
 )
-from ...methods import make_estimator
-from ...servo import ServoResult, servo
+from ...servo import ServoResult
 from .. import register
 from ..common import Options, Report, progress, write_csv, write_json
-from .cells import stops_on_trajectory
+from .cells import run_uncapped, stops_on_trajectory
 from .settings import PaperSettings
 from .tables12 import CRITERIA, PAPER_TABLE1, PAPER_TABLE2
 
@@ -147,26 +146,13 @@ def run_batch(
     three test moves too and I_max = 200 bounds that count (197 correction moves), the
     only way counting test moves agrees with Table 2 = Table 1 averaged over all runs.
     """
-    rng = np.random.default_rng(seed)
-    world = settings.world(cameras, runs, rng)
-    target = world.target.copy()
-    config = settings.servo_config("5p")  # criterion replaced below
-    config = type(config)(
-        test_moves_mm=config.test_moves_mm,
-        gain=config.gain,
-        termination=Termination((), settings.max_iterations + 1),
-        safety=config.safety,
-    )
-    result = servo(world, make_estimator(method, kalman=settings.kalman), config)
+    result, world, config = run_uncapped(settings, method, cameras, runs, seed)
     error_px = result.log.tool_px - result.log.goal_px
-    positions = result.trajectory_mm[3:]  # after k correction moves: positions[k]
     stops = {}
     for measure, text, offset in itertools.product(measures, CRITERIA, offsets):
         term = Termination(_criteria(text, measure, error_px), settings.max_iterations - offset)
-        status, at = stops_on_trajectory(result, config.D, term)
-        residual = np.linalg.norm(positions[at, np.arange(runs)] - target, axis=1)
-        stops[(measure, text, offset)] = (status, at, residual)
-    return Batch(result, target, stops)
+        stops[(measure, text, offset)] = stops_on_trajectory(result, world.target, config.D, term)
+    return Batch(result, world.target, stops)
 
 
 def cell_stats(status: NDArray[np.int8], at: NDArray[np.int64], res: FloatArray) -> dict[str, Any]:

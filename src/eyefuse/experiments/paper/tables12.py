@@ -21,7 +21,7 @@ from ..common import (
     write_csv,
     write_json,
 )
-from .cells import Cell, run_cell
+from .cells import Cell, cells_on_one_trajectory
 from .settings import AS_PRINTED, REPRODUCED, PaperSettings
 
 __all__ = ["CRITERIA", "PAPER_TABLE1", "PAPER_TABLE2"]
@@ -74,23 +74,27 @@ def _reported(cell: Cell, over: str) -> dict[str, Any]:
 
 
 def _cells(
-    grid: list[tuple[str, int, str]],
+    grid: list[tuple[str, int]],
     over: str,
     settings: PaperSettings,
     options: Options,
     label: str,
 ) -> list[dict[str, Any]]:
-    """Run every (method, cameras, criterion) of `grid`; n_i and d averaged `over`."""
+    """Every criterion for every (method, cameras) of `grid`, each pair from one uncapped
+    batch (`cells_on_one_trajectory`); n_i and d averaged `over`."""
     cells = []
-    for method, cameras, criterion in progress(grid, len(grid), label, options.progress):
-        cell, _, _ = run_cell(settings, method, criterion, cameras, options.n_runs, options.seed)
-        record = {"method": method, "cameras": cameras, "criterion": criterion}
-        cells.append({**record, **_reported(cell, over)})
+    for method, cameras in progress(grid, len(grid), label, options.progress):
+        by = cells_on_one_trajectory(
+            settings, method, CRITERIA, cameras, options.n_runs, options.seed
+        )
+        for criterion, cell in by.items():
+            record = {"method": method, "cameras": cameras, "criterion": criterion}
+            cells.append({**record, **_reported(cell, over)})
     return cells
 
 
 def _table1_cells(settings: PaperSettings, options: Options, label: str) -> list[dict[str, Any]]:
-    grid = [(m, 2, c) for m in ("LS", "KF") for c in CRITERIA]
+    grid = [(m, 2) for m in ("LS", "KF")]
     return _cells(grid, settings.table1_average, settings, options, f"table1 {label}")
 
 
@@ -165,7 +169,7 @@ def table1(options: Options) -> Report:
 
 
 def _table2_cells(settings: PaperSettings, options: Options, label: str) -> list[dict[str, Any]]:
-    grid = [("KF", j, c) for j in (2, 3) for c in CRITERIA]
+    grid = [("KF", j) for j in (2, 3)]
     return _cells(grid, settings.table2_average, settings, options, f"table2 {label}")
 
 
