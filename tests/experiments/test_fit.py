@@ -53,3 +53,11 @@ def test_fit_is_registered_and_writes_its_files(tmp_path, monkeypatch):
     report = get("fit").run(Options(runs=12, seed=1, out=tmp_path, progress=False))
     assert {p.name for p in report.files} == {"fit.json", "fit.csv", "fit_cells.csv"}
     assert "best" in report.text and report.data["meta"]["runs"] == 12
+
+
+def test_the_command_line_fits_any_grid(tmp_path, capsys):
+    # 2 gains x n_i counting with or without test moves x Table 2 over all or fired runs
+    fit.main(["--runs", "8", "--gains", "0.3,0.425", "--noise", "sqrt(5)", "--measures",
+              "observed", "--t2-average", "both", "--out", str(tmp_path)])  # fmt: skip
+    assert "best 8 readings of 8" in capsys.readouterr().out
+    assert (tmp_path / "fit.json").exists() and (tmp_path / "fit_cells.csv").exists()

@@ -73,11 +73,16 @@ class Reading:
 
 
 GRID = tuple(
-    Reading(gain, noise)
-    for gain in (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9)
-    for noise in (math.sqrt(5.0), 3.0, 4.0, 5.0, 6.0)
+    Reading(gain, noise, camera_distance_mm=distance)
+    for gain in (0.4, 0.425, 0.45)
+    for noise in (4.0, 4.5, 5.0)
+    for distance in (2000.0, 2200.0, 2400.0)
 )
-"""The grid `eyefuse reproduce fit` searches: s from 0.1 to 0.9, σ from √5 to 6 px."""
+"""The grid `eyefuse reproduce fit` searches: the neighbourhood of the `REPRODUCED`
+reading (s, σ, camera distance), d2 observed, Table 2 over all runs and over fired runs.
+Wider grids (docs/reproduction.md): `python -m eyefuse.experiments.paper.fit --help`."""
+GRID_MEASURES = ("observed",)
+GRID_T2_AVERAGES = ("all", "fired")
 
 
 class ErrorStep(Criterion):
@@ -348,12 +353,29 @@ def _text(rows: list[dict[str, Any]], runs: int, seconds: float, top: int = 10) 
 @register("fit", "Fit the paper's open choices (s, σ, d2, averages) to Tables 1-2", 1000)
 def fit(options: Options) -> Report:
     t0 = time.perf_counter()
-    rows, cells = fit_grid(GRID, options.n_runs, options.seed, show_progress=options.progress)
-    seconds = time.perf_counter() - t0
+    rows, cells = fit_grid(
+        GRID,
+        options.n_runs,
+        options.seed,
+        GRID_MEASURES,
+        GRID_T2_AVERAGES,
+        show_progress=options.progress,
+    )
+    return _report(rows, cells, options, GRID_MEASURES, time.perf_counter() - t0)
+
+
+def _report(
+    rows: list[dict[str, Any]],
+    cells: list[dict[str, Any]],
+    options: Options,
+    measures: tuple[str, ...],
+    seconds: float,
+    top: int = 10,
+) -> Report:
     meta = {
         "seed": options.seed,
         "runs": options.n_runs,
-        "measures": MEASURES,
+        "measures": measures,
         "paper_table1": {f"{m} {c}": v for (m, c), v in TABLE1.items()},
         "paper_table2": {f"{j} {c}": v for (j, c), v in TABLE2.items()},
     }
@@ -363,4 +385,74 @@ def fit(options: Options) -> Report:
         write_csv(options.out, "fit", [{k: v for k, v in r.items() if k != "z"} for r in rows]),
         write_csv(options.out, "fit_cells", cells),
     )
-    return Report(_text(rows, options.n_runs, seconds), files, data)
+    return Report(_text(rows, options.n_runs, seconds, top), files, data)
+
+
+def _floats(text: str) -> list[float]:
+    out = []
+    for part in text.split(","):
+        part = part.strip()
+        out.append(math.sqrt(float(part[5:-1])) if part.startswith("sqrt(") else float(part))
+    return out
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Any grid: `python -m eyefuse.experiments.paper.fit --gains 0.3,0.425 --noise 4.5 ...`."""
+    import argparse
+    from pathlib import Path
+
+    from ...cli import _positive_int, _seed
+    from ..common import check_memory, check_out
+
+    p = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0])
+    p.add_argument("--out", type=Path, default=Path("out/fit"), help="directory for fit.json/csv")
+    p.add_argument("--seed", type=_seed, default=1, help="seed of every batch (same scenarios)")
+    p.add_argument("--runs", type=_positive_int, default=1000, help="Monte Carlo runs per batch")
+    p.add_argument(
+        "--gains", default="0.1,0.2,0.3,0.4,0.5,0.6,0.7,0.8,0.9", help="comma-separated s values"
+    )
+    p.add_argument(
+        "--noise", default="sqrt(5),3,4,5,6", help="comma-separated σ in px; sqrt(x) allowed"
+    )
+    p.add_argument("--travel", default="375", help="comma-separated start-target distances, mm")
+    p.add_argument("--spread", default="50", help="comma-separated target half-widths, mm")
+    p.add_argument("--distance", default="2000", help="comma-separated camera distances, mm")
+    p.add_argument("--top", type=_positive_int, default=10, help="best readings to print")
+    p.add_argument(
+        "--t2-average",
+        choices=("all", "fired", "both"),
+        default="all",
+        help="what Table 2's n_i and d average over (default all)",
+    )
+    p.add_argument(
+        "--measures",
+        default=",".join(MEASURES),
+        help="comma-separated d2 readings to score: observed, predicted, error",
+    )
+    args = p.parse_args(argv)
+    measures = tuple(m.strip() for m in args.measures.split(","))
+    if not set(measures) <= set(MEASURES):
+        p.error(f"--measures: each of {', '.join(MEASURES)}")
+    grid = tuple(
+        Reading(*values)
+        for values in itertools.product(
+            _floats(args.gains),
+            _floats(args.noise),
+            _floats(args.travel),
+            _floats(args.spread),
+            _floats(args.distance),
+        )
+    )
+    averages = ("all", "fired") if args.t2_average == "both" else (args.t2_average,)
+    options = Options(runs=args.runs, seed=args.seed, out=args.out)
+    check_memory(args.runs)
+    check_out(args.out)
+    t0 = time.perf_counter()
+    rows, cells = fit_grid(grid, args.runs, args.seed, measures, averages, show_progress=True)
+    report = _report(rows, cells, options, measures, time.perf_counter() - t0, args.top)
+    print(report.text)
+    print("\nwrote " + ", ".join(str(f) for f in report.files))
+
+
+if __name__ == "__main__":
+    main()
