@@ -61,3 +61,13 @@ def test_the_command_line_fits_any_grid(tmp_path, capsys):
               "observed", "--t2-average", "both", "--out", str(tmp_path)])  # fmt: skip
     assert "best 8 readings of 8" in capsys.readouterr().out
     assert (tmp_path / "fit.json").exists() and (tmp_path / "fit_cells.csv").exists()
+
+
+def test_the_default_grid_holds_the_reproduced_reading():
+    r = REPRODUCED
+    point = (r.gain, r.noise_px, r.travel_mm, r.target_spread_mm, r.camera_distance_mm)
+    assert point in {
+        (g.gain, g.noise_px, g.travel_mm, g.target_spread_mm, g.camera_distance_mm)
+        for g in fit.GRID
+    }
+    assert r.step_measure.value in fit.GRID_MEASURES and r.table2_average in fit.GRID_T2_AVERAGES

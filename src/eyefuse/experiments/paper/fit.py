@@ -40,7 +40,7 @@ from ...servo import ServoResult
 from .. import register
 from ..common import Options, Report, progress, write_csv, write_json
 from .cells import run_uncapped, stops_on_trajectory
-from .settings import PaperSettings
+from .settings import REPRODUCED, PaperSettings
 from .tables12 import CRITERIA, PAPER_TABLE1, PAPER_TABLE2
 
 __all__ = ["GRID", "MEASURES", "Reading", "evaluate", "fit_grid", "run_batch", "score"]
@@ -342,6 +342,14 @@ def _text(rows: list[dict[str, Any]], runs: int, seconds: float, top: int = 10) 
             f"spread={r['target_spread_mm']:g} dist={r['camera_distance_mm']:g} "
             f"d2={r['measure']} n_i+{r['n_i_offset']} T2 over {r['t2_average']}"
         )
+    rep, best = REPRODUCED, rows[0]
+    ours = (rep.gain, round(rep.noise_px, 4), rep.travel_mm, rep.target_spread_mm)
+    ours += (rep.camera_distance_mm, rep.step_measure.value, rep.count_test_moves)
+    ours += (rep.table2_average,)
+    keys = ("gain", "noise_px", "travel_mm", "target_spread_mm", "camera_distance_mm")
+    found = (*(best[k] for k in keys), best["measure"], best["n_i_offset"] == 3)
+    same = (*found, best["t2_average"]) == ours
+    lines.append(f"the best reading {'is' if same else 'is NOT'} settings.REPRODUCED")
     lines.append("\nworst cells at the best reading (z = (ours − paper)/SE):")
     for k, v in sorted(rows[0]["z"].items(), key=lambda kv: -abs(kv[1]))[:12]:
         lines.append(f"  {k:24s} {v:+7.1f}")
