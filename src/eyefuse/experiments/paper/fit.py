@@ -343,9 +343,9 @@ def _text(rows: list[dict[str, Any]], runs: int, seconds: float, top: int = 10) 
             f"d2={r['measure']} n_i+{r['n_i_offset']} T2 over {r['t2_average']}"
         )
     rep, best = REPRODUCED, rows[0]
-    ours = (rep.gain, round(rep.noise_px, 4), rep.travel_mm, rep.target_spread_mm)
-    ours += (rep.camera_distance_mm, rep.step_measure.value, rep.count_test_moves)
-    ours += (rep.table2_average,)
+    ours: tuple[Any, ...] = (rep.gain, round(rep.noise_px, 4), rep.travel_mm)
+    ours += (rep.target_spread_mm, rep.camera_distance_mm, rep.step_measure.value)
+    ours += (rep.count_test_moves, rep.table2_average)
     keys = ("gain", "noise_px", "travel_mm", "target_spread_mm", "camera_distance_mm")
     found = (*(best[k] for k in keys), best["measure"], best["n_i_offset"] == 3)
     same = (*found, best["t2_average"]) == ours
