@@ -120,9 +120,11 @@ def atomic_write(path: Path, write: Callable[[Path], object]) -> Path:
 
     Args:
         path: the file to make; its folder must exist.
-        write: writes the whole file to the path it is given.
+        write: writes the whole file to the path it is given (a hidden file beside
+            `path` with the same extension).
     """
-    fd, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    # the temporary keeps the extension: writers that pick the format by it (cv2) work
+    fd, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
     os.close(fd)
     temporary = Path(name)
     try:
