@@ -105,7 +105,7 @@ def _list() -> int:
     width = max(len(n) for n in EXPERIMENTS)
     for group in GROUPS:
         print(f"{group}:")
-        for e in EXPERIMENTS.values():
+        for e in sorted(EXPERIMENTS.values(), key=lambda e: e.name):
             if e.group == group:
                 runs = f"{e.default_runs} run" + ("s" if e.default_runs != 1 else "")
                 print(f"  {e.name.ljust(width)}  {e.summary}  [{runs}]")

@@ -150,7 +150,7 @@ REPRODUCED = PaperSettings(
     count_test_moves=True,
     table2_average="all",
 )
-"""The reading that best reproduces Tables 1 and 2 (scripts/fit_paper.py; the evidence and
+"""The reading that best reproduces Tables 1 and 2 (`eyefuse reproduce fit`; the evidence and
 the commands are in docs/reproduction.md, section 3). It differs from `AS_PRINTED` in:
 
 - noise_px = 4.5 (σ² ≈ 20 px², four times the printed variance): the image-step criterion
