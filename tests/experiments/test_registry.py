@@ -2,7 +2,10 @@
 
 import ast
 import importlib
+import json
 import pkgutil
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -29,27 +32,41 @@ def _modules_with_register() -> set[str]:
     return found
 
 
+def _fresh(code: str) -> str:
+    """stdout of `code` in a fresh interpreter: only what `load_all` finds is registered
+    there (this process may have imported other experiment modules directly)."""
+    return subprocess.run(
+        [sys.executable, "-c", code], check=True, capture_output=True, text=True
+    ).stdout
+
+
+FOUND = json.loads(
+    _fresh(
+        "import json; from eyefuse.experiments import EXPERIMENTS, load_all; load_all(); "
+        "print(json.dumps({n: [e.group, e.body.__module__] for n, e in EXPERIMENTS.items()}))"
+    )
+)
+
+
 def test_every_module_that_registers_is_discovered():
-    registered = {e.body.__module__ for e in EXPERIMENTS.values()}
-    assert _modules_with_register() <= registered
+    assert _modules_with_register() <= {module for _, module in FOUND.values()}
 
 
-def test_every_experiment_lives_in_paper_or_beyond():
-    for e in EXPERIMENTS.values():
-        assert e.group in GROUPS, e.name
-        assert e.body.__module__.startswith(f"eyefuse.experiments.{e.group}."), e.name
+def test_every_experiment_found_lives_in_paper_or_beyond():
+    for name, (group, module) in FOUND.items():
+        assert group in GROUPS, name
+        assert module.startswith(f"eyefuse.experiments.{group}."), name
 
 
 def test_registered_experiments_include_the_paper_and_beyond():
     assert {"table1", "table2", "table3", "fig1", "fig2", "fig3", "fig4", "fit"} <= {
-        n for n, e in EXPERIMENTS.items() if e.group == "paper"
+        n for n, (g, _) in FOUND.items() if g == "paper"
     }
-    assert {"compare", "faults"} <= {n for n, e in EXPERIMENTS.items() if e.group == "beyond"}
+    assert {"compare", "faults"} <= {n for n, (g, _) in FOUND.items() if g == "beyond"}
 
 
-def test_list_shows_every_experiment_under_its_group(capsys):
-    assert main(["list"]) == 0
-    lines = capsys.readouterr().out.splitlines()
+def test_list_shows_every_experiment_under_its_group():
+    lines = _fresh("from eyefuse.cli import main; main(['list'])").splitlines()
     group = None
     seen = {}
     for line in lines:
@@ -57,7 +74,7 @@ def test_list_shows_every_experiment_under_its_group(capsys):
             group = line.rstrip(":")
         else:
             seen[line.split()[0]] = group
-    assert seen == {n: e.group for n, e in EXPERIMENTS.items()}
+    assert seen == {n: g for n, (g, _) in FOUND.items()}
 
 
 @pytest.mark.parametrize("name", sorted(EXPERIMENTS))
