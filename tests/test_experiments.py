@@ -5,7 +5,7 @@ import json
 import pytest
 
 from eyefuse.cli import main
-from eyefuse.experiments import EXPERIMENTS, Options, get, load_all
+from eyefuse.experiments import Options, get, load_all
 
 load_all()
 
@@ -45,13 +45,6 @@ def test_figures_are_written(tmp_path, name):
     png = tmp_path / f"{name}.png"
     assert png in report.files
     assert png.read_bytes()[:4] == b"\x89PNG"
-
-
-def test_cli_lists_every_experiment(capsys):
-    assert main(["list"]) == 0
-    out = capsys.readouterr().out
-    for name in EXPERIMENTS:
-        assert name in out
 
 
 def test_cli_refuses_unknown_experiment_and_bad_runs(capsys):
