@@ -30,6 +30,7 @@ __all__ = [
     "check_out",
     "compare_table",
     "estimated_memory",
+    "generator",
     "progress",
     "relative_difference",
     "settings_record",
@@ -91,6 +92,13 @@ def settings_record(settings: Any, leave_out: tuple[str, ...] = ()) -> dict[str,
         for k, v in asdict(settings).items()
         if k not in leave_out
     }
+
+
+def generator(seed: int, *keys: int) -> np.random.Generator:
+    """The random generator of one part of an experiment, from its seed and the part's keys
+    (e.g. the group index): `SeedSequence([seed, *keys])`, so parts never share a stream
+    and `generator(seed)` is `default_rng(seed)`."""
+    return np.random.default_rng(np.random.SeedSequence([seed, *keys]))
 
 
 def _plain(value: Any) -> Any:

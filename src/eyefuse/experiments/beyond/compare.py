@@ -44,7 +44,7 @@ from ...methods import estimator_names, make_estimator, method_spec
 from ...servo import ServoConfig, servo
 from ...sim import PLACEMENTS, PinholeCamera, SimWorld, sample_scenario
 from .. import register
-from ..common import Options, Report, compare_table, progress, write_csv, write_json
+from ..common import Options, Report, compare_table, generator, progress, write_csv, write_json
 from ..paper.settings import REPRODUCED, PaperSettings
 from ..plots import residual_figure
 
@@ -190,12 +190,12 @@ def run_cell(
     affine: list[dict[int, np.ndarray]] = []
     calibrated: list[dict[int, np.ndarray]] = []
     for g, size in enumerate(sizes):
-        rng = np.random.default_rng([seed, g])
+        rng = generator(seed, g)
         cameras = cameras_for(placement, n_cameras, settings.camera_distance_mm, rng)
         scenario = sample_scenario(int(size), rng, settings.travel_mm, settings.target_spread_mm)
         world_seed = int(rng.integers(2**63))
         for method in methods:
-            world = SimWorld(cameras, scenario, noise, np.random.default_rng(world_seed))
+            world = SimWorld(cameras, scenario, noise, generator(world_seed))
             t0 = time.perf_counter()
             estimator = make_estimator(method, cameras=cameras, kalman=settings.kalman)
             recorder = _TruePositions(estimator, world)

@@ -23,7 +23,7 @@ from ...methods import make_estimator
 from ...servo import ServoConfig, ServoResult, servo
 from ...sim import SimWorld, paper_cameras, sample_scenario
 from ...sim.faults import Fault
-from ..common import settings_record
+from ..common import generator, settings_record
 from ..paper.settings import PaperSettings
 
 __all__ = ["CRITERION", "FaultCell", "Group", "fault_config", "fault_settings", "run_fault_cell"]
@@ -123,7 +123,7 @@ def run_fault_cell(
     for i, (j, n) in enumerate(zip(failing, sizes, strict=True)):
         if n == 0:
             continue
-        rng = np.random.default_rng([seed, i])
+        rng = generator(seed, i)
         scenario = sample_scenario(int(n), rng, settings.travel_mm, settings.target_spread_mm)
         if drop_failing:
             world = SimWorld(

@@ -14,6 +14,7 @@ from ...core.termination import Progress, Termination
 from ...methods import make_estimator
 from ...servo import ServoConfig, ServoResult, servo
 from ...sim import SimWorld
+from ..common import generator
 from .settings import PaperSettings
 
 __all__ = ["Cell", "cells_on_one_trajectory", "run_cell", "run_uncapped", "stops_on_trajectory"]
@@ -88,7 +89,7 @@ def run_cell(
     settings: PaperSettings, method: str, criterion: str, n_cameras: int, runs: int, seed: int
 ) -> tuple[Cell, ServoResult, SimWorld]:
     """Run one cell. Every cell with the same seed sees the same starts and targets."""
-    rng = np.random.default_rng(seed)
+    rng = generator(seed)
     world = settings.world(n_cameras, runs, rng)
     estimator = make_estimator(method, kalman=settings.kalman)
     result = servo(world, estimator, settings.servo_config(criterion))
@@ -102,7 +103,7 @@ def run_uncapped(
     """The batch `run_cell` would run, with no convergence criterion and I_max + 1
     iterations: every criterion can be evaluated on it afterwards (`stops_on_trajectory`).
     """
-    rng = np.random.default_rng(seed)
+    rng = generator(seed)
     world = settings.world(n_cameras, runs, rng)
     config = replace(
         settings.servo_config("5p"),  # the criterion is replaced: none, I_max + 1

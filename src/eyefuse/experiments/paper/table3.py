@@ -36,6 +36,7 @@ from ..common import (
     Options,
     Report,
     compare_table,
+    generator,
     progress,
     relative_difference,
     settings_record,
@@ -69,7 +70,7 @@ def _noise_levels() -> dict[str, float]:
 
 
 def _cell(criterion: str, retest: bool, noise_px: float, runs: int, seed: int) -> dict[str, Any]:
-    rng = np.random.default_rng(seed)
+    rng = generator(seed)
     start, hole = np.tile(START_MM, (runs, 1)), np.tile(HOLE_MM, (runs, 1))
     goal = np.asarray(HOLE_MM) + np.asarray(GOAL_OFFSET_MM)
     centre = tuple((np.asarray(START_MM) + goal) / 2)
