@@ -26,7 +26,8 @@ import time
 
 import numpy as np
 
-from eyefuse.experiments.demo import DemoConfig, run_peg_in_hole
+from eyefuse.scene.config import DemoConfig
+from eyefuse.scene.procedure import run_peg_in_hole
 from eyefuse.scene.world import SceneWorld
 
 

@@ -27,6 +27,7 @@ def _positive_int(text: str) -> int:
 
 def _parser() -> argparse.ArgumentParser:
     from .experiments import EXPERIMENTS, load_all
+    from .scene.procedure import PROCEDURES
 
     load_all()
     parser = argparse.ArgumentParser(
@@ -63,7 +64,12 @@ def _parser() -> argparse.ArgumentParser:
     )
     rep.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     demo = sub.add_parser("demo", help="the main job: position a tool with uncalibrated cameras")
-    demo.add_argument("--config", type=Path, default=None, help="scene TOML file")
+    demo.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        help="scene TOML file (examples/scene.toml holds the defaults; not with --sim)",
+    )
     demo.add_argument(
         "--out",
         type=Path,
@@ -78,10 +84,11 @@ def _parser() -> argparse.ArgumentParser:
     )
     demo.add_argument(
         "--method",
-        choices=("paper", "km-rls"),
-        default="paper",
-        help="the paper's Kalman filter and 2p|1mm (default) or eyefuse's km-rls estimator "
-        "with the covariance stop (scene only; docs/scene.md)",
+        choices=list(PROCEDURES),
+        default=None,
+        help="paper: the paper's Kalman filter and 2p|1mm; km-rls: eyefuse's estimator with "
+        "gain 0.7 and the covariance stop (default: the config's procedure, the paper's; "
+        "with --sim: the paper's at its reproduced settings; docs/scene.md)",
     )
     return parser
 
@@ -103,14 +110,24 @@ def _reproduce(args: argparse.Namespace) -> int:
 
 def _demo(args: argparse.Namespace) -> int:
     if args.sim:
-        from .sim_demo import run_sim_demo
+        from .errors import ConfigError
+        from .experiments.demos import run_sim_demo
 
-        print(run_sim_demo(out=args.out, seed=args.seed))
+        if args.config is not None:
+            raise ConfigError(
+                "--config", str(args.config), "no file with --sim (it describes the MuJoCo scene)"
+            )
+        print(run_sim_demo(out=args.out, seed=args.seed, method=args.method or "paper"))
         return 0
-    from .experiments.demo import load_demo_config, run_demo
-    from .experiments.table4 import with_method
+    from msgspec.structs import replace
 
-    config = with_method(load_demo_config(args.config), args.method)
+    from .experiments.demos import run_demo
+    from .scene.config import load_demo_config
+    from .scene.procedure import with_method
+
+    config = load_demo_config(args.config)
+    if args.method is not None:
+        config = replace(config, procedure=with_method(config.procedure, args.method))
     print(run_demo(config, args.out, args.seed).text())
     return 0
 

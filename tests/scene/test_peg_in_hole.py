@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from eyefuse.core.status import Status
-from eyefuse.experiments.demo import run_demo
+from eyefuse.experiments.demos import run_demo
 
 pytestmark = pytest.mark.scene
 

@@ -20,7 +20,7 @@ def load_all() -> None:
 _MODULES: list[str] = [
     "paper_sim",
     "paper_figures",
-    "table4",
+    "paper.table4",
     "compare",
     "fig4",
     "table3",

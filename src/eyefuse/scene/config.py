@@ -13,40 +13,20 @@ Frames (all positions the controller and the user see are in the *task frame*):
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Annotated
+
+import msgspec
 
 from eyefuse.errors import ConfigError
-from eyefuse.scene._toml import Table
+from eyefuse.scene._schema import Position, Settings, integer, number, read
+from eyefuse.scene.procedure import ProcedureConfig
+from eyefuse.vision.template import TrackerConfig
 
-__all__ = ["CameraConfig", "SceneConfig", "default_cameras", "scene_config_from_table"]
-
-_CAMERA_KEYS = (
-    "azimuth_deg",
-    "elevation_deg",
-    "distance_mm",
-    "roll_deg",
-    "fovy_deg",
-    "width",
-    "height",
-    "k1",
-    "blur_sigma_px",
-    "noise_sigma",
-)
-_SCENE_KEYS = (
-    "hole_mm",
-    "start_mm",
-    "task_origin_mm",
-    "lookat_mm",
-    "hole_radius_mm",
-    "peg_radius_mm",
-    "hole_depth_mm",
-    "contact_force_n",
-    "cameras",
-)
+__all__ = ["CameraConfig", "DemoConfig", "SceneConfig", "default_cameras", "load_demo_config"]
 
 
-@dataclass(frozen=True)
-class CameraConfig:
+class CameraConfig(Settings, frozen=True):
     """One camera, placed by spherical coordinates around the look-at point.
 
     Attributes:
@@ -64,16 +44,16 @@ class CameraConfig:
         noise_sigma: Gaussian sensor noise added per pixel and channel, grey levels.
     """
 
-    azimuth_deg: float
-    elevation_deg: float
-    distance_mm: float = 1500.0
-    roll_deg: float = 0.0
-    fovy_deg: float = 18.0
-    width: int = 640
-    height: int = 480
-    k1: float = 0.0
-    blur_sigma_px: float = 0.0
-    noise_sigma: float = 2.0
+    azimuth_deg: Annotated[float, number(-360.0, 360.0)]
+    elevation_deg: Annotated[float, number(5.0, 85.0)]
+    distance_mm: Annotated[float, number(600.0, 4000.0)] = 1500.0
+    roll_deg: Annotated[float, number(-180.0, 180.0)] = 0.0
+    fovy_deg: Annotated[float, number(5.0, 90.0)] = 18.0
+    width: Annotated[int, integer(64, 2048)] = 640
+    height: Annotated[int, integer(64, 2048)] = 480
+    k1: Annotated[float, number(-0.5, 0.5)] = 0.0
+    blur_sigma_px: Annotated[float, number(0.0, 5.0)] = 0.0
+    noise_sigma: Annotated[float, number(0.0, 30.0)] = 2.0
 
 
 def default_cameras() -> tuple[CameraConfig, ...]:
@@ -85,8 +65,7 @@ def default_cameras() -> tuple[CameraConfig, ...]:
     )
 
 
-@dataclass(frozen=True)
-class SceneConfig:
+class SceneConfig(Settings, frozen=True):
     """The physical scene. Positions in the task frame (z down), mm.
 
     Attributes:
@@ -95,66 +74,57 @@ class SceneConfig:
         task_origin_mm: (3,) task-frame origin in DH frame 0 (z up), mm.
         lookat_mm: (3,) point the cameras look at.
         hole_radius_mm: radius of the hole (in-radius of its 16-sided wall).
-        peg_radius_mm: radius of the peg; the radial clearance is the difference.
+        peg_radius_mm: radius of the peg, less than the hole's; the radial clearance is the
+            difference.
         hole_depth_mm: depth of the hole.
         contact_force_n: the guarded move stops when the peg's contact force exceeds it, N.
         cameras: 2 to 6 cameras.
     """
 
-    hole_mm: tuple[float, float, float] = (-30.0, 340.0, 163.0)
-    start_mm: tuple[float, float, float] = (150.0, 250.0, 0.0)
-    task_origin_mm: tuple[float, float, float] = (450.0, 0.0, -150.0)
-    lookat_mm: tuple[float, float, float] = (60.0, 295.0, 90.0)
-    hole_radius_mm: float = 8.0
-    peg_radius_mm: float = 6.5
-    hole_depth_mm: float = 40.0
-    contact_force_n: float = 10.0
-    cameras: tuple[CameraConfig, ...] = field(default_factory=default_cameras)
+    hole_mm: Position = (-30.0, 340.0, 163.0)
+    start_mm: Position = (150.0, 250.0, 0.0)
+    task_origin_mm: Position = (450.0, 0.0, -150.0)
+    lookat_mm: Position = (60.0, 295.0, 90.0)
+    hole_radius_mm: Annotated[float, number(3.0, 20.0)] = 8.0
+    peg_radius_mm: Annotated[float, number(2.0, 19.0)] = 6.5
+    hole_depth_mm: Annotated[float, number(10.0, 50.0)] = 40.0
+    contact_force_n: Annotated[float, number(0.5, 200.0)] = 10.0
+    cameras: Annotated[tuple[CameraConfig, ...], msgspec.Meta(min_length=2, max_length=6)] = (
+        msgspec.field(default_factory=default_cameras)
+    )
+
+    def __post_init__(self) -> None:
+        if self.peg_radius_mm >= self.hole_radius_mm:
+            raise ConfigError(
+                "scene.peg_radius_mm",
+                self.peg_radius_mm,
+                f"less than hole_radius_mm = {self.hole_radius_mm:g} (the peg must fit)",
+            )
 
     @property
     def n_cameras(self) -> int:
         return len(self.cameras)
 
 
-def _camera_from_table(t: Table) -> CameraConfig:
-    return CameraConfig(
-        azimuth_deg=t.number("azimuth_deg", 0.0, -360.0, 360.0),
-        elevation_deg=t.number("elevation_deg", 35.0, 5.0, 85.0),
-        distance_mm=t.number("distance_mm", 1500.0, 600.0, 4000.0),
-        roll_deg=t.number("roll_deg", 0.0, -180.0, 180.0),
-        fovy_deg=t.number("fovy_deg", 18.0, 5.0, 90.0),
-        width=t.integer("width", 640, 64, 2048),
-        height=t.integer("height", 480, 64, 2048),
-        k1=t.number("k1", 0.0, -0.5, 0.5),
-        blur_sigma_px=t.number("blur_sigma_px", 0.0, 0.0, 5.0),
-        noise_sigma=t.number("noise_sigma", 2.0, 0.0, 30.0),
-    )
+class DemoConfig(Settings, frozen=True):
+    """Everything `eyefuse demo` reads from its TOML file: ``[scene]`` (with
+    ``[[scene.cameras]]``), ``[tracking]`` and ``[procedure]``; every table may be left out."""
+
+    scene: SceneConfig = msgspec.field(default_factory=SceneConfig)
+    tracking: TrackerConfig = msgspec.field(default_factory=TrackerConfig)
+    procedure: ProcedureConfig = msgspec.field(default_factory=ProcedureConfig)
 
 
-def scene_config_from_table(t: Table) -> SceneConfig:
-    """Build a SceneConfig from the `[scene]` table, refusing unknown keys and bad values.
+def load_demo_config(path: str | Path | None = None) -> DemoConfig:
+    """Read a demo TOML file.
+
+    Args:
+        path: the file; None gives the defaults (those of examples/scene.toml).
 
     Raises:
-        ConfigError: naming the key, the value and what is allowed.
+        ConfigError: the file cannot be read as TOML, or holds an unknown key, a value of
+            the wrong type or out of range; named by its path, with what is allowed.
     """
-    t = Table(t.name, t.data, _SCENE_KEYS)
-    base = SceneConfig()
-    cams = t.tables("cameras", _CAMERA_KEYS, 2, 6)
-    cfg = SceneConfig(
-        hole_mm=t.vector("hole_mm", base.hole_mm, -1000.0, 1000.0),
-        start_mm=t.vector("start_mm", base.start_mm, -1000.0, 1000.0),
-        task_origin_mm=t.vector("task_origin_mm", base.task_origin_mm, -1000.0, 1000.0),
-        lookat_mm=t.vector("lookat_mm", base.lookat_mm, -1000.0, 1000.0),
-        hole_radius_mm=t.number("hole_radius_mm", base.hole_radius_mm, 3.0, 20.0),
-        peg_radius_mm=t.number("peg_radius_mm", base.peg_radius_mm, 2.0, 19.0),
-        hole_depth_mm=t.number("hole_depth_mm", base.hole_depth_mm, 10.0, 50.0),
-        contact_force_n=t.number("contact_force_n", base.contact_force_n, 0.5, 200.0),
-        cameras=tuple(_camera_from_table(c) for c in cams) if cams else base.cameras,
-    )
-    if cfg.peg_radius_mm >= cfg.hole_radius_mm:
-        raise ConfigError(
-            t.key("peg_radius_mm"),
-            cfg.peg_radius_mm,
-            f"less than hole_radius_mm = {cfg.hole_radius_mm:g} (the peg must fit)",
-        )
-    return cfg
+    if path is None:
+        return DemoConfig()
+    return read(path, DemoConfig)

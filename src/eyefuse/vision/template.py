@@ -57,6 +57,11 @@ class TrackerConfig:
     min_contrast: float = 0.5
 
     def __post_init__(self) -> None:
+        for key, lowest in (("margin_px", 0), ("max_template_px", 7), ("search_px", 4)):
+            if getattr(self, key) < lowest:
+                raise ConfigError(f"tracking.{key}", getattr(self, key), f"an integer >= {lowest}")
+        if not self.smooth_px >= 0.0:
+            raise ConfigError("tracking.smooth_px", self.smooth_px, "a number >= 0")
         if not 0.0 < self.min_score <= 1.0:
             raise ConfigError("tracking.min_score", self.min_score, "a number in (0, 1]")
         if not 0.0 < self.min_contrast <= 1.0:

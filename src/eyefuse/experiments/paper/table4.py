@@ -8,38 +8,27 @@ procedure is `eyefuse demo`'s. Reported per series, as in the paper: the mean re
 (mm) from the goal, the mean number of iterations n_i, and the number of insertions.
 
 Every run is made twice, with common random numbers: with the paper's procedure (the
-default, reported as in the paper) and with eyefuse's estimator in it (`EyefuseProcedure`:
-km-rls and the covariance stopping rule, issue 5), reported beside it (docs/scene.md).
+default, reported as in the paper) and with eyefuse's estimator in it (the scene's
+"km-rls" procedure: km-rls and the covariance stopping rule, issue 5), reported beside it
+(docs/scene.md). The scene is imported when the experiment runs (extra ``scene``).
 """
 
 from __future__ import annotations
 
-import dataclasses
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from eyefuse.core.estimators import Estimator, KnownMotionRLS
-from eyefuse.core.stopping import CovarianceStop
-from eyefuse.core.termination import Termination
-from eyefuse.errors import ConfigError, EyefuseError
-from eyefuse.experiments.demo import DemoConfig, ProcedureConfig, run_peg_in_hole
+from eyefuse.errors import EyefuseError
 from eyefuse.experiments.output import compare_table, progress, write_csv, write_json
 from eyefuse.experiments.registry import Options, Report, register
-from eyefuse.scene.config import CameraConfig
-from eyefuse.servo import ServoConfig
 
-__all__ = [
-    "METHODS",
-    "PAPER_TABLE4",
-    "EyefuseProcedure",
-    "eyefuse_procedure",
-    "run_table4",
-    "series_config",
-    "with_method",
-]
+if TYPE_CHECKING:
+    from eyefuse.scene.config import CameraConfig, DemoConfig
+    from eyefuse.scene.procedure import ProcedureConfig
+
+__all__ = ["PAPER_TABLE4", "run_table4", "series_config"]
 
 PAPER_TABLE4 = ((1, 2.5, 12), (2, 2.5, 11), (3, 2.5, 9), (4, 3.0, 9))
 """(series, d [mm], n_i) as printed in the paper's Table 4 (mean: 2.6 mm, 10)."""
@@ -49,65 +38,10 @@ _BUDGET = ("stop_mm", "goal_image_mm", "tool_mark_mm", "target_mark_mm", "goal_o
 START_JITTER_MM = 40.0
 
 
-@dataclass(frozen=True)
-class EyefuseProcedure(ProcedureConfig):
-    """The paper's procedure with eyefuse's estimator and stopping rule (issue 5).
-
-    The test moves, goal offset, new test moves near the target, I_max, the box and the
-    insertion stay the paper procedure's; the Kalman filter becomes `KnownMotionRLS`
-    ("km-rls": known motion, the static target filtered, the image Jacobian refined by
-    every correction move), the gain 0.7, and the criterion d2|d3 becomes
-    `CovarianceStop`: stop when km-rls's predicted 3D error sqrt(|p|^2 + tr C) is below
-    `covariance_mm`, or when one more frame would improve it by less than
-    `covariance_min_gain_mm` while the estimate asks for less than `covariance_mm` of
-    motion. The inherited `termination` string is not used.
-
-    Attributes:
-        gain: s; 0.7, picked on `--seed 7` (4 runs per series: mean d 1.02 mm against
-            1.22 mm at the paper's 0.5), then fixed.
-        covariance_mm: η_max of the covariance rule, mm.
-        covariance_min_gain_mm: δ of the covariance rule, mm (0: off).
-    """
-
-    estimator: str = "km-rls"
-    gain: float = 0.7
-    covariance_mm: float = 0.3
-    covariance_min_gain_mm: float = 0.0
-
-    def servo_config(self) -> ServoConfig:
-        paper = super().servo_config()
-        stop = CovarianceStop(self.covariance_mm, self.covariance_min_gain_mm)
-        return dataclasses.replace(paper, termination=Termination((stop,), self.max_iterations))
-
-    def make_estimator(self) -> Estimator:
-        if self.estimator != "km-rls":
-            raise ConfigError("procedure.estimator", self.estimator, "'km-rls'")
-        return KnownMotionRLS()
-
-
-def eyefuse_procedure(paper: ProcedureConfig, **changes: Any) -> EyefuseProcedure:
-    """`paper` with eyefuse's estimator, gain and stopping rule (and any `changes`)."""
-    fields = {f.name: getattr(paper, f.name) for f in dataclasses.fields(ProcedureConfig)}
-    for own in ("estimator", "gain"):
-        fields.pop(own)
-    return EyefuseProcedure(**{**fields, **changes})
-
-
-METHODS = ("paper", "km-rls")
-"""The procedures the scene offers: the paper's, and eyefuse's estimator in it."""
-
-
-def with_method(config: DemoConfig, method: str) -> DemoConfig:
-    """`config` with the procedure of `method` ("paper": unchanged; "km-rls": eyefuse's)."""
-    if method not in METHODS:
-        raise ConfigError("method", method, "one of " + ", ".join(METHODS))
-    if method == "paper":
-        return config
-    return dataclasses.replace(config, procedure=eyefuse_procedure(config.procedure))
-
-
 def _jitter(cam: CameraConfig, rng: np.random.Generator, noise: float) -> CameraConfig:
-    return dataclasses.replace(
+    from msgspec.structs import replace
+
+    return replace(
         cam,
         azimuth_deg=cam.azimuth_deg + rng.uniform(-10, 10),
         elevation_deg=cam.elevation_deg + rng.uniform(-5, 5),
@@ -119,14 +53,20 @@ def _jitter(cam: CameraConfig, rng: np.random.Generator, noise: float) -> Camera
 
 def series_config(base: DemoConfig, series: int, rng: np.random.Generator) -> DemoConfig:
     """The configuration of series `series` (0-based): re-placed cameras, its noise level."""
+    from msgspec.structs import replace
+
     noise = SERIES_NOISE[series % len(SERIES_NOISE)]
     cams = tuple(_jitter(c, rng, noise) for c in base.scene.cameras)
-    return dataclasses.replace(base, scene=dataclasses.replace(base.scene, cameras=cams))
+    return replace(base, scene=replace(base.scene, cameras=cams))
 
 
 def _one_run(cfg: DemoConfig, series: int, run: int, rng: np.random.Generator) -> dict[str, Any]:
+    from msgspec.structs import replace
+
+    from eyefuse.scene.procedure import run_peg_in_hole
+
     start = np.asarray(cfg.scene.start_mm) + rng.uniform(-START_JITTER_MM, START_JITTER_MM, 3)
-    cfg = dataclasses.replace(cfg, scene=dataclasses.replace(cfg.scene, start_mm=tuple(start)))
+    cfg = replace(cfg, scene=replace(cfg.scene, start_mm=tuple(start)))
     row: dict[str, Any] = {"series": series + 1, "run": run + 1, "start_mm": start.round(2)}
     try:
         res = run_peg_in_hole(cfg, rng)
@@ -218,14 +158,14 @@ def run_table4(
     out_dir: str | Path = "out",
     show_progress: bool = True,
     base: DemoConfig | None = None,
-    eyefuse: EyefuseProcedure | bool | None = True,
+    eyefuse: ProcedureConfig | bool | None = True,
 ) -> Report:
     """Run the four series; write table4.json, table4.csv and figure5.png into `out_dir`.
 
     The paper's procedure (`base.procedure`) always runs; its results are the top-level
     `series`, `mean`, `runs` of table4.json, figure5.png. With `eyefuse`, the same runs
     (same camera placements, starts and noise seeds) are repeated with eyefuse's estimator
-    (`EyefuseProcedure`: km-rls and the covariance stopping rule), reported beside them
+    (the scene's "km-rls" procedure: km-rls and the covariance stop), reported beside them
     in the `"eyefuse"` block (same schema), table4_eyefuse.csv and figure5_eyefuse.png.
 
     Args:
@@ -234,15 +174,20 @@ def run_table4(
         out_dir: output directory.
         show_progress: show a tqdm progress bar.
         base: the configuration to vary (default: the demo's).
-        eyefuse: the eyefuse procedure to run beside the paper's (True: the default one,
-            built from `base.procedure`; False or None: the paper's procedure only).
+        eyefuse: the eyefuse procedure to run beside the paper's (True: "km-rls" in
+            `base.procedure`, `with_method`; False or None: the paper's procedure only).
 
     Returns:
         The report: the table beside the paper's, the files, the data.
     """
+    from msgspec.structs import asdict, replace
+
+    from eyefuse.scene.config import DemoConfig
+    from eyefuse.scene.procedure import ProcedureConfig, with_method
+
     base = base or DemoConfig()
     if eyefuse is True:
-        eyefuse = eyefuse_procedure(base.procedure)
+        eyefuse = with_method(base.procedure, "km-rls")
     out = Path(out_dir)
     series_seeds = np.random.SeedSequence(seed).spawn(len(PAPER_TABLE4))
     jobs = []
@@ -251,10 +196,10 @@ def run_table4(
         cfg = series_config(base, k, np.random.default_rng(cam_seed))
         jobs += [(cfg, k, r, s) for r, s in enumerate(run_seeds)]
     configs = [("paper", base.procedure)]
-    if isinstance(eyefuse, EyefuseProcedure):
+    if isinstance(eyefuse, ProcedureConfig):
         configs.append(("eyefuse", eyefuse))
     all_jobs = [
-        (name, dataclasses.replace(cfg, procedure=proc), k, r, s)
+        (name, replace(cfg, procedure=proc), k, r, s)
         for name, proc in configs
         for cfg, k, r, s in jobs
     ]
@@ -272,7 +217,7 @@ def run_table4(
             "seed": seed,
             "series_noise_sigma": SERIES_NOISE,
             "start_jitter_mm": START_JITTER_MM,
-            "procedure": dataclasses.asdict(base.procedure),
+            "procedure": asdict(base.procedure),
         },
     }
     files = [write_csv(out, "table4", _csv_rows(rows["paper"]))]
@@ -283,15 +228,12 @@ def run_table4(
     )
     blocks = [("paper procedure (KF)", paper)]
     if "eyefuse" in rows:
-        assert isinstance(eyefuse, EyefuseProcedure)
+        assert isinstance(eyefuse, ProcedureConfig)
         ours = _block(rows["eyefuse"])
         data["eyefuse"] = {
             "method": f"{eyefuse.estimator} + {eyefuse.servo_config().termination.label}",
             **ours,
-            "procedure": {
-                **{k: v for k, v in dataclasses.asdict(eyefuse).items() if k != "termination"},
-                "stopping": eyefuse.servo_config().termination.label,
-            },
+            "procedure": _procedure_record(eyefuse),
         }
         blocks.append((f"eyefuse ({eyefuse.estimator})", ours))
         files.append(write_csv(out, "table4_eyefuse", _csv_rows(rows["eyefuse"])))
@@ -305,6 +247,21 @@ def run_table4(
     if figure is not None:
         files.insert(2, figure)
     return Report(_table_text(blocks), tuple(files), data)
+
+
+def _procedure_record(proc: ProcedureConfig) -> dict[str, Any]:
+    """`proc` as table4.json's "eyefuse" block has stored it since issue 5: the fields
+    but the stopping rule's text, the covariance stop's parameters by name, its label."""
+    from msgspec.structs import asdict
+
+    from eyefuse.core.stopping import CovarianceStop
+
+    rule = proc.servo_config().termination
+    record = {k: v for k, v in asdict(proc).items() if k != "termination"}
+    for stop in rule.criteria:
+        if isinstance(stop, CovarianceStop):
+            record |= {"covariance_mm": stop.mm, "covariance_min_gain_mm": stop.min_gain_mm}
+    return {**record, "stopping": rule.label}
 
 
 def _csv_rows(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
