@@ -87,14 +87,10 @@ def main() -> None:
     b, p = figures["batched"], figures["per_run_loop"]
     print(f"| way | Table 1 ({cells} cells x {args.runs} runs) | runs/s | us per run-iteration |")
     print("|---|---|---|---|")
-    print(
-        f"| batched (B = {args.runs}) | {b['seconds']:.2f} s | {b['runs_per_s']:.0f} | "
-        f"{b['us_per_run_iteration']:.2f} |"
-    )
-    print(
-        f"| per-run loop (B = 1, {loop_runs} runs) | {p['table1_extrapolated_s']:.0f} s "
-        f"(extrapolated) | {p['runs_per_s']:.0f} | {p['us_per_run_iteration']:.1f} |"
-    )
+    print(f"| batched (B = {args.runs}) | {b['seconds']:.2f} s | {b['runs_per_s']:.0f} | "
+          f"{b['us_per_run_iteration']:.2f} |")
+    print(f"| per-run loop (B = 1, {loop_runs} runs) | {p['table1_extrapolated_s']:.0f} s "
+          f"(extrapolated) | {p['runs_per_s']:.0f} | {p['us_per_run_iteration']:.1f} |")
     print(f"speed-up {p['table1_extrapolated_s'] / b['seconds']:.0f}x")
     if args.json:
         with open(args.json, "w") as f:

@@ -1,5 +1,6 @@
 """Template tracking on synthetic images: sub-pixel accuracy, loss detection, speed."""
 
+
 import numpy as np
 import pytest
 
