@@ -1,26 +1,47 @@
 """The MuJoCo peg-in-hole scene: PUMA 560, rendered cameras, contact (extra ``scene``).
 
 Importing this package does not import MuJoCo or OpenCV; building a `SceneWorld` does
-(and raises `NotInstalledError` naming the extra if they are missing).
+(and raises `NotInstalledError` naming the extra if they are missing). The settings are
+msgspec Structs (`config`, `procedure`), read from TOML by `load_demo_config`.
 """
 
 from eyefuse.scene.arm import Arm, GuardedMoveResult, IKError
-from eyefuse.scene.config import CameraConfig, SceneConfig, default_cameras
+from eyefuse.scene.config import (
+    CameraConfig,
+    DemoConfig,
+    SceneConfig,
+    default_cameras,
+    load_demo_config,
+)
+from eyefuse.scene.procedure import (
+    PROCEDURES,
+    PegInHoleResult,
+    ProcedureConfig,
+    run_peg_in_hole,
+    with_method,
+)
 from eyefuse.scene.puma import PUMA560, DHTable, dh_fk
 from eyefuse.scene.world import InsertionResult, MarkingError, SceneWorld, StageTimes
 
 __all__ = [
+    "PROCEDURES",
     "PUMA560",
     "Arm",
     "CameraConfig",
     "DHTable",
+    "DemoConfig",
     "GuardedMoveResult",
     "IKError",
     "InsertionResult",
     "MarkingError",
+    "PegInHoleResult",
+    "ProcedureConfig",
     "SceneConfig",
     "SceneWorld",
     "StageTimes",
     "default_cameras",
     "dh_fk",
+    "load_demo_config",
+    "run_peg_in_hole",
+    "with_method",
 ]
