@@ -147,7 +147,7 @@ def test_importing_the_scene_does_not_import_heavy_dependencies():
     subprocess.run([sys.executable, "-c", code], check=True)
 
 
-def test_the_experiments_do_not_need_msgspec_to_be_listed():
+def test_the_table4_module_imports_without_msgspec():  # the scene is imported when it runs
     import subprocess
     import sys
 

@@ -3,8 +3,7 @@
 The true projection (`project_true`) is used here, in the test, and nowhere in the loop.
 """
 
-import dataclasses
-
+import msgspec
 import numpy as np
 import pytest
 
@@ -17,8 +16,8 @@ pytestmark = pytest.mark.scene
 
 def _clean_config() -> SceneConfig:
     base = SceneConfig()
-    cams = tuple(dataclasses.replace(c, k1=0.0, blur_sigma_px=0.0) for c in base.cameras)
-    return dataclasses.replace(base, cameras=cams)
+    cams = tuple(msgspec.structs.replace(c, k1=0.0, blur_sigma_px=0.0) for c in base.cameras)
+    return msgspec.structs.replace(base, cameras=cams)
 
 
 def test_scene_world_is_a_world(world):
@@ -129,7 +128,7 @@ def test_six_cameras_with_distortion_and_blur_all_see_both_marks():
         ),
     )
     with SceneWorld(
-        dataclasses.replace(SceneConfig(), cameras=cams), np.random.default_rng(2)
+        msgspec.structs.replace(SceneConfig(), cameras=cams), np.random.default_rng(2)
     ) as w:
         w.move(np.array([[-20.0, 10.0, 15.0]]), np.array([True]))
         obs = w.observe()
@@ -178,6 +177,6 @@ def test_a_half_hidden_target_is_marked_only_once_it_is_in_full_view(monkeypatch
 def test_cameras_that_see_no_marks_are_refused_with_what_to_move():
     from eyefuse.scene.world import MarkingError
 
-    cfg = dataclasses.replace(SceneConfig(), lookat_mm=(900.0, -900.0, 0.0))
+    cfg = msgspec.structs.replace(SceneConfig(), lookat_mm=(900.0, -900.0, 0.0))
     with pytest.raises(MarkingError, match=r"camera 0: the tool mark is not .*move the cameras"):
         SceneWorld(cfg, np.random.default_rng(0))

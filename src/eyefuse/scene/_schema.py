@@ -91,6 +91,7 @@ def convert(data: Any, tp: type[T]) -> T:
 
 
 def _config_error(message: str, data: Any, tp: Any) -> ConfigError:
+    """msgspec's `message` about `data` read as `tp`, as a ConfigError naming the key."""
     match = re.fullmatch(r"(.*?)(?: - at `\$(.*)`)?", message, re.DOTALL)
     assert match is not None  # the pattern matches every string
     what, where = match.group(1), match.group(2) or ""
@@ -100,8 +101,9 @@ def _config_error(message: str, data: Any, tp: Any) -> ConfigError:
     unknown = re.fullmatch(r"Object contains unknown field `(.*)`", what)
     missing = re.fullmatch(r"Object missing required field `(.*)`", what)
     types = _types_along(tp, path)
-    if unknown or missing:
-        key = (unknown or missing).group(1)  # type: ignore[union-attr]
+    found = unknown or missing
+    if found:
+        key = found.group(1)
         keys = ", ".join(_fields(types[-1]))
         allowed = f"a known key; allowed keys are {keys}" if unknown else "required"
         if missing:
