@@ -10,9 +10,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from eyefuse.core.estimators import Frame
+from eyefuse.core.estimators import Estimator, Frame
 
 D = 50.0 * np.eye(3)
+
+
+def start(estimator: Estimator, H: np.ndarray, test_moves: np.ndarray = D) -> None:
+    """What the servo does after the first test moves: reset, then the test-move hook."""
+    B, J = H.shape[0], H.shape[1] // 2
+    estimator.reset(B, J)
+    estimator.new_test_moves(H, test_moves, np.zeros((B, 3)), np.zeros((B, J, 2)))
 
 
 @dataclass

@@ -3,12 +3,13 @@
 import numpy as np
 import pytest
 
+from _linear_cases import start
 from eyefuse.core.estimators import KalmanFilter
 from eyefuse.core.estimators.base import Frame
 from eyefuse.core.fusion import NormalMatrix, normal_equations
 from eyefuse.core.lastaxis import all_last, any_last, max_last, min_last, norm_last
 from eyefuse.core.linalg3 import inv3
-from eyefuse.servo_result import LogRecorder
+from eyefuse.servo.result import LogRecorder
 
 
 @pytest.mark.parametrize("shape", [(1000, 2), (1000, 3), (7, 3, 2), (3, 500, 3), (1, 3)])
@@ -34,14 +35,17 @@ def test_normal_matrix_equals_normal_equations_as_weights_change(rng):
     H = rng.normal(size=(B, 2 * J, 3)) * 200
     weights = np.ones((B, J))
     normal = NormalMatrix()
+    normal.new_jacobian(H)
     for k in range(6):
         if k % 2:
             weights = weights.copy()
             weights[rng.uniform(size=(B, J)) < 0.1] = rng.uniform()
         if k == 4:
-            H = H + 1.0  # a new H: every run anew
+            H += 1.0  # a new H, edited in place: told explicitly, not found by identity
+            normal.new_jacobian(H)
         z = rng.normal(size=(B, 2 * J)) * 30
-        A, b = normal(H, z, weights)
+        A, b, changed = normal(z, weights)
+        assert changed.all() if k in (0, 4) else not changed.all()
         A_ref, b_ref = normal_equations(H, z, weights)
         assert np.array_equal(A, A_ref) and np.array_equal(b, b_ref)
 
@@ -50,8 +54,7 @@ def _kalman_run(rng, B, J, steps, full):
     H = rng.normal(size=(B, 2 * J, 3)) * 200
     D = np.eye(3) * 50.0
     kf = KalmanFilter()
-    kf.reset(B)
-    kf.set_jacobian(H, D)
+    start(kf, H, D)
     weights = np.ones((B, J))
     out = []
     for k in range(steps):

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from _linear_cases import D, linear_case
+from _linear_cases import D, linear_case, start
 from eyefuse.baselines import (
     BroydenBaseline,
     BroydenSettings,
@@ -17,8 +17,7 @@ from eyefuse.sim import PinholeCamera, paper_cameras, random_cameras
 
 
 def _two_frames(est, case):
-    est.reset(case.e.shape[0])
-    est.set_jacobian(case.H, D)
+    start(est, case.H, D)
     est.update(case.frames[0])
     est.update(case.frames[1])
 
@@ -65,8 +64,8 @@ def test_triangulation_is_exact_without_noise(rng, cameras):
     rig = CameraRig(cameras)
     X = rng.uniform(-300, 300, (50, 3))
     px, _ = rig.project(X)
-    for start in (None, X + 30.0):
-        X_hat, info = triangulate(rig, px, np.ones((50, len(cameras))), start_mm=start)
+    for start_mm in (None, X + 30.0):
+        X_hat, info = triangulate(rig, px, np.ones((50, len(cameras))), start_mm=start_mm)
         np.testing.assert_allclose(X_hat, X, atol=1e-6)
     assert np.all(np.linalg.eigvalsh(info) > 0)
 

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from _linear_cases import start
 from eyefuse.core.estimators import Frame, KalmanFilter, KnownMotionKalman, KnownMotionRLS
 
 
@@ -20,25 +21,24 @@ def test_displacement_moves_the_error_estimate_by_exactly_that(rng, estimator):
     D = np.eye(3) * 50
     H = np.tile(np.array([[0.7, 0, 0], [0, 0, 0.7], [0, 0.7, 0], [0, 0, 0.7]]) * 50, (B, 1, 1))
     est = estimator()
-    est.reset(B)
-    est.set_jacobian(H, D)
+    start(est, H, D)
     for _ in range(5):
         before = est.update(
             _frame(rng.normal(size=(B, 2 * J)) * 30, np.ones((B, J)), np.zeros((B, 3)))
         ).error_mm
     delta = np.array([[-50.0, 0, 0], [0, 50, 0], [0, 0, 0], [50, -50, 50]])  # one flipped
-    est.displaced(delta)
-    est.set_jacobian(H, D)
+    est.new_test_moves(H, D, delta, np.zeros((B, J, 2)))
     blind = np.zeros((B, J))  # a frame that says nothing: the estimate only moves along
     after = est.update(_frame(np.zeros((B, 2 * J)), blind, np.zeros((B, 3)))).error_mm
     np.testing.assert_allclose(after - before, delta, atol=1e-6)
 
 
-def test_estimators_without_motion_model_ignore_it(rng):
+def test_estimators_without_motion_model_only_take_the_new_jacobian(rng):
     kf = KalmanFilter()
-    kf.reset(2)
-    kf.set_jacobian(rng.normal(size=(2, 4, 3)), np.eye(3))
-    kf.displaced(np.ones((2, 3)))  # the default: nothing to do, nothing raised
+    start(kf, rng.normal(size=(2, 4, 3)), np.eye(3))
+    H = rng.normal(size=(2, 4, 3))
+    kf.new_test_moves(H, np.eye(3), np.ones((2, 3)), np.ones((2, 2, 2)))
+    assert kf.H is H
 
 
 def test_new_test_moves_rebase_the_goal_mean_instead_of_looking_like_bumped_cameras():
@@ -51,8 +51,7 @@ def test_new_test_moves_rebase_the_goal_mean_instead_of_looking_like_bumped_came
     R_new = R_old + rng.normal(0, 0.05, R_old.shape)  # the refined test moves
     target = rng.normal(300, 50, (1, J, 2))
     est = KnownMotionRLS()
-    est.reset(1)
-    est.set_jacobian(R_old @ D, D)
+    start(est, R_old @ D, D)
     p = np.array([[20.0, -10.0, 5.0]])
 
     def frame(R, moved):
@@ -64,8 +63,7 @@ def test_new_test_moves_rebase_the_goal_mean_instead_of_looking_like_bumped_came
         est.update(frame(R_old, np.zeros((1, 3))))
     old_mean = est.target.mean_px.copy()
     shift = ((R_new - R_old) @ dc).reshape(1, J, 2)
-    est.displaced(np.zeros((1, 3)), shift)  # what the servo says after new test moves
-    est.set_jacobian(R_new @ D, D)
+    est.new_test_moves(R_new @ D, D, np.zeros((1, 3)), shift)  # what the servo says
     np.testing.assert_allclose(est.target.mean_px, old_mean + shift, atol=1e-9)
     estimate = est.update(frame(R_new, np.zeros((1, 3))))
     assert np.all(np.isfinite(estimate.error_mm))  # no camera screened out as bumped

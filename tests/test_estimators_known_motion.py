@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from _linear_cases import D, linear_case
+from _linear_cases import D, linear_case, start
 from eyefuse.core.estimators.known_motion import KnownMotionKalman, KnownMotionSettings
 from eyefuse.errors import ConfigError
 
@@ -13,8 +13,7 @@ PLAIN = dict(
 
 
 def run(estimator, case):
-    estimator.reset(case.e.shape[0])
-    estimator.set_jacobian(case.H, D)
+    start(estimator, case.H, D)
     return [estimator.update(f) for f in case.frames]
 
 

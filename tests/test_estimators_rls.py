@@ -3,15 +3,14 @@
 import numpy as np
 import pytest
 
-from _linear_cases import D, linear_case
+from _linear_cases import D, linear_case, start
 from eyefuse.core.estimators.jacobian_prior import TEST_MOVE_NOISE, jacobian_prior
 from eyefuse.core.estimators.rls import KnownMotionRLS, RLSSettings
 from eyefuse.errors import ConfigError
 
 
 def run(estimator, case, n=None):
-    estimator.reset(case.e.shape[0])
-    estimator.set_jacobian(case.H, D)
+    start(estimator, case.H, D)
     return [estimator.update(f) for f in case.frames[:n]]
 
 
@@ -105,8 +104,7 @@ def test_recovers_after_frames_that_determine_nothing(rng):
     """With one camera gone p is undetermined (NaN, the servo holds); it comes back."""
     case = linear_case(rng, noise=0.0, K=14)
     est = KnownMotionRLS(RLSSettings(curvature_px_per_mm2=0.0))
-    est.reset(len(case.e))
-    est.set_jacobian(case.H, D)
+    start(est, case.H, D)
     for k, frame in enumerate(case.frames):
         if 4 <= k < 8:
             weights = frame.weights.copy()

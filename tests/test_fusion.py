@@ -100,9 +100,10 @@ def test_rank_watch_equals_determinacy_as_cameras_come_and_go(rng):
     from eyefuse.core.rank import RankWatch, determinacy
 
     H = rng.normal(size=(50, 6, 3))
-    watch = RankWatch()
+    watch = RankWatch(H)
     for step in range(10):
         if step == 5:
-            H = rng.normal(size=(50, 6, 3))  # new test moves: a new H
+            H[:] = rng.normal(size=(50, 6, 3))  # new test moves, in place: told explicitly
+            watch.new_jacobian(H)
         w = (rng.random((50, 3)) < 0.7).astype(float) * rng.uniform(0.5, 1, (50, 3))
-        np.testing.assert_allclose(watch(H, w), determinacy(H, w), rtol=1e-12)
+        np.testing.assert_allclose(watch(w), determinacy(H, w), rtol=1e-12)

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from _linear_cases import start
 from eyefuse.core.estimators import Frame, KalmanFilter, KalmanSettings, LeastSquares
 from eyefuse.errors import ConfigError
 
@@ -32,8 +33,7 @@ def test_information_form_equals_textbook_filter(rng):
     D = np.eye(3) * 50
     zs = rng.normal(size=(12, 4)) * 20
     kf = KalmanFilter()
-    kf.reset(1)
-    kf.set_jacobian(H, D)
+    start(kf, H, D)
     ours = np.array([kf.update(_frame(z[None], np.ones((1, 2)))).xi[0] for z in zs])
     s = KalmanSettings()
     expected = _textbook_kf(H[0], zs, s.p0, s.q, s.r, s.xi0)
@@ -47,8 +47,7 @@ def test_r_to_zero_is_least_squares(rng):
     kf = KalmanFilter(KalmanSettings(r=1e-10))
     ls = LeastSquares()
     for est in (kf, ls):
-        est.reset(50)
-        est.set_jacobian(H, D)
+        start(est, H, D)
     for _ in range(5):
         frame = _frame(rng.normal(size=(50, 6)) * 20, np.ones((50, 3)))
         np.testing.assert_allclose(kf.update(frame).xi, ls.update(frame).xi, rtol=1e-6, atol=1e-8)
@@ -57,8 +56,7 @@ def test_r_to_zero_is_least_squares(rng):
 def test_large_r_trusts_the_prior(rng):
     H = rng.normal(size=(3, 4, 3)) * 30
     kf = KalmanFilter(KalmanSettings(r=1e12))
-    kf.reset(3)
-    kf.set_jacobian(H, np.eye(3) * 50)
+    start(kf, H, np.eye(3) * 50)
     xi = kf.update(_frame(rng.normal(size=(3, 4)) * 100, np.ones((3, 2)))).xi
     np.testing.assert_allclose(xi, 1.0, atol=1e-6)
 
@@ -72,8 +70,7 @@ def test_zero_weight_camera_is_ignored(rng):
     results = []
     for zz in (z, z2):
         kf = KalmanFilter()
-        kf.reset(2)
-        kf.set_jacobian(H, np.eye(3) * 50)
+        start(kf, H, np.eye(3) * 50)
         results.append(kf.update(_frame(zz, w)).xi)
     np.testing.assert_allclose(results[0], results[1], rtol=1e-12)
 
@@ -82,8 +79,7 @@ def test_error_is_linear_combination_of_test_moves(rng):
     """Eq. (5): d_e = Σ ξ_i d_i."""
     D = rng.normal(size=(3, 3)) * 50
     ls = LeastSquares()
-    ls.reset(4)
-    ls.set_jacobian(rng.normal(size=(4, 4, 3)), D)
+    start(ls, rng.normal(size=(4, 4, 3)), D)
     est = ls.update(_frame(rng.normal(size=(4, 4)), np.ones((4, 2))))
     np.testing.assert_allclose(est.error_mm, est.xi @ D.T)
     np.testing.assert_allclose(est.error_mm[0], sum(est.xi[0, i] * D[:, i] for i in range(3)))

@@ -1,6 +1,5 @@
 """Template tracking on synthetic images: sub-pixel accuracy, loss detection, speed."""
 
-
 import numpy as np
 import pytest
 

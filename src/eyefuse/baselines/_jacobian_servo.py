@@ -11,6 +11,7 @@ from abc import abstractmethod
 
 import numpy as np
 
+from ..core.affine import jacobian_from_test_moves
 from ..core.estimators.base import Estimate, Estimator, Frame
 from ..core.fusion import weighted_least_squares
 
@@ -21,8 +22,7 @@ def image_based_estimate(
     jacobian: np.ndarray, z: np.ndarray, weights: np.ndarray, test_moves: np.ndarray
 ) -> Estimate:
     """The error estimate p̂ (B, 3) mm from Ĵ (B, 2J, 3), z (B, 2J) and camera weights."""
-    p = weighted_least_squares(jacobian, z, weights)
-    return Estimate(xi=p @ np.linalg.inv(test_moves).T, error_mm=p)
+    return Estimate.from_error(weighted_least_squares(jacobian, z, weights), test_moves)
 
 
 def secant_pair(
@@ -45,13 +45,15 @@ class SecantJacobianEstimator(Estimator):
     from each correction move Δm and its observed tool image step Δf, and the image-based
     step p̂ = Ĵ⁺ z. Subclasses say how one (Δf, Δm) pair refines Ĵ."""
 
-    def reset(self, n_runs: int) -> None:
-        super().reset(n_runs)
+    def reset(self, n_runs: int, n_cameras: int) -> None:
+        super().reset(n_runs, n_cameras)
         self._previous: tuple[np.ndarray, np.ndarray] | None = None
 
-    def set_jacobian(self, H: np.ndarray, test_moves: np.ndarray) -> None:
-        super().set_jacobian(H, test_moves)
-        self.jacobian = H @ np.linalg.inv(test_moves)
+    def new_test_moves(
+        self, H: np.ndarray, D: np.ndarray, moved_mm: np.ndarray, goal_shift_px: np.ndarray
+    ) -> None:
+        super().new_test_moves(H, D, moved_mm, goal_shift_px)
+        self.jacobian = jacobian_from_test_moves(H, D)
         self._previous = None  # the test moves came in between
 
     @abstractmethod
@@ -63,4 +65,4 @@ class SecantJacobianEstimator(Estimator):
         step, valid = secant_pair(frame.tool_px, prev_px, frame.weights, prev_w)
         self._refine(step, valid, frame.moved_mm)
         self._previous = (frame.tool_px, frame.weights)
-        return image_based_estimate(self.jacobian, frame.z, frame.weights, self.test_moves)
+        return image_based_estimate(self.jacobian, frame.z, frame.weights, self.D)

@@ -43,8 +43,6 @@ class BroydenSettings:
 class BroydenBaseline(SecantJacobianEstimator):
     """Image Jacobian by Broyden rank-one updates; image-based least-squares step."""
 
-    name = "broyden"
-
     def __init__(self, settings: BroydenSettings | None = None) -> None:
         self.settings = settings or BroydenSettings()
 

@@ -117,30 +117,30 @@ class CalibratedTriangulation(Estimator):
         self.rig = CameraRig(cameras)
         self.accumulate = accumulate
         self.prior_noise_px = prior_noise_px
-        self.name = "calibrated" if accumulate else "calibrated-pbvs"
 
-    def reset(self, n_runs: int) -> None:
-        super().reset(n_runs)
-        self._started = False
+    def reset(self, n_runs: int, n_cameras: int) -> None:
+        super().reset(n_runs, n_cameras)
+        B = n_runs
+        self.c = np.zeros((B, 3))  # commanded moves since the first frame, mm
+        self.info_o = np.zeros((B, 3, 3))
+        self.eta_o = np.zeros((B, 3))
+        self.info_g = np.zeros((B, 3, 3))
+        self.eta_g = np.zeros((B, 3))
+        self.target = StaticTarget(B, n_cameras, self.prior_noise_px)
         self._tool_mm: np.ndarray | None = None  # last estimates: the next Gauss-Newton start
         self._goal_mm: np.ndarray | None = None
 
-    def set_jacobian(self, H: np.ndarray, test_moves: np.ndarray) -> None:
-        if getattr(self, "_started", False):
-            changed = np.any(H != self.H, axis=(1, 2))
-            self.c += np.where(changed[:, None], test_moves.sum(axis=1), 0.0)
-        super().set_jacobian(H, test_moves)
+    def new_test_moves(
+        self, H: np.ndarray, D: np.ndarray, moved_mm: np.ndarray, goal_shift_px: np.ndarray
+    ) -> None:
+        super().new_test_moves(H, D, moved_mm, goal_shift_px)
+        # the test moves as made (one flipped to fit the box went the other way)
+        self.c = self.c + moved_mm
+        self.target.shift(goal_shift_px)
+        if self._tool_mm is not None:
+            self._tool_mm = self._tool_mm + moved_mm
 
     def update(self, frame: Frame) -> Estimate:
-        B, J = frame.weights.shape
-        if not self._started:
-            self.c = np.zeros((B, 3))
-            self.info_o = np.zeros((B, 3, 3))
-            self.eta_o = np.zeros((B, 3))
-            self.info_g = np.zeros((B, 3, 3))
-            self.eta_g = np.zeros((B, 3))
-            self.target = StaticTarget(B, J, self.prior_noise_px)
-            self._started = True
         self.c = self.c + frame.moved_mm
         self.target.add(frame.goal_px, frame.weights)
         tool_start = None if self._tool_mm is None else self._tool_mm + frame.moved_mm
@@ -164,5 +164,4 @@ class CalibratedTriangulation(Estimator):
         cov = (np.linalg.inv(Io + eye) + np.linalg.inv(Ig + eye)) * self.target.noise_var_px2[
             :, None, None
         ]
-        xi = p @ np.linalg.inv(self.test_moves).T
-        return Estimate(xi=xi, error_mm=p, covariance_mm2=cov)
+        return Estimate.from_error(p, self.D, cov)

@@ -43,13 +43,13 @@ class KalmanJacobianSettings:
 class KalmanJacobianBaseline(SecantJacobianEstimator):
     """Image Jacobian as the state of a per-row Kalman filter; image-based step."""
 
-    name = "kf-jacobian"
-
     def __init__(self, settings: KalmanJacobianSettings | None = None) -> None:
         self.settings = settings or KalmanJacobianSettings()
 
-    def set_jacobian(self, H: np.ndarray, test_moves: np.ndarray) -> None:
-        super().set_jacobian(H, test_moves)
+    def new_test_moves(
+        self, H: np.ndarray, D: np.ndarray, moved_mm: np.ndarray, goal_shift_px: np.ndarray
+    ) -> None:
+        super().new_test_moves(H, D, moved_mm, goal_shift_px)
         B, M = H.shape[:2]
         self.P = np.tile(np.eye(3) * self.settings.p0, (B, M, 1, 1))
 

@@ -82,22 +82,27 @@ class NormalMatrix:
     """`normal_equations` for a sequence of frames with one H: A = Hᵀ W H is kept.
 
     A depends on H and the camera weights only, which stay the same from frame to frame
-    in nearly every run; it is recomputed for the runs whose weights changed, and for
-    all runs after a new H (a different array object). Gives exactly what
-    `normal_equations` gives.
+    in nearly every run; it is recomputed for the runs whose weights changed (compared by
+    value), and for all runs after `new_jacobian`. Gives exactly what `normal_equations`
+    gives.
     """
 
     def __init__(self) -> None:
-        self._H: FloatArray | None = None
+        self._H = np.zeros((0, 0, 3))
         self._weights = np.zeros((0, 0))
         self._A = np.zeros((0, 3, 3))
         self._WH = np.zeros((0, 0, 3))
 
+    def new_jacobian(self, H: FloatArray) -> None:
+        """Use H (B, 2J, 3), px, from now on: every run's A is made anew at the next call."""
+        self._H, self._weights = H, np.zeros((0, 0))
+
     def __call__(
-        self, H: FloatArray, z: FloatArray, camera_weights: FloatArray
-    ) -> tuple[FloatArray, FloatArray]:
-        """A (B, 3, 3) and b (B, 3); A is the same array object while it is unchanged."""
-        if H is self._H and camera_weights.shape == self._weights.shape:
+        self, z: FloatArray, camera_weights: FloatArray
+    ) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
+        """A (B, 3, 3), b (B, 3) and (B,) the runs whose A was made anew by this call."""
+        H = self._H
+        if camera_weights.shape == self._weights.shape:
             changed = any_last(camera_weights != self._weights)
             if changed.any():
                 self._A, self._WH = self._A.copy(order="K"), self._WH.copy(order="K")
@@ -106,8 +111,9 @@ class NormalMatrix:
                 )
         else:
             self._A, self._WH = _normal_matrix(H, camera_weights)
-        self._H, self._weights = H, np.array(camera_weights)
-        return self._A, np.einsum("bir,br->bi", np.swapaxes(self._WH, 1, 2), z)
+            changed = np.ones(H.shape[0], dtype=bool)
+        self._weights = np.array(camera_weights)
+        return self._A, np.einsum("bir,br->bi", np.swapaxes(self._WH, 1, 2), z), changed
 
 
 def conditioning(H: FloatArray, camera_weights: FloatArray) -> FloatArray:

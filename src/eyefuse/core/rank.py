@@ -41,26 +41,31 @@ def determinacy(H: FloatArray, camera_weights: FloatArray) -> FloatArray:
 
 
 class RankWatch:
-    """`determinacy` recomputed only for runs whose cameras in use changed, or after a new H.
+    """`determinacy` recomputed only for runs whose cameras in use changed, or after
+    `new_jacobian`.
 
     The servo asks every iteration; in a healthy run the answer changes only when a
     camera drops out or returns, so nearly every call is a comparison of masks.
     """
 
-    def __init__(self) -> None:
-        self._H: FloatArray | None = None
+    def __init__(self, H: FloatArray) -> None:
+        self.new_jacobian(H)
+
+    def new_jacobian(self, H: FloatArray) -> None:
+        """Use H (B, 2J, 3), px, from now on: every run is judged anew at the next call."""
+        self._H = H
         self._usable: NDArray[np.bool_] = np.zeros((0, 0), dtype=bool)
         self._value: FloatArray = np.zeros(0)
 
-    def __call__(self, H: FloatArray, camera_weights: FloatArray) -> FloatArray:
+    def __call__(self, camera_weights: FloatArray) -> FloatArray:
         """(B,) `determinacy(H, camera_weights)`."""
-        usable = camera_weights > 0
-        if H is self._H and usable.shape == self._usable.shape:
+        H, usable = self._H, camera_weights > 0
+        if usable.shape == self._usable.shape:
             changed = any_last(usable != self._usable)
             if changed.any():
                 self._value = self._value.copy()
                 self._value[changed] = determinacy(H[changed], camera_weights[changed])
         else:
             self._value = determinacy(H, camera_weights)
-        self._H, self._usable = H, usable
+        self._usable = usable
         return self._value

@@ -180,11 +180,20 @@ class Termination:
 
     def check(self, progress: Progress) -> NDArray[np.int8]:
         """(B,) the Status each run stops with now, RUNNING where none fires."""
+        return self.with_max_iterations(progress.iteration, self.check_criteria(progress))
+
+    def check_criteria(self, progress: Progress) -> NDArray[np.int8]:
+        """(B,) the Status of the first of `criteria` that fires, RUNNING where none
+        does; I_max not included (see `with_max_iterations`)."""
         B = progress.tool_px.shape[0]
-        running = int(Status.RUNNING)  # ints: numpy takes them without enum look-ups
-        status = np.full(B, running, dtype=np.int8)
+        status = np.full(B, int(Status.RUNNING), dtype=np.int8)  # ints: no enum look-ups
         for criterion in reversed(self.criteria):
             status[criterion.fired(progress)] = int(criterion.status)
-        if progress.iteration >= self.max_iterations:
-            status[status == running] = int(Status.MAX_ITERATIONS)
+        return status
+
+    def with_max_iterations(self, iteration: int, status: NDArray[np.int8]) -> NDArray[np.int8]:
+        """`status` (B,) with MAX_ITERATIONS where it is RUNNING after I_max iterations."""
+        if iteration >= self.max_iterations:
+            status = status.copy()
+            status[status == int(Status.RUNNING)] = int(Status.MAX_ITERATIONS)
         return status

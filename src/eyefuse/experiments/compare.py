@@ -29,7 +29,7 @@ import numpy as np
 
 from ..baselines.calibrated import CameraRig
 from ..bounds import affine_bound, calibrated_bound, mean_distance, nominal_offsets
-from ..core.estimators import Estimate, Estimator, Frame
+from ..core.estimators import Estimate, Estimator, EstimatorWrapper, Frame
 from ..core.status import Status
 from ..core.termination import Termination
 from ..servo import ServoConfig, servo
@@ -79,25 +79,18 @@ class CellResult:
     seconds: dict[str, float]
 
 
-class _TruePositions(Estimator):
-    """Evaluation only: passes every call to `inner` and notes the simulator's true tool
+class _TruePositions(EstimatorWrapper):
+    """Evaluation only: hands every call on to `inner` and notes the simulator's true tool
     position (B, 3) mm each time a frame is estimated, i.e. after 0, 1, 2, ... moves."""
 
     def __init__(self, inner: Estimator, world: SimWorld) -> None:
-        self.inner, self.world = inner, world
+        super().__init__(inner)
+        self.world = world
         self.positions: list[np.ndarray] = []
-
-    def reset(self, n_runs: int) -> None:
-        super().reset(n_runs)
-        self.inner.reset(n_runs)
-
-    def set_jacobian(self, H: np.ndarray, test_moves: np.ndarray) -> None:
-        super().set_jacobian(H, test_moves)
-        self.inner.set_jacobian(H, test_moves)
 
     def update(self, frame: Frame) -> Estimate:
         self.positions.append(self.world.tool.copy())
-        return self.inner.update(frame)
+        return super().update(frame)
 
 
 def _bounds(

@@ -162,7 +162,8 @@ class SceneWorld:
         j_count = self.n_cameras
         tool = np.full((1, j_count, 2), np.nan)
         target = np.full((1, j_count, 2), np.nan)
-        valid = np.zeros((1, j_count), dtype=bool)
+        tool_valid = np.zeros((1, j_count), dtype=bool)
+        target_valid = np.zeros((1, j_count), dtype=bool)
         scores = np.zeros((j_count, 2))
         for j, image in enumerate(images):
             tool_tracker, target_tracker = self._tool[j], self._target[j]
@@ -174,10 +175,12 @@ class SceneWorld:
             rt = tool_tracker.track(image)
             rg = target_tracker.track(image)
             scores[j] = rt.score, rg.score
-            if rt.valid and rg.valid:
-                tool[0, j], target[0, j], valid[0, j] = rt.position_px, rg.position_px, True
+            if rt.valid:
+                tool[0, j], tool_valid[0, j] = rt.position_px, True
+            if rg.valid:
+                target[0, j], target_valid[0, j] = rg.position_px, True
         self.times.track_s += time.perf_counter() - t0
-        obs = Observation(tool_px=tool, target_px=target, valid=valid)
+        obs = Observation(tool, target, tool_valid, target_valid)
         self.observations.append(obs)
         self.scores.append(scores)
         return obs

@@ -108,14 +108,20 @@ class SimWorld:
             target_px = target_px + self.rng.normal(0.0, self.noise_px, target_px.shape)
         else:
             target_px = target_px.copy()
-        valid = tool_seen & target_seen
+        tool_valid, target_valid = tool_seen.copy(), target_seen.copy()
         for j, fault in self.faults.items():
+            seen = tool_seen[:, j] & target_seen[:, j]
             m = fault.corrupt(
-                CameraMeasurement(tool_px[:, j], target_px[:, j], valid[:, j]), self.frame, self.rng
+                CameraMeasurement(tool_px[:, j], target_px[:, j], seen), self.frame, self.rng
             )
-            tool_px[:, j], target_px[:, j], valid[:, j] = m.tool_px, m.target_px, m.valid
+            tool_px[:, j], target_px[:, j] = m.tool_px, m.target_px
+            # a fault tells one validity for the camera's frame: where it changed it (a
+            # lost frame, a ghost), both points take it; else each keeps its own
+            told = m.valid != seen
+            tool_valid[:, j] = np.where(told, m.valid, tool_seen[:, j])
+            target_valid[:, j] = np.where(told, m.valid, target_seen[:, j])
         self.frame += 1
-        return Observation(tool_px, target_px, valid)
+        return Observation(tool_px, target_px, tool_valid, target_valid)
 
     def move(self, delta_mm: FloatArray, active: BoolArray) -> None:
         self.tool += np.where(np.asarray(active)[:, None], delta_mm, 0.0)

@@ -4,6 +4,7 @@ The paper's: `LeastSquares` (eq. 9), `KalmanFilter` (eq. 10-11). Beyond it (issu
 docs/estimators.md): `KnownMotionKalman` (the robot's known moves in the state model,
 optionally the static target too), `KnownMotionRLS` (plus the image Jacobian refined by
 every correction move), and `StaticTarget`, the target filter they share.
+`EstimatorWrapper` hands every hook on to an inner estimator (recorders, probes).
 """
 
 from .base import Estimate, Estimator, Frame
@@ -12,10 +13,12 @@ from .known_motion import KnownMotionKalman, KnownMotionSettings
 from .least_squares import LeastSquares
 from .rls import KnownMotionRLS, RLSSettings
 from .target_filter import StaticTarget
+from .wrappers import EstimatorWrapper
 
 __all__ = [
     "Estimate",
     "Estimator",
+    "EstimatorWrapper",
     "Frame",
     "KalmanFilter",
     "KalmanSettings",

@@ -37,6 +37,8 @@ class Frame:
 class Estimate:
     """An estimate of ξ and of the Cartesian error d_e = D ξ it implies (eq. 5).
 
+    Make one with `from_xi` or `from_error`: the conversion between ξ and d_e lives there.
+
     Attributes:
         xi: (B, 3) fusion coefficients.
         error_mm: (B, 3) d_e = m - g estimate, mm; the servo moves by -s·d_e.
@@ -47,48 +49,64 @@ class Estimate:
     error_mm: FloatArray
     covariance_mm2: FloatArray | None = None
 
+    @classmethod
+    def from_xi(
+        cls, xi: FloatArray, D: FloatArray, covariance_mm2: FloatArray | None = None
+    ) -> Estimate:
+        """The estimate of ξ (B, 3) with d_e = D ξ (eq. 5); D (3, 3) the test moves, mm."""
+        return cls(xi=xi, error_mm=xi @ D.T, covariance_mm2=covariance_mm2)
+
+    @classmethod
+    def from_error(
+        cls, error_mm: FloatArray, D: FloatArray, covariance_mm2: FloatArray | None = None
+    ) -> Estimate:
+        """The estimate of d_e (B, 3) mm with ξ = D⁻¹ d_e; D (3, 3) the test moves, mm."""
+        return cls(
+            xi=error_mm @ np.linalg.inv(D).T, error_mm=error_mm, covariance_mm2=covariance_mm2
+        )
+
 
 class Estimator(ABC):
     """Estimates ξ in z = H ξ from a sequence of frames, for B runs at once.
 
-    Contract: `reset(n_runs)` once, `set_jacobian(H, test_moves)` after the test moves
-    (and, after `displaced(delta_mm)`, again after new test moves), then `update(frame)`
-    once per iteration.
+    Contract, in the servo's order: `reset(n_runs, n_cameras)` once per approach, then
+    `new_test_moves(H, D, moved_mm, goal_shift_px)` after every set of test moves (the
+    first set too, with zero displacement), and `update(frame)` once per iteration.
+    Everything an estimator keeps from frame to frame is made in `reset` and told about
+    new test moves by `new_test_moves`, the one hook for them.
     """
 
+    n_runs: int
+    n_cameras: int
     H: FloatArray
-    test_moves: FloatArray
+    """(B, 2J, 3) the test moves' fusion matrix in use, px (NaN before the first)."""
+    D: FloatArray
+    """(3, 3) the test moves, one per column, mm."""
 
-    def reset(self, n_runs: int) -> None:
-        """Forget everything: a new approach of `n_runs` runs starts."""
-        self.n_runs = n_runs
+    def reset(self, n_runs: int, n_cameras: int) -> None:
+        """Forget everything: a new approach of `n_runs` runs with `n_cameras` cameras."""
+        self.n_runs, self.n_cameras = n_runs, n_cameras
+        self.H = np.full((n_runs, 2 * n_cameras, 3), np.nan)
+        self.D = np.eye(3)
 
-    def set_jacobian(self, H: FloatArray, test_moves: FloatArray) -> None:
-        """Use H (B, 2J, 3), px, measured with the test moves D (3, 3), mm (columns)."""
-        self.H = H
-        self.test_moves = test_moves
-
-    def displaced(  # noqa: B027 (a no-op by default)
-        self, delta_mm: FloatArray, goal_shift_px: FloatArray | None = None
+    def new_test_moves(
+        self, H: FloatArray, D: FloatArray, moved_mm: FloatArray, goal_shift_px: FloatArray
     ) -> None:
-        """New test moves were made: called before `set_jacobian` with their effects.
+        """Test moves were made: use their H from now on, and what they did.
 
         Args:
-            delta_mm: (B, 3) how far the tool moved, mm (`Frame.moved_mm` does not
-                include test moves).
+            H: (B, 2J, 3) the test moves' image displacements, px (rows of runs that made
+                none are unchanged).
+            D: (3, 3) the test moves, one per column, mm.
+            moved_mm: (B, 3) how far the tool moved since the previous frame this
+                estimator saw, mm (`Frame.moved_mm` does not include test moves; zero
+                after the first test moves and in runs that made none).
             goal_shift_px: (B, J, 2) how far every goal image moved, px: the goal is the
                 target plus Δc projected through the test moves' R̂, so a new R̂ moves it
-                although the target did not (None: it did not move).
-
-        Estimators without a motion model have nothing to do.
+                although the target did not (zero after the first test moves).
         """
+        self.H, self.D = H, D
 
     @abstractmethod
     def update(self, frame: Frame) -> Estimate:
         """Fold in one frame and return the current estimate."""
-
-    def _estimate(self, xi: FloatArray, cov_xi: FloatArray | None = None) -> Estimate:
-        D = self.test_moves
-        error = xi @ D.T
-        cov = None if cov_xi is None else D @ cov_xi @ D.T
-        return Estimate(xi=xi, error_mm=error, covariance_mm2=cov)

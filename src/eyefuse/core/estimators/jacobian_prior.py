@@ -14,6 +14,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from ..affine import jacobian_from_test_moves
+
 __all__ = ["TEST_MOVE_NOISE", "jacobian_prior"]
 
 FloatArray = NDArray[np.float64]
@@ -33,4 +35,4 @@ def jacobian_prior(H: FloatArray, test_moves: FloatArray) -> tuple[FloatArray, F
         R̂ (B, 2J, 3) px/mm, and C_r (3, 3) (px/mm)² per px² of pixel noise (multiply by σ²).
     """
     D_inv = np.linalg.inv(test_moves)
-    return H @ D_inv, D_inv.T @ TEST_MOVE_NOISE @ D_inv
+    return jacobian_from_test_moves(H, test_moves), D_inv.T @ TEST_MOVE_NOISE @ D_inv

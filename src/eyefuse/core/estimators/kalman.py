@@ -54,50 +54,51 @@ class KalmanSettings:
 class KalmanFilter(Estimator):
     """The paper's Kalman filter over ξ with P0, Q, R diagonal (eq. 10-11)."""
 
-    name = "KF"
-
     def __init__(self, settings: KalmanSettings | None = None) -> None:
         self.settings = settings or KalmanSettings()
 
-    def reset(self, n_runs: int) -> None:
-        super().reset(n_runs)
+    def reset(self, n_runs: int, n_cameras: int) -> None:
+        super().reset(n_runs, n_cameras)
         s = self.settings
         self.xi = np.tile(np.asarray(s.xi0, dtype=float), (n_runs, 1))
         self.P = np.tile(np.eye(3) * s.p0, (n_runs, 1, 1))
         self._normal = NormalMatrix()
         self._Q = np.eye(3) * s.q
-        self._A: np.ndarray | None = None  # the A the settled runs' P was last made with
+        # runs whose P did not change last update, with the same A = HᵀWH since
         self._settled = np.zeros(n_runs, dtype=bool)
         self._cov_mm2: np.ndarray | None = None  # D P Dᵀ of the current P
 
-    def set_jacobian(self, H: np.ndarray, test_moves: np.ndarray) -> None:
-        super().set_jacobian(H, test_moves)
-        self._A, self._cov_mm2 = None, None  # P and D P Dᵀ are made anew for every run
+    def new_test_moves(
+        self, H: np.ndarray, D: np.ndarray, moved_mm: np.ndarray, goal_shift_px: np.ndarray
+    ) -> None:
+        super().new_test_moves(H, D, moved_mm, goal_shift_px)
+        self._normal.new_jacobian(H)
+        self._cov_mm2 = None  # P and D P Dᵀ are made anew for every run
 
     def update(self, frame: Frame) -> Estimate:
         s = self.settings
         innovation = frame.z - np.einsum("bri,bi->br", self.H, self.xi)
-        A, b = self._normal(self.H, innovation, frame.weights)
-        P, redone = self._covariance(A)
+        A, b, changed = self._normal(innovation, frame.weights)
+        P, redone = self._covariance(A, changed)
         self.xi = self.xi + np.einsum("bik,bk->bi", P, b) / s.r
-        D = self.test_moves
-        if P is not self.P or self._cov_mm2 is None:
+        D = self.D
+        if redone is None or redone.any() or self._cov_mm2 is None:
             self._cov_mm2 = _rows(lambda P_: D @ P_ @ D.T, P, redone, self._cov_mm2)
         self.P = P
-        return Estimate(xi=self.xi, error_mm=self.xi @ D.T, covariance_mm2=self._cov_mm2)
+        return Estimate.from_xi(self.xi, D, self._cov_mm2)
 
-    def _covariance(self, A: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    def _covariance(
+        self, A: np.ndarray, changed: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray | None]:
         """The new P (B, 3, 3) from the old one and A = HᵀWH, and the runs it was
         computed for (None: all).
 
         P's update does not depend on the measurements: with the same A it reaches a
         fixed point (to the last bit) after a few dozen iterations in most runs. Runs
-        whose P did not change last time, with the same A since, keep it; the others
-        are updated, each exactly as in a full update.
+        whose P did not change last time, with the same A since (`changed` (B,) False),
+        keep it; the others are updated, each exactly as in a full update.
         """
-        if A is not self._A:
-            self._A, self._settled = A, np.zeros(A.shape[0], dtype=bool)
-        todo = ~self._settled
+        todo = ~self._settled | changed
         if todo.all():
             P, redone = self._posterior(self.P, A), None
         elif todo.any():

@@ -81,38 +81,28 @@ class KnownMotionKalman(Estimator):
 
     def __init__(self, settings: KnownMotionSettings | None = None) -> None:
         self.settings = settings or KnownMotionSettings()
-        self.name = "km-kf-target" if self.settings.filter_target else "km-kf"
 
-    def reset(self, n_runs: int) -> None:
-        super().reset(n_runs)
-        self._started = False
-
-    def displaced(self, delta_mm: np.ndarray, goal_shift_px: np.ndarray | None = None) -> None:
-        if getattr(self, "_started", False):  # new test moves, unseen by `moved_mm`
-            self.x[:, :3] += delta_mm
-            if goal_shift_px is not None:
-                self.target.shift(goal_shift_px)
-                if self.settings.filter_target:  # the goal images b are in the state
-                    self.x[:, 3:] += goal_shift_px.reshape(self.x.shape[0], -1)
-
-    def set_jacobian(self, H: np.ndarray, test_moves: np.ndarray) -> None:
-        super().set_jacobian(H, test_moves)
-        self.R, self.C_r = jacobian_prior(H, test_moves)
-
-    def _start(self, frame: Frame) -> None:
-        B, J = frame.weights.shape
-        n = 3 + (2 * J if self.settings.filter_target else 0)
+    def reset(self, n_runs: int, n_cameras: int) -> None:
+        super().reset(n_runs, n_cameras)
+        n = 3 + (2 * n_cameras if self.settings.filter_target else 0)
         s = self.settings
-        self.x = np.zeros((B, n))
-        self.info = np.tile(np.eye(n), (B, 1, 1))
+        self.x = np.zeros((n_runs, n))
+        self.info = np.tile(np.eye(n), (n_runs, 1, 1))
         self.info[:, :3, :3] /= s.prior_std_mm**2
         self.info[:, 3:, 3:] *= 1e-8  # b: effectively unknown
-        self.target = StaticTarget(B, J, s.prior_noise_px)
-        self._started = True
+        self.target = StaticTarget(n_runs, n_cameras, s.prior_noise_px)
+
+    def new_test_moves(
+        self, H: np.ndarray, D: np.ndarray, moved_mm: np.ndarray, goal_shift_px: np.ndarray
+    ) -> None:
+        super().new_test_moves(H, D, moved_mm, goal_shift_px)
+        self.x[:, :3] += moved_mm  # the test moves, unseen by `Frame.moved_mm`
+        self.target.shift(goal_shift_px)
+        if self.settings.filter_target:  # the goal images b are in the state
+            self.x[:, 3:] += goal_shift_px.reshape(self.x.shape[0], -1)
+        self.R, self.C_r = jacobian_prior(H, D)
 
     def update(self, frame: Frame) -> Estimate:
-        if not self._started:
-            self._start(frame)
         B, J = frame.weights.shape
         self.x[:, :3] += frame.moved_mm
         self.target.add(frame.goal_px, frame.weights)
@@ -151,6 +141,4 @@ class KnownMotionKalman(Estimator):
         innovation = y - np.einsum("brn,bn->br", C, self.x)
         self.x = self.x + np.linalg.solve(self.info, (CtW @ innovation[..., None]))[..., 0]
         cov = np.linalg.inv(self.info)[:, :3, :3] * var[:, None, None]
-        p = self.x[:, :3].copy()
-        xi = p @ np.linalg.inv(self.test_moves).T
-        return Estimate(xi=xi, error_mm=p, covariance_mm2=cov)
+        return Estimate.from_error(self.x[:, :3].copy(), self.D, cov)

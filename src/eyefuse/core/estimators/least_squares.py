@@ -17,22 +17,19 @@ class LeastSquares(Estimator):
     weights stay the same.
     """
 
-    name = "LS"
-
-    def __init__(self) -> None:
-        self._forget()
-
-    def reset(self, n_runs: int) -> None:
-        super().reset(n_runs)
-        self._forget()
-
-    def _forget(self) -> None:
+    def reset(self, n_runs: int, n_cameras: int) -> None:
+        super().reset(n_runs, n_cameras)
         self._normal = NormalMatrix()
-        self._A: np.ndarray | None = None
         self._inverse: tuple[np.ndarray, np.ndarray] = (np.zeros((0, 3, 3)), np.zeros(0, bool))
 
+    def new_test_moves(
+        self, H: np.ndarray, D: np.ndarray, moved_mm: np.ndarray, goal_shift_px: np.ndarray
+    ) -> None:
+        super().new_test_moves(H, D, moved_mm, goal_shift_px)
+        self._normal.new_jacobian(H)
+
     def update(self, frame: Frame) -> Estimate:
-        A, b = self._normal(self.H, frame.z, frame.weights)
-        if A is not self._A:
-            self._A, self._inverse = A, normal_inverse(A)
-        return self._estimate(solve_normal(self._inverse, b))
+        A, b, changed = self._normal(frame.z, frame.weights)
+        if changed.any():
+            self._inverse = normal_inverse(A)
+        return Estimate.from_xi(solve_normal(self._inverse, b), self.D)

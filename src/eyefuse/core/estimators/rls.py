@@ -83,7 +83,6 @@ class RLSSettings:
 class KnownMotionRLS(Estimator):
     """Per-row Kalman filters on (f, r) with known motion, a filtered target and EIV fusion."""
 
-    name = "km-rls"
     x: np.ndarray
     """(B, 2J, 4) per image row (f px, r px/mm)."""
     P: np.ndarray
@@ -92,29 +91,30 @@ class KnownMotionRLS(Estimator):
     def __init__(self, settings: RLSSettings | None = None) -> None:
         self.settings = settings or RLSSettings()
 
-    def reset(self, n_runs: int) -> None:
-        super().reset(n_runs)
-        self._started = False
+    def reset(self, n_runs: int, n_cameras: int) -> None:
+        super().reset(n_runs, n_cameras)
+        self.x = np.zeros((n_runs, 2 * n_cameras, 4))
+        self.P = np.zeros((n_runs, 2 * n_cameras, 4, 4))
+        self.P[..., 0, 0] = 1e8  # the tool image at the first pose is not yet known
+        self.target = StaticTarget(n_runs, n_cameras, self.settings.prior_noise_px)
+        self.p = np.zeros((n_runs, 3))
+        self._outlying = np.zeros((n_runs, n_cameras), dtype=bool)  # last goal an outlier
 
-    def displaced(self, delta_mm: np.ndarray, goal_shift_px: np.ndarray | None = None) -> None:
-        if getattr(self, "_started", False):  # new test moves, unseen by `moved_mm`
-            self._predict(delta_mm)
-            if goal_shift_px is not None:  # else the static-goal screening sees a jump
-                self.target.shift(goal_shift_px)
-
-    def set_jacobian(self, H: np.ndarray, test_moves: np.ndarray) -> None:
-        if getattr(self, "_started", False):
-            # new test moves: take the new R̂ where H changed
-            changed = np.any(H != self.H, axis=(1, 2))
-            R, C_r = jacobian_prior(H, test_moves)
-            fresh = self._prior_cov(C_r, test_moves)
-            self.x[..., 1:] = np.where(changed[:, None, None], R, self.x[..., 1:])
-            keep = self.P.copy()
-            keep[..., 1:, :] = 0.0
-            keep[..., :, 1:] = 0.0
-            keep[..., 1:, 1:] = fresh
-            self.P = np.where(changed[:, None, None, None], keep, self.P)
-        super().set_jacobian(H, test_moves)
+    def new_test_moves(
+        self, H: np.ndarray, D: np.ndarray, moved_mm: np.ndarray, goal_shift_px: np.ndarray
+    ) -> None:
+        self._predict(moved_mm)  # the test moves, unseen by `Frame.moved_mm`
+        self.target.shift(goal_shift_px)  # else the static-goal screening sees a jump
+        # take the new R̂ where H changed (every run after the first test moves: H is NaN)
+        changed = np.any(H != self.H, axis=(1, 2))
+        R, C_r = jacobian_prior(H, D)
+        self.x[..., 1:] = np.where(changed[:, None, None], R, self.x[..., 1:])
+        keep = self.P.copy()
+        keep[..., 1:, :] = 0.0
+        keep[..., :, 1:] = 0.0
+        keep[..., 1:, 1:] = self._prior_cov(C_r, D)
+        self.P = np.where(changed[:, None, None, None], keep, self.P)
+        super().new_test_moves(H, D, moved_mm, goal_shift_px)
 
     def _prior_cov(self, C_r: np.ndarray, test_moves: np.ndarray) -> np.ndarray:
         """C_r inflated by the Jacobian change between the test moves' centre and here."""
@@ -123,22 +123,10 @@ class KnownMotionRLS(Estimator):
         drift = (self.settings.curvature_px_per_mm2 * offset) ** 2 / self.settings.prior_noise_px**2
         return C_r + drift * np.eye(3)
 
-    def _start(self, frame: Frame) -> None:
-        B, J = frame.weights.shape
-        R, C_r = jacobian_prior(self.H, self.test_moves)
-        self.x = np.concatenate([np.zeros((B, 2 * J, 1)), R], axis=2)
-        self.P = np.zeros((B, 2 * J, 4, 4))
-        self.P[..., 0, 0] = 1e8  # the tool image at the first pose is not yet known
-        self.P[..., 1:, 1:] = self._prior_cov(C_r, self.test_moves)
-        self.target = StaticTarget(B, J, self.settings.prior_noise_px)
-        self.p = np.zeros((B, 3))
-        self._outlying = np.zeros((B, J), dtype=bool)  # last frame's goal was an outlier
-        self._started = True
-
     def _predict(self, move: np.ndarray) -> None:
         """Carry every row's (f, r) along the known move (B, 3) mm."""
         kappa = self.settings.curvature_px_per_mm2
-        var = self.target.noise_var_px2[:, None] if hasattr(self, "target") else 1.0
+        var = self.target.noise_var_px2[:, None]
         step = np.linalg.norm(move, axis=1)[:, None]
         self.x[..., 0] += np.einsum("bri,bi->br", self.x[..., 1:], move)
         F = np.broadcast_to(np.eye(4), (*self.x.shape[:2], 4, 4)).copy()
@@ -151,8 +139,6 @@ class KnownMotionRLS(Estimator):
             self.P[..., i, i] += q_r
 
     def update(self, frame: Frame) -> Estimate:
-        if not self._started:
-            self._start(frame)
         B = frame.weights.shape[0]
         weights = self._screen(frame)
         self.target.add(frame.goal_px, weights)
@@ -217,8 +203,7 @@ class KnownMotionRLS(Estimator):
             A_inv = inv3(A)  # singular (cameras lost): inf/NaN, the servo holds such runs
             p = np.einsum("bik,bk->bi", A_inv, c)
         self.p = p
-        xi = p @ np.linalg.inv(self.test_moves).T
-        return Estimate(xi=xi, error_mm=p.copy(), covariance_mm2=A_inv * var[:, None, None])
+        return Estimate.from_error(p.copy(), self.D, A_inv * var[:, None, None])
 
     @property
     def jacobian_px_per_mm(self) -> np.ndarray:

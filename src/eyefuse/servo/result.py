@@ -7,8 +7,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .core.health import Decision, HealthEvents
-from .core.status import Status
+from ..core.health import Decision, HealthEvents
+from ..core.status import Status
 
 __all__ = ["IterationLog", "ServoResult"]
 

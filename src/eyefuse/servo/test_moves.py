@@ -1,8 +1,9 @@
-"""The servo's side of a world: checked observations, commanded moves, test moves.
+"""The test moves (paper Section 2.2, step 1; eq. 7) and the servo's side of a world.
 
-Everything the loop receives from a `World` passes `checked` (wrong shapes refused,
-non-finite or absurd pixels marked invalid); everything it sends goes through `move`,
-which keeps the commanded position and trajectory.
+Everything the loop receives from a `World` passes `world.check_observation` (wrong
+shapes refused, non-finite or absurd pixels marked invalid per point); everything it
+sends goes through `ServoWorld.move`, which hands the world copies and keeps the
+commanded position and trajectory.
 """
 
 from __future__ import annotations
@@ -12,46 +13,16 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .core.fusion import stack_H
-from .core.safety import SafetyLimits, inside_box, orient_test_move
-from .errors import ConfigError, MeasurementError, RankDeficientError
-from .world import Observation, World
+from ..core.fusion import stack_H
+from ..core.rank import determinacy
+from ..core.safety import SafetyLimits, inside_box, orient_test_move
+from ..errors import ConfigError, RankDeficientError
+from ..world import Observation, World, check_observation
 
-__all__ = ["MAX_ABS_PX", "ServoWorld", "TestMoves", "checked"]
+__all__ = ["ServoWorld", "TestMoves", "check_test_moves"]
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
-
-MAX_ABS_PX = 1e6
-"""Pixel coordinates beyond this magnitude are garbage: invalid, like NaN."""
-
-
-def checked(obs: Observation, B: int, J: int) -> Observation:
-    """Refuse malformed observations; mark non-finite or absurd pixels invalid (NaN)."""
-    for name, arr, shape in (
-        ("tool_px", obs.tool_px, (B, J, 2)),
-        ("target_px", obs.target_px, (B, J, 2)),
-        ("valid", obs.valid, (B, J)),
-    ):
-        if np.shape(arr) != shape:
-            raise MeasurementError(
-                f"observation {name} has shape {np.shape(arr)}, expected {shape} "
-                f"(B={B} runs, J={J} cameras)"
-            )
-    tool = np.asarray(obs.tool_px, dtype=float)
-    target = np.asarray(obs.target_px, dtype=float)
-    valid = np.array(obs.valid, dtype=bool)
-    with np.errstate(invalid="ignore"):
-        # the common frame, every pixel finite and sane, is told by two flat reductions
-        # (NaN fails them); then nan_to_num is the identity and `sane` all True
-        all_sane = np.abs(tool).max(initial=0.0) <= MAX_ABS_PX
-        all_sane &= np.abs(target).max(initial=0.0) <= MAX_ABS_PX
-        if not all_sane:
-            valid &= np.all(np.abs(tool) <= MAX_ABS_PX, axis=-1)
-            valid &= np.all(np.abs(target) <= MAX_ABS_PX, axis=-1)
-            tool, target = np.nan_to_num(tool), np.nan_to_num(target)
-    nan = 0.0 if valid.all() else np.where(valid[..., None], 0.0, np.nan)
-    return Observation(tool + nan, target + nan, valid)
 
 
 @dataclass(frozen=True)
@@ -60,10 +31,11 @@ class TestMoves:
 
     Attributes:
         H: (B, 2J, 3) image displacements of +d_i, px (zero where not measured).
-        valid: (B, J) cameras that measured every test move at least once.
+        valid: (B, J) cameras that saw the tool before and after every test move at
+            least once (the test moves need only the tool).
         last: the observation at the last pose.
         target_px: (F, B, J, 2) target image in every raw frame taken, px.
-        frame_valid: (F, B, J) whether each raw frame measured it.
+        frame_valid: (F, B, J) whether each raw frame saw the target.
         failed: (B,) runs where a test move fitted the workspace box neither way.
     """
 
@@ -100,29 +72,34 @@ class ServoWorld:
         self._frames: list[Observation] | None = None  # raw frames, kept during test moves
 
     def observe(self) -> Observation:
-        obs = checked(self.world.observe(), self.B, self.J)
+        obs = check_observation(self.world.observe(), self.B, self.J)
         if self._frames is not None:
             self._frames.append(obs)
         return obs
 
     def observe_averaged(self, n: int) -> Observation:
-        """The mean of `n` frames per camera over the frames that measured it."""
+        """The mean of `n` frames per camera and point over the frames that saw it."""
         frames = [self.observe() for _ in range(n)]
         if n == 1:
             return frames[0]
-        valid = np.stack([f.valid for f in frames])
-        count = valid.sum(axis=0)
 
-        def mean(name: str) -> FloatArray:
-            values = np.stack([np.nan_to_num(getattr(f, name)) for f in frames])
+        def mean(name: str) -> tuple[FloatArray, BoolArray]:
+            count = np.stack([getattr(f, name + "_valid") for f in frames]).sum(axis=0)
+            values = np.stack([np.nan_to_num(getattr(f, name + "_px")) for f in frames])
             avg = values.sum(axis=0) / np.maximum(count, 1)[..., None]
-            return np.where(count[..., None] > 0, avg, np.nan)
+            return np.where(count[..., None] > 0, avg, np.nan), count > 0
 
-        return Observation(mean("tool_px"), mean("target_px"), count > 0)
+        (tool, tool_valid), (target, target_valid) = mean("tool"), mean("target")
+        return Observation(tool, target, tool_valid, target_valid)
 
     def move(self, delta: FloatArray, active: BoolArray) -> None:
+        """Command `delta` (B, 3) mm in the `active` (B,) runs (zero in the others).
+
+        The world gets copies: one that edits them in place cannot change what the
+        servo commanded.
+        """
         delta = np.where(active[:, None], delta, 0.0)
-        self.world.move(delta, active)
+        self.world.move(delta.copy(), active.copy())
         self.position = self.position + delta
         self.trajectory.append(self.position.copy())
 
@@ -154,7 +131,7 @@ class ServoWorld:
                 direction = sign if leg % 2 == 0 else -sign  # there, back, there, ...
                 self.move_in_pieces(direction[:, None] * d, active)
                 after = self.observe_averaged(frames_per_pose)
-                both = after.valid & before.valid
+                both = after.tool_valid & before.tool_valid
                 step = np.where(both[..., None], after.tool_px - before.tool_px, 0.0)
                 # each leg measures ±sign·d_i; turn it into the image of +d_i
                 total[..., i] += step * (sign if leg % 2 == 0 else -sign)[:, None, None]
@@ -167,6 +144,25 @@ class ServoWorld:
             valid=np.all(count > 0, axis=-1),
             last=before,
             target_px=np.stack([f.target_px for f in frames]),
-            frame_valid=np.stack([f.valid for f in frames]),
+            frame_valid=np.stack([f.target_valid for f in frames]),
             failed=failed,
         )
+
+
+def check_test_moves(H: FloatArray, valid: BoolArray, safety: SafetyLimits) -> FloatArray:
+    """(B,) conditioning of the test moves' H; refuse if no run determines a 3D move.
+
+    Raises:
+        RankDeficientError: in no run do the cameras that saw every test move see three
+            independent directions.
+    """
+    cond = determinacy(H, valid.astype(float))
+    if np.all(cond < safety.min_conditioning):
+        raise RankDeficientError(
+            f"the test moves give a fusion matrix H that does not determine a 3D move "
+            f"(σ_min/σ_max = {float(np.max(cond)):.3g} < {safety.min_conditioning} in every "
+            f"run, cameras seen in all test frames: {int(valid.sum(axis=1).max())} of "
+            f"{valid.shape[1]}); the cameras must see three independent directions: are two "
+            "optical axes parallel, or is a camera not seeing the tool? Add or move a camera."
+        )
+    return cond
