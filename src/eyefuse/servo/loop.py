@@ -365,8 +365,9 @@ def move(run: RunState) -> None:
 def new_test_moves(run: RunState) -> None:
     """Section 4 / Table 3: new test moves near the target after `retest_after`
     iterations, or for a rescued run. H, R̂ and the image of Δc are replaced in those
-    runs; the estimator is told how far the tool and the goal images moved; d2 and d3
-    judge only correction steps made with the new test moves."""
+    runs; the estimator is told how far the tool moved since its last frame (this
+    iteration's correction move and the test moves) and the goal images with it; d2 and
+    d3 judge only correction steps made with the new test moves."""
     moving, rescued, obs = run.moving, run.rescued, run.obs
     again = moving & (rescued | (run.k == run.config.retest_after))
     if not again.any():
@@ -380,9 +381,10 @@ def new_test_moves(run: RunState) -> None:
     run.affine = affine_from_test_moves(run.H, config.D)
     run.offset_px = project_displacement(run.affine, np.asarray(config.goal_offset_mm, float))
     run.rank.new_jacobian(run.H)
-    run.estimator.new_test_moves(
-        run.H, config.D, robot.position - before_mm, run.offset_px - before_offset_px
-    )
+    # the estimator's next frame reports no move in these runs (the test moves came
+    # in between): this iteration's correction move and the test moves are told here
+    moved_mm = np.where(again[:, None], run.last_move + (robot.position - before_mm), 0.0)
+    run.estimator.new_test_moves(run.H, config.D, moved_mm, run.offset_px - before_offset_px)
 
     run.previous = Observation(
         np.where(again[:, None, None], last.tool_px, obs.tool_px),
