@@ -1,11 +1,11 @@
-"""Every compare method converges in a noise-free world, in the one servo loop."""
+"""Every registered estimator converges in a noise-free world, in the one servo loop."""
 
 import numpy as np
 import pytest
 
 from eyefuse.core.termination import Termination
-from eyefuse.experiments.compare_methods import METHODS, make_estimator
 from eyefuse.experiments.paper_settings import REPRODUCED
+from eyefuse.methods import ESTIMATORS, make_estimator
 from eyefuse.servo import ServoConfig, servo
 from eyefuse.sim import SimWorld, paper_cameras, sample_scenario
 from eyefuse.sim.camera import ParallelCamera
@@ -16,11 +16,11 @@ def _run(method, cameras, moves, noise=0.0, runs=20, seed=3):
     scenario = sample_scenario(runs, rng)
     world = SimWorld(cameras, scenario, noise, rng)
     config = ServoConfig(gain=REPRODUCED.gain, termination=Termination((), moves))
-    servo(world, make_estimator(method, cameras, REPRODUCED), config)
+    servo(world, make_estimator(method, cameras=cameras, kalman=REPRODUCED.kalman), config)
     return world.residual_mm()
 
 
-@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("method", list(ESTIMATORS))
 def test_noise_free_pinhole_world_converges(method):
     """From 375 mm away to well under a millimetre in 100 moves, every run."""
     residual = _run(method, paper_cameras(2), moves=100)

@@ -192,3 +192,63 @@ def test_goal_offset_is_reached_through_the_affine_model(rng):
     )
     servo(world, LeastSquares(), config)
     np.testing.assert_allclose(world.tool - world.target, np.tile(offset, (10, 1)), atol=1e-6)
+
+
+class _InPlaceEditingWorld(SimWorld):
+    """An adapter that converts the commanded move to metres in place (and clears
+    `active`): the servo's own record must not change with it."""
+
+    def move(self, delta_mm, active):
+        super().move(delta_mm, active)
+        delta_mm /= 1000.0
+        active[:] = False
+
+
+def test_a_world_editing_the_commanded_move_in_place_does_not_corrupt_the_servo():
+    config = ServoConfig(gain=0.5, termination=Termination((), 15))
+    results, tools = [], []
+    for cls in (SimWorld, _InPlaceEditingWorld):
+        rng = np.random.default_rng(2)
+        world = cls(paper_cameras(2), sample_scenario(20, rng), 0.5, rng)
+        results.append(servo(world, KalmanFilter(), config))
+        tools.append(world.tool.copy())
+    plain, edited = results
+    assert np.array_equal(plain.trajectory_mm, edited.trajectory_mm)
+    assert np.array_equal(plain.iterations, edited.iterations)
+    assert np.array_equal(tools[0], tools[1])
+    np.testing.assert_allclose(edited.trajectory_mm[-1], tools[1], atol=1e-9)
+
+
+class _TargetHiddenDuringTestMoves(SimWorld):
+    """Camera 0 does not see the target for the first `frames` frames (the tool it sees)."""
+
+    def __init__(self, *args, frames, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.hidden_frames = frames
+
+    def observe(self):
+        hide = self.frame < self.hidden_frames
+        obs = super().observe()
+        if not hide:
+            return obs
+        target_valid = obs.target_valid.copy()
+        target_valid[:, 0] = False
+        target = obs.target_px.copy()
+        target[:, 0] = np.nan
+        return Observation(obs.tool_px, target, obs.tool_valid, target_valid)
+
+
+def test_the_test_moves_need_only_the_tool():
+    """A target hidden in one camera during the test moves leaves that camera's H intact."""
+    config = ServoConfig(gain=0.5, termination=Termination((), 20))
+    results = []
+    for hidden in (0, 4):  # the first test moves take 4 frames
+        rng = np.random.default_rng(3)
+        world = _TargetHiddenDuringTestMoves(
+            paper_cameras(2), sample_scenario(10, rng), 0.0, rng, frames=hidden
+        )
+        results.append(servo(world, LeastSquares(), config))
+        assert world.residual_mm().max() < 0.5
+    seen, hidden = results
+    assert np.any(hidden.H[:, :2] != 0)
+    np.testing.assert_array_equal(seen.H, hidden.H)
