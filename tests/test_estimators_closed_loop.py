@@ -1,4 +1,4 @@
-"""Every compare method converges in a noise-free world, in the one servo loop."""
+"""Every registered estimator converges in a noise-free world, in the one servo loop."""
 
 import numpy as np
 import pytest

@@ -4,11 +4,11 @@
 import json
 
 import pytest
-from eyefuse.experiments.paper.settings import REPRODUCED
 
 from eyefuse.cli import main
 from eyefuse.core.estimators import KalmanFilter, KnownMotionRLS
 from eyefuse.core.status import Status
+from eyefuse.experiments.paper.settings import REPRODUCED
 
 pytestmark = pytest.mark.scene
 
