@@ -3,9 +3,8 @@
 import numpy as np
 import pytest
 
-from eyefuse.core import checks
 from eyefuse.core.estimators import KalmanFilter, LeastSquares
-from eyefuse.core.health import CameraMonitor, CameraState, Check, Decision, HealthSettings
+from eyefuse.core.health import CameraMonitor, CameraState, Check, Decision, HealthSettings, checks
 from eyefuse.core.status import Status
 from eyefuse.core.termination import Termination
 from eyefuse.errors import ConfigError

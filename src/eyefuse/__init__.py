@@ -24,7 +24,7 @@ from .core.estimators import (
     RLSSettings,
     StaticTarget,
 )
-from .core.health_settings import HealthSettings
+from .core.health import HealthSettings
 from .core.safety import SafetyLimits
 from .core.status import Status
 from .core.stopping import CovarianceStop

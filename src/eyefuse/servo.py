@@ -224,9 +224,10 @@ def _servo(world: World, estimator: Estimator, config: ServoConfig) -> ServoResu
         z_seen = image_error(obs.tool_px, goal_px, seen)
         health = monitor.assess(
             Evidence(
-                k, obs.tool_px, obs.target_px, seen, previous.tool_px, previous.target_px,
-                previous.valid & h_valid, last_move, affine, H, z_seen,
-                status == _RUNNING,
+                iteration=k, tool_px=obs.tool_px, target_px=obs.target_px, valid=seen,
+                previous_tool_px=previous.tool_px, previous_target_px=previous.target_px,
+                previous_valid=previous.valid & h_valid, moved_mm=last_move, affine=affine,
+                H=H, z=z_seen, running=status == _RUNNING,
             )
         )  # fmt: skip
         weights = health.weights

@@ -1,4 +1,5 @@
-"""What the camera monitor says: states, flags, decisions, per-frame verdicts, the event log."""
+"""What the camera monitor is shown (`Evidence`) and what it says: states, flags, decisions,
+per-frame verdicts (`CameraHealth`), the event log (`HealthEvents`)."""
 
 from __future__ import annotations
 
@@ -9,10 +10,11 @@ from enum import IntEnum
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["CameraHealth", "CameraState", "Check", "Decision", "HealthEvents"]
+__all__ = ["CameraHealth", "CameraState", "Check", "Decision", "Evidence", "HealthEvents"]
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
+BoolArray = NDArray[np.bool_]
 
 
 class CameraState(IntEnum):
@@ -45,6 +47,39 @@ class Decision(IntEnum):
     ISOLATE = 1
     READMIT = 2
     BLIND = 3
+
+
+@dataclass(frozen=True, kw_only=True)
+class Evidence:
+    """What the servo shows the monitor after each observation (B runs, J cameras).
+
+    Built with keywords only (twelve arrays are too many to pass by position).
+
+    Attributes:
+        iteration: correction moves made so far.
+        tool_px, target_px: (B, J, 2) this frame, px.
+        valid: (B, J) usable this frame (and during the test moves that built H).
+        previous_tool_px, previous_target_px: (B, J, 2) the frame before, px.
+        previous_valid: (B, J).
+        moved_mm: (B, 3) move commanded between the two frames, mm.
+        affine: (B, J, 2, 3) R̂^j from the test moves, px/mm.
+        H: (B, 2J, 3) fusion matrix, px.
+        z: (B, 2J) image error, px, of every camera with a measurement.
+        running: (B,) runs still going; the others are judged but never decided on.
+    """
+
+    iteration: int
+    tool_px: FloatArray
+    target_px: FloatArray
+    valid: BoolArray
+    previous_tool_px: FloatArray
+    previous_target_px: FloatArray
+    previous_valid: BoolArray
+    moved_mm: FloatArray
+    affine: FloatArray
+    H: FloatArray
+    z: FloatArray
+    running: BoolArray
 
 
 @dataclass(frozen=True)

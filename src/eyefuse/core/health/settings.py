@@ -1,18 +1,14 @@
-"""How the camera monitor judges cameras (`HealthSettings`) and what it is shown (`Evidence`)."""
+"""How the camera monitor judges cameras: `HealthSettings`, its thresholds and windows."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 
-from ..errors import ConfigError
+from ...errors import ConfigError
 
-__all__ = ["Evidence", "HealthSettings"]
-
-FloatArray = NDArray[np.float64]
-BoolArray = NDArray[np.bool_]
+__all__ = ["HealthSettings"]
 
 
 @dataclass(frozen=True)
@@ -84,34 +80,3 @@ class HealthSettings:
             raise ConfigError(
                 "health.isolate_after", self.isolate_after, "an integer in 1..isolate_window"
             )
-
-
-@dataclass(frozen=True)
-class Evidence:
-    """What the servo shows the monitor after each observation (B runs, J cameras).
-
-    Attributes:
-        iteration: correction moves made so far.
-        tool_px, target_px: (B, J, 2) this frame, px.
-        valid: (B, J) usable this frame (and during the test moves that built H).
-        previous_tool_px, previous_target_px: (B, J, 2) the frame before, px.
-        previous_valid: (B, J).
-        moved_mm: (B, 3) move commanded between the two frames, mm.
-        affine: (B, J, 2, 3) R̂^j from the test moves, px/mm.
-        H: (B, 2J, 3) fusion matrix, px.
-        z: (B, 2J) image error, px, of every camera with a measurement.
-        running: (B,) runs still going; the others are judged but never decided on.
-    """
-
-    iteration: int
-    tool_px: FloatArray
-    target_px: FloatArray
-    valid: BoolArray
-    previous_tool_px: FloatArray
-    previous_target_px: FloatArray
-    previous_valid: BoolArray
-    moved_mm: FloatArray
-    affine: FloatArray
-    H: FloatArray
-    z: FloatArray
-    running: BoolArray

@@ -16,8 +16,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from .fusion import weighted_least_squares
-from .rank import determinacy
+from ..fusion import weighted_least_squares
+from ..rank import determinacy
 
 __all__ = [
     "cross_check",

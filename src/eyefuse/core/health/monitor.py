@@ -1,4 +1,4 @@
-"""Camera health: turn per-camera evidence into weights, states and logged decisions.
+"""The camera monitor: per-camera evidence in, weights, states and logged decisions out.
 
 The servo loop asks a `CameraMonitor` twice: `calibrate` after every set of test moves
 and `assess` every iteration; both return a `CameraHealth` whose weights go straight into
@@ -10,7 +10,7 @@ through these states (`CameraState`):
     ISOLATED ──(`readmit_after` clean, cross-checked frames in a row)──> IN_USE
     any ──(test-move images lost in its noise)──> BLIND ──(good new test moves)──> IN_USE
 
-Flags (`Check`) come from `core.checks`: the fixed target's image jumped, the tool's
+Flags (`Check`) come from `health.checks`: the fixed target's image jumped, the tool's
 image step disagrees with the step its own affine model predicts for the commanded move,
 or its image error disagrees with the ξ the other cameras determine (only the worst such
 camera of a run is flagged per frame, since one bad camera spoils every leave-one-out fit
@@ -20,8 +20,8 @@ fixed target's image steps; a somewhat noisier camera is down-weighted by
 (κ σ_best / σ)². Quorum: a cross-check verdict or an isolation needs the remaining
 full-weight cameras to determine a 3D move without the camera; a camera isolated by the
 cross-check alone is swapped back in when the one it disagreed with fails its own checks.
-ISOLATE, READMIT and BLIND decisions are recorded as `HealthEvents`; settings and the
-`Evidence` the servo shows are in `core.health_settings`.
+ISOLATE, READMIT and BLIND decisions are recorded as `HealthEvents`; settings are in
+`health.settings`, the `Evidence` the servo shows and the outputs in `health.types`.
 """
 
 from __future__ import annotations
@@ -29,21 +29,12 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from ..rank import determinacy
 from . import checks
-from .health_settings import Evidence, HealthSettings
-from .health_state import CameraHealth, CameraState, Check, Decision, HealthEvents
-from .rank import determinacy
+from .settings import HealthSettings
+from .types import CameraHealth, CameraState, Check, Decision, Evidence, HealthEvents
 
-__all__ = [
-    "CameraHealth",
-    "CameraMonitor",
-    "CameraState",
-    "Check",
-    "Decision",
-    "Evidence",
-    "HealthEvents",
-    "HealthSettings",
-]
+__all__ = ["MIN_DETERMINACY", "CameraMonitor"]
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -189,22 +180,53 @@ class CameraMonitor:
         return np.minimum(1.0, ratio**2)
 
     def assess(self, ev: Evidence) -> CameraHealth:
-        """Judge one frame: update σ̂, run the checks, isolate or re-admit, weigh."""
-        s = self.settings
-        if not s.detect:  # the paper's loop: every valid camera, weight 1, σ̂ not estimated
-            state = np.where(ev.valid, int(CameraState.IN_USE), int(CameraState.UNSEEN))
-            state = state.astype(np.int8)
-            unchanged = np.zeros(state.shape[0], dtype=bool)
-            return CameraHealth(
-                ev.valid.astype(float), state, np.zeros_like(state),
-                np.full(state.shape, np.nan), unchanged,
-            )  # fmt: skip
+        """Judge one frame: update σ̂, run the checks, isolate or re-admit, weigh.
+
+        The steps, in order: `_paper_verdict` when detection is off; else the noise
+        window takes this frame's target steps, then `_self_checks`, `_cross_checks`,
+        `_isolate`, `_readmit` and `_verdict`.
+        """
+        if not self.settings.detect:
+            return self._paper_verdict(ev.valid)
         both = ev.valid & ev.previous_valid
         self._push_steps(ev.target_px, ev.previous_target_px, both)
         sigma, n_steps = self._noise()
-        chi2 = s.chi2 * (1.0 + 8.0 / n_steps)  # σ̂ from few steps: an F, not a χ², quantile
+        chi2 = self.settings.chi2 * (1.0 + 8.0 / n_steps)  # σ̂ from few steps: an F quantile
+        admitted = self.admitted & ~self.blind
+        flags, usable = self._self_checks(ev, both, sigma, chi2, admitted)
+        t_cross, flags, usable, full = self._cross_checks(ev, flags, usable, sigma, chi2, admitted)
+        flagged = ev.valid & (flags != 0)
+        usable &= ~flagged
+        isolate = self._isolate(ev, flags, admitted, full)
+        readmit = self._readmit(ev, flags, usable, isolate, t_cross)
+        return self._verdict(ev, admitted, isolate, readmit, flagged, flags, usable, sigma)
 
-        # self-checks: the camera against its own past frame and its own affine model
+    @staticmethod
+    def _paper_verdict(valid: BoolArray) -> CameraHealth:
+        """The paper's loop: every valid camera in use with weight 1, σ̂ not estimated."""
+        state = np.where(valid, int(CameraState.IN_USE), int(CameraState.UNSEEN))
+        state = state.astype(np.int8)
+        unchanged = np.zeros(state.shape[0], dtype=bool)
+        return CameraHealth(
+            valid.astype(float), state, np.zeros_like(state), np.full(state.shape, np.nan),
+            unchanged,
+        )  # fmt: skip
+
+    def _self_checks(
+        self,
+        ev: Evidence,
+        both: BoolArray,
+        sigma: FloatArray,
+        chi2: FloatArray,
+        admitted: BoolArray,
+    ) -> tuple[NDArray[np.int8], BoolArray]:
+        """Each camera against its own past frame, its own affine model and the best σ̂.
+
+        Returns:
+            (B, J) `Check` bits (TARGET_STEP, TOOL_MOTION, NOISE) and (B, J) the cameras
+            still usable: valid, admitted, not blind and unflagged.
+        """
+        s = self.settings
         flags = np.zeros(ev.valid.shape, dtype=np.int8)
         t_target = checks.target_step(ev.target_px, ev.previous_target_px, both, sigma)
         t_tool = checks.tool_motion(
@@ -213,7 +235,6 @@ class CameraMonitor:
         )  # fmt: skip
         flags |= np.where(t_target > chi2, Check.TARGET_STEP, 0).astype(np.int8)
         flags |= np.where(t_tool > chi2, Check.TOOL_MOTION, 0).astype(np.int8)
-        admitted = self.admitted & ~self.blind
         usable = ev.valid & admitted & (flags == 0)
         # a much noisier camera is dropped, even if the rest cannot do without it: its
         # test-move images are as bad, and a run left without a quorum holds, makes new
@@ -221,9 +242,25 @@ class CameraMonitor:
         best = np.min(np.where(usable, sigma, np.inf), axis=1)
         noisy = ev.valid & (sigma > s.noise_ratio * best[:, None])
         flags |= np.where(noisy, Check.NOISE, 0).astype(np.int8)
-        usable &= ~noisy
+        return flags, usable & ~noisy
 
-        # cross-check: the camera against the ξ of the others
+    def _cross_checks(
+        self,
+        ev: Evidence,
+        flags: NDArray[np.int8],
+        usable: BoolArray,
+        sigma: FloatArray,
+        chi2: FloatArray,
+        admitted: BoolArray,
+    ) -> tuple[FloatArray, NDArray[np.int8], BoolArray, BoolArray]:
+        """Each camera's image error against the ξ of the others; flag the worst per run.
+
+        Returns:
+            (B, J) the cross-check t (NaN: the others cannot judge), the flags with
+            CROSS_CHECK added, the usable cameras (unchanged) and (B, J) the usable
+            cameras of full weight (σ̂ <= κ σ_best), the only ones that may outvote one.
+        """
+        s = self.settings
         t_cross = checks.cross_check(
             ev.H, ev.z, self._noise_weights(usable, sigma), ev.valid, sigma,
             self.h_noise, s.model_tolerance, self.min_determinacy,
@@ -243,11 +280,24 @@ class CameraMonitor:
         full = usable & (self._noise_weights(usable, sigma) >= 1.0)
         is_worst &= self._quorum(ev.H, full & ~is_worst)[:, None]
         cross = (~admitted & over) | is_worst
-        flags |= np.where(cross, Check.CROSS_CHECK, 0).astype(np.int8)
-        flagged = ev.valid & (flags != 0)
-        usable &= ~flagged
+        flags = flags | np.where(cross, Check.CROSS_CHECK, 0).astype(np.int8)
+        return t_cross, flags, usable, full
 
-        # isolation of admitted cameras flagged too often (history: flag bits, -1 unseen)
+    def _isolate(
+        self, ev: Evidence, flags: NDArray[np.int8], admitted: BoolArray, full: BoolArray
+    ) -> BoolArray:
+        """Record this frame's flags; isolate admitted cameras flagged too often.
+
+        A camera is isolated after `isolate_after` flagged frames of the last
+        `isolate_window`, if the remaining full-weight cameras determine a move without
+        it (quorum), or if a camera the cross-check alone isolated, clean on its own
+        checks now, takes its place (swapped back in, logged READMIT).
+
+        Returns:
+            (B, J) the cameras isolated this frame (logged ISOLATE).
+        """
+        s = self.settings
+        # history: flag bits, -1 unseen
         self.history[self._k % self.history.shape[0]] = np.where(ev.valid, flags, -1)
         self._k += 1
         recent = self.history > 0
@@ -276,11 +326,26 @@ class CameraMonitor:
         self.admitted &= ~isolate
         self.reasons = np.where(isolate, why, self.reasons).astype(np.int8)
         self.streak[isolate] = 0
+        return isolate
 
-        # re-admission of isolated cameras that agree again: cross-checked; or on the
-        # self-checks alone where the others cannot cross-check, if the cross-check did
-        # not isolate it or the run is starving (a disagreement between two cameras that
-        # no third one sees is ambiguous: the self-checks get the last word)
+    def _readmit(
+        self,
+        ev: Evidence,
+        flags: NDArray[np.int8],
+        usable: BoolArray,
+        isolate: BoolArray,
+        t_cross: FloatArray,
+    ) -> BoolArray:
+        """Re-admit isolated cameras after `readmit_after` clean, judged frames in a row.
+
+        Judged means cross-checked; or on the self-checks alone where the others cannot
+        cross-check, if the cross-check did not isolate it or the run is starving (a
+        disagreement between two cameras that no third one sees is ambiguous: the
+        self-checks get the last word).
+
+        Returns:
+            (B, J) the cameras re-admitted this frame (logged READMIT).
+        """
         waiting = ~self.admitted & ~self.blind & ~isolate
         starving = determinacy(ev.H, usable.astype(float)) < self.min_determinacy
         judged = (
@@ -292,13 +357,26 @@ class CameraMonitor:
         self.streak = np.where(
             clean, self.streak + 1, np.where(ev.valid & (own_flags != 0), 0, self.streak)
         )
-        readmit = waiting & (self.streak >= s.readmit_after) & ev.running[:, None]
+        readmit = waiting & (self.streak >= self.settings.readmit_after) & ev.running[:, None]
         self._record(ev.iteration, readmit, Decision.READMIT, Check.NONE)
         self.admitted |= readmit
         self.history[:, readmit] = -1
         self.reasons[readmit] = 0
         self.streak[readmit] = 0
+        return readmit
 
+    def _verdict(
+        self,
+        ev: Evidence,
+        admitted: BoolArray,
+        isolate: BoolArray,
+        readmit: BoolArray,
+        flagged: BoolArray,
+        flags: NDArray[np.int8],
+        usable: BoolArray,
+        sigma: FloatArray,
+    ) -> CameraHealth:
+        """The frame's `CameraHealth`: states, weights, and which runs changed cameras."""
         state = np.select(
             [~ev.valid, self.blind, ~admitted | isolate, flagged],
             [CameraState.UNSEEN, CameraState.BLIND, CameraState.ISOLATED, CameraState.REJECTED],
