@@ -33,6 +33,48 @@ BoolArray = NDArray[np.bool_]
 _MEDIAN_CHI2_2 = 2.0 * np.log(2.0)
 
 
+def _finite(M: FloatArray) -> BoolArray:
+    """(...) whether every entry of each matrix in a stack (..., m, n) is finite."""
+    return np.asarray(np.isfinite(M).all(axis=(-2, -1)))
+
+
+def _pinv(M: FloatArray) -> FloatArray:
+    """Pseudo-inverses of a stack (N, m, n), NaN for a matrix LAPACK cannot decompose.
+
+    A camera can report any number: a huge but finite pixel makes entries whose products
+    overflow, and the SVD of a matrix with inf or NaN does not converge. Such a matrix
+    gives no evidence (NaN), and the rest of the batch its usual pseudo-inverse.
+    """
+    out = np.full((M.shape[0], M.shape[2], M.shape[1]), np.nan)
+    ok = _finite(M)
+    try:
+        out[ok] = np.linalg.pinv(M[ok])
+    except np.linalg.LinAlgError:  # finite, yet too badly scaled: one matrix at a time
+        for i in np.flatnonzero(ok):
+            try:
+                out[i] = np.linalg.pinv(M[i])
+            except np.linalg.LinAlgError:
+                pass
+    return out
+
+
+def _smallest_singular_value(M: FloatArray) -> FloatArray:
+    """(...) the smallest singular value of each matrix in a stack (..., m, n), NaN where
+    the matrix is not finite or LAPACK cannot decompose it."""
+    flat = M.reshape(-1, *M.shape[-2:])
+    out = np.full(flat.shape[0], np.nan)
+    ok = _finite(flat)
+    try:
+        out[ok] = np.linalg.svd(flat[ok], compute_uv=False)[:, -1]
+    except np.linalg.LinAlgError:
+        for i in np.flatnonzero(ok):
+            try:
+                out[i] = np.linalg.svd(flat[i], compute_uv=False)[-1]
+            except np.linalg.LinAlgError:
+                pass
+    return out.reshape(M.shape[:-2])
+
+
 def noise_from_target_steps(
     squared_steps_px2: FloatArray, floor_px: float, prior_steps: float
 ) -> tuple[FloatArray, FloatArray]:
@@ -173,13 +215,14 @@ def cross_check(
         v = v + (model_tolerance * np.linalg.norm(zz[ok], axis=-1)) ** 2 / 2.0
         rw = np.repeat(w, 2, axis=1)
         HW = Hk * rw[..., None]
-        A_inv = np.linalg.pinv(np.swapaxes(HW, 1, 2) @ Hk)  # determinacy checked above
+        A_inv = _pinv(np.swapaxes(HW, 1, 2) @ Hk)  # determinacy checked above
         M = np.swapaxes(HW, 1, 2) @ (HW * np.repeat(v, 2, axis=1)[..., None])
         cov = A_inv @ M @ A_inv
         Hj = Hk[:, 2 * j : 2 * j + 2]
         C = v[:, j, None, None] * np.eye(2) + Hj @ cov @ np.swapaxes(Hj, 1, 2)
         r = zk[:, 2 * j : 2 * j + 2] - np.einsum("bri,bi->br", Hj, xi)
-        t[ok, j] = np.einsum("br,brs,bs->b", r, np.linalg.pinv(C), r)
+        # NaN (no evidence) where a huge pixel made C or r overflow
+        t[ok, j] = np.einsum("br,brs,bs->b", r, _pinv(C), r)
     return t
 
 
@@ -193,8 +236,7 @@ def test_move_strength(H: FloatArray) -> FloatArray:
         H: (B, 2J, 3) fusion matrix, px.
 
     Returns:
-        (B, J) smaller singular value of F^j, px.
+        (B, J) smaller singular value of F^j, px (NaN where F^j is not finite).
     """
     B = H.shape[0]
-    F = H.reshape(B, -1, 2, 3)
-    return np.asarray(np.linalg.svd(F, compute_uv=False)[..., -1], dtype=float)
+    return _smallest_singular_value(H.reshape(B, -1, 2, 3))
