@@ -14,10 +14,11 @@ Flags (`Check`) come from `health.checks`: the fixed target's image jumped, the 
 image step disagrees with the step its own affine model predicts for the commanded move,
 or its image error disagrees with the ξ the other cameras determine (only the worst such
 camera of a run is flagged per frame, since one bad camera spoils every leave-one-out fit
-that includes it, weighted by its recent self-check failures), or it is far noisier
-than the best camera in use (NOISE). Each camera's noise σ is estimated online from the
+that includes it, weighted by its recent self-check failures; the rest are then judged
+again without it), or it is far noisier than the typical camera in use (NOISE, against
+the lower median σ̂). Each camera's noise σ is estimated online from the
 fixed target's image steps; a somewhat noisier camera is down-weighted by
-(κ σ_best / σ)². Quorum: a cross-check verdict or an isolation needs the remaining
+(κ σ_ref / σ)². Quorum: a cross-check verdict or an isolation needs the remaining
 full-weight cameras to determine a 3D move without the camera; a camera isolated by the
 cross-check alone is swapped back in when the one it disagreed with fails its own checks.
 ISOLATE, READMIT and BLIND decisions are recorded as `HealthEvents`; settings are in
@@ -173,9 +174,23 @@ class CameraMonitor:
         """(B,) whether the cameras `rest` (B, J) still determine a 3D move."""
         return determinacy(H, rest.astype(float)) >= self.min_determinacy
 
+    @staticmethod
+    def _reference_sigma(usable: BoolArray, sigma: FloatArray) -> FloatArray:
+        """(B,) σ_ref: the lower median of the usable cameras' σ̂ (inf where none is usable).
+
+        What a healthy camera's noise is, judged by the cameras in use. Not their
+        minimum: the smallest of J noisy estimates falls as J grows, and a frozen camera
+        (its target never moves) reports the noise floor, so with many cameras the
+        minimum made most healthy ones look noisy. The lower median is the minimum for
+        two cameras and stays a healthy camera's σ̂ while fewer than half are broken.
+        """
+        ordered = np.sort(np.where(usable, sigma, np.inf), axis=1)
+        middle = np.maximum((usable.sum(axis=1) - 1) // 2, 0)
+        return np.take_along_axis(ordered, middle[:, None], axis=1)[:, 0]
+
     def _noise_weights(self, usable: BoolArray, sigma: FloatArray) -> FloatArray:
-        """(κ σ_best / σ)² capped at 1 for usable cameras, 0 for the others."""
-        best = np.min(np.where(usable, sigma, np.inf), axis=1, keepdims=True)
+        """(κ σ_ref / σ)² capped at 1 for usable cameras, 0 for the others."""
+        best = self._reference_sigma(usable, sigma)[:, None]
         ratio = np.where(usable, self.settings.weight_ratio * best / sigma, 0.0)
         return np.minimum(1.0, ratio**2)
 
@@ -239,7 +254,7 @@ class CameraMonitor:
         # a much noisier camera is dropped, even if the rest cannot do without it: its
         # test-move images are as bad, and a run left without a quorum holds, makes new
         # test moves and else stops (the servo's rank watch) rather than follow them
-        best = np.min(np.where(usable, sigma, np.inf), axis=1)
+        best = self._reference_sigma(usable, sigma)
         noisy = ev.valid & (sigma > s.noise_ratio * best[:, None])
         flags |= np.where(noisy, Check.NOISE, 0).astype(np.int8)
         return flags, usable & ~noisy
@@ -253,17 +268,26 @@ class CameraMonitor:
         chi2: FloatArray,
         admitted: BoolArray,
     ) -> tuple[FloatArray, NDArray[np.int8], BoolArray, BoolArray]:
-        """Each camera's image error against the ξ of the others; flag the worst per run.
+        """Each camera's image error against the ξ of the others; outvote the worst, repeat.
+
+        One bad camera spoils every leave-one-out fit that includes it, so only the
+        worst camera of a run is flagged at a time; the others are then judged again
+        without it, until none is over the threshold or the rest would lose the quorum.
+        With three cameras that is one camera a frame; with many, several broken cameras
+        are outvoted in one frame instead of one of them per frame (too rarely for any
+        to reach `isolate_after`, while their shared bias got healthy cameras flagged).
 
         Returns:
-            (B, J) the cross-check t (NaN: the others cannot judge), the flags with
-            CROSS_CHECK added, the usable cameras (unchanged) and (B, J) the usable
-            cameras of full weight (σ̂ <= κ σ_best), the only ones that may outvote one.
+            (B, J) the cross-check t against every camera in use (NaN: the others cannot
+            judge), the flags with CROSS_CHECK added, the usable cameras (unchanged)
+            and (B, J) the usable cameras of full weight (σ̂ <= κ σ_ref), the only ones
+            that may outvote one.
         """
         s = self.settings
+        weights = self._noise_weights(usable, sigma)
         t_cross = checks.cross_check(
-            ev.H, ev.z, self._noise_weights(usable, sigma), ev.valid, sigma,
-            self.h_noise, s.model_tolerance, self.min_determinacy,
+            ev.H, ev.z, weights, ev.valid, sigma, self.h_noise, s.model_tolerance,
+            self.min_determinacy,
         )  # fmt: skip
         over = np.where(np.isfinite(t_cross), t_cross, 0.0) > chi2
         # two cameras that disagree on a direction no third one sees look alike to the
@@ -271,15 +295,30 @@ class CameraMonitor:
         # culprit, so its t counts (1 + 2 n) times, n = its recent self-check failures
         own = (Check.TARGET_STEP | Check.TOOL_MOTION) & np.maximum(self.history, 0)
         suspicion = 1.0 + 2.0 * np.sum(own != 0, axis=0)
-        worst = np.argmax(np.where(usable & over, t_cross * suspicion, -np.inf), axis=1)
-        is_worst = np.any(usable & over, axis=1)[:, None] & (
-            np.arange(ev.valid.shape[1]) == worst[:, None]
-        )
         # quorum: a disagreement the rest cannot settle without this camera is no verdict
-        # ... and only cameras of full weight (σ <= κ σ_best) can outvote one
-        full = usable & (self._noise_weights(usable, sigma) >= 1.0)
-        is_worst &= self._quorum(ev.H, full & ~is_worst)[:, None]
-        cross = (~admitted & over) | is_worst
+        # ... and only cameras of full weight (σ <= κ σ_ref) can outvote one
+        full = usable & (weights >= 1.0)
+        outvoted = np.zeros_like(usable)
+        t, over_now = t_cross, over
+        while True:
+            candidates = usable & ~outvoted & over_now
+            worst = np.argmax(np.where(candidates, t * suspicion, -np.inf), axis=1)
+            is_worst = np.any(candidates, axis=1)[:, None] & (
+                np.arange(ev.valid.shape[1]) == worst[:, None]
+            )
+            is_worst &= self._quorum(ev.H, full & ~outvoted & ~is_worst)[:, None]
+            runs = np.any(is_worst, axis=1)
+            if not runs.any():
+                break
+            outvoted |= is_worst
+            rest = usable[runs] & ~outvoted[runs]
+            t = np.full(t_cross.shape, np.nan)
+            t[runs] = checks.cross_check(
+                ev.H[runs], ev.z[runs], self._noise_weights(rest, sigma[runs]), ev.valid[runs],
+                sigma[runs], self.h_noise, s.model_tolerance, self.min_determinacy,
+            )  # fmt: skip
+            over_now = np.where(np.isfinite(t), t, 0.0) > chi2
+        cross = (~admitted & over) | outvoted
         flags = flags | np.where(cross, Check.CROSS_CHECK, 0).astype(np.int8)
         return t_cross, flags, usable, full
 
