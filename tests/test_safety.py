@@ -7,7 +7,7 @@ from hypothesis import strategies as st
 
 from eyefuse.core.estimators import KalmanFilter, LeastSquares
 from eyefuse.core.health import HealthSettings
-from eyefuse.core.safety import SafetyLimits, bound_move, diverging, inside_box, orient_test_move
+from eyefuse.core.safety import SafetyLimits, bound_move, inside_box, orient_test_move
 from eyefuse.core.status import Status
 from eyefuse.core.termination import Termination
 from eyefuse.errors import ConfigError, RankDeficientError
@@ -15,6 +15,36 @@ from eyefuse.servo import ServoConfig, servo
 from eyefuse.sim import SimWorld, paper_cameras, sample_scenario
 from eyefuse.sim.faults import Dropout
 from eyefuse.world import Observation
+
+
+def diverging(error_norms_mm: np.ndarray, limits: SafetyLimits) -> np.ndarray:
+    """The divergence rule on the whole history: the oracle `DivergenceWatch` must agree with.
+
+    Only finite estimates count (a run that held still or had its camera set changed
+    made none): the window is each run's last `divergence_window` finite estimates, and
+    a run with no finite estimate before them is never diverging.
+
+    Args:
+        error_norms_mm: (K, B) ‖d_e‖ estimated at each of the K iterations so far, mm
+            (NaN where a run made no estimate).
+
+    Returns:
+        (B,) True where the smallest ‖d_e‖ of the window exceeds `divergence_factor` ×
+        the smallest before it + `divergence_margin_mm`.
+    """
+    W = limits.divergence_window
+    finite = np.isfinite(error_norms_mm)
+    # rank of each finite entry counted from the newest: 1 = the last estimate
+    from_end = np.cumsum(finite[::-1], axis=0)[::-1]
+    recent = finite & (from_end <= W)
+    before = finite & (from_end > W)
+    norms = np.where(finite, error_norms_mm, np.inf)
+    recent_min = np.where(recent, norms, np.inf).min(axis=0, initial=np.inf)
+    before_min = np.where(before, norms, np.inf).min(axis=0, initial=np.inf)
+    threshold = limits.divergence_factor * before_min + limits.divergence_margin_mm
+    full = recent.sum(axis=0) == W
+    return full & np.isfinite(before_min) & (recent_min > threshold)
+
 
 BOX = SafetyLimits(
     max_step_mm=30.0,

@@ -6,7 +6,9 @@ Every correction move passes `bound_move` before it reaches the world:
 3. a move that would leave the workspace box is cut at the box wall (per axis).
 Every test move passes `orient_test_move`: it is made backwards (-d_i) where +d_i would
 leave the box, and not at all where neither fits (the run is aborted by the caller).
-A test move longer than `max_step_mm` is made in pieces no longer than that.
+A test move longer than `max_step_mm` is made in pieces no longer than that
+(`pieces_needed`), and never in more than `max_pieces`: limits that would cut one finer
+are refused before anything moves.
 """
 
 from __future__ import annotations
@@ -20,16 +22,22 @@ from ..errors import ConfigError
 from .lastaxis import all_last, min_last, norm_last
 
 __all__ = [
+    "MIN_STEP_MM",
     "DivergenceWatch",
     "SafetyLimits",
     "bound_move",
-    "diverging",
     "inside_box",
     "orient_test_move",
+    "pieces_needed",
 ]
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
+
+MIN_STEP_MM = 1e-3
+"""The shortest `max_step_mm` accepted, mm: 1 µm, finer than any arm can be commanded
+to move (industrial arms repeat to about 0.01-0.1 mm); below it a limit is a typo or a
+unit error, and it would cut every test move into tens of thousands of pieces."""
 
 
 @dataclass(frozen=True)
@@ -37,7 +45,7 @@ class SafetyLimits:
     """Bounds that hold for every run, however broken its inputs.
 
     Attributes:
-        max_step_mm: the longest correction move commanded, mm.
+        max_step_mm: the longest correction move commanded, mm (at least `MIN_STEP_MM`).
         workspace_min_mm, workspace_max_mm: (3,) corners of the box, robot base frame, mm,
             that the commanded tool position never leaves; None for no box.
         divergence_window: iterations over which the estimated error must stay above
@@ -51,6 +59,8 @@ class SafetyLimits:
         hold_iterations: a run whose cameras do not determine a move holds still for up
             to this many iterations, waiting for a camera to come back, before it stops
             with status UNDETERMINED (0: stop at once).
+        max_pieces: the most pieces of at most `max_step_mm` a test move may be cut into
+            (`pieces_needed` refuses limits that need more).
     """
 
     max_step_mm: float = 250.0
@@ -61,10 +71,13 @@ class SafetyLimits:
     divergence_margin_mm: float = 50.0
     min_conditioning: float = 0.1
     hold_iterations: int = 10
+    max_pieces: int = 1000
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.max_step_mm) and self.max_step_mm > 0):
-            raise ConfigError("safety.max_step_mm", self.max_step_mm, "a length in mm > 0")
+        if not (np.isfinite(self.max_step_mm) and self.max_step_mm >= MIN_STEP_MM):
+            raise ConfigError(
+                "safety.max_step_mm", self.max_step_mm, f"a finite length in mm >= {MIN_STEP_MM}"
+            )
         lo, hi = self.workspace_min_mm, self.workspace_max_mm
         if (lo is None) != (hi is None):
             raise ConfigError(
@@ -72,28 +85,60 @@ class SafetyLimits:
             )
         if lo is not None and hi is not None:
             lo_a, hi_a = np.asarray(lo, float), np.asarray(hi, float)
-            if lo_a.shape != (3,) or hi_a.shape != (3,) or not np.all(lo_a < hi_a):
+            finite = bool(np.all(np.isfinite(lo_a)) and np.all(np.isfinite(hi_a)))
+            if lo_a.shape != (3,) or hi_a.shape != (3,) or not finite or not np.all(lo_a < hi_a):
                 raise ConfigError(
                     "safety.workspace_min_mm/workspace_max_mm",
                     (lo, hi),
-                    "two 3-vectors (mm) with min < max on every axis",
+                    "two finite 3-vectors (mm) with min < max on every axis (None: no box)",
                 )
-        if self.divergence_window < 1:
+        if not (isinstance(self.divergence_window, int) and self.divergence_window >= 1):
             raise ConfigError("safety.divergence_window", self.divergence_window, "an integer >= 1")
-        if not self.divergence_factor > 1:
-            raise ConfigError("safety.divergence_factor", self.divergence_factor, "a factor > 1")
-        if not self.divergence_margin_mm >= 0:
+        if not (np.isfinite(self.divergence_factor) and self.divergence_factor > 1):
             raise ConfigError(
-                "safety.divergence_margin_mm", self.divergence_margin_mm, "a length in mm >= 0"
+                "safety.divergence_factor", self.divergence_factor, "a finite factor > 1"
+            )
+        if not (np.isfinite(self.divergence_margin_mm) and self.divergence_margin_mm >= 0):
+            raise ConfigError(
+                "safety.divergence_margin_mm",
+                self.divergence_margin_mm,
+                "a finite length in mm >= 0",
             )
         if not 0 <= self.min_conditioning < 1:
             raise ConfigError("safety.min_conditioning", self.min_conditioning, "a ratio in [0, 1)")
         if not (isinstance(self.hold_iterations, int) and self.hold_iterations >= 0):
             raise ConfigError("safety.hold_iterations", self.hold_iterations, "an integer >= 0")
+        if not (isinstance(self.max_pieces, int) and self.max_pieces >= 1):
+            raise ConfigError("safety.max_pieces", self.max_pieces, "an integer >= 1")
 
-    @property
-    def has_box(self) -> bool:
-        return self.workspace_min_mm is not None and self.workspace_max_mm is not None
+
+def pieces_needed(length_mm: float, limits: SafetyLimits) -> int:
+    """How many equal pieces no longer than `max_step_mm` a move of `length_mm` takes.
+
+    Args:
+        length_mm: the move's length, mm (a test move's, or the longest of a batch).
+        limits: the safety limits.
+
+    Returns:
+        The number of pieces, at least 1.
+
+    Raises:
+        ConfigError: the length is not a finite length >= 0, or the move would take more
+            than `max_pieces` pieces (the message gives the shortest `max_step_mm` that
+            would do).
+    """
+    if not (np.isfinite(length_mm) and length_mm >= 0):
+        raise ConfigError("move length_mm", length_mm, "a finite length in mm >= 0")
+    pieces = max(1, int(np.ceil(length_mm / limits.max_step_mm - 1e-12)))
+    if pieces > limits.max_pieces:
+        shortest = length_mm / limits.max_pieces
+        raise ConfigError(
+            "safety.max_step_mm",
+            limits.max_step_mm,
+            f"a length >= {shortest:.3g} mm, so that a {length_mm:.3g} mm test move takes at "
+            f"most safety.max_pieces = {limits.max_pieces} pieces (or shorter test moves)",
+        )
+    return pieces
 
 
 def inside_box(position_mm: FloatArray, limits: SafetyLimits) -> BoolArray:
@@ -156,41 +201,18 @@ def bound_move(
     return move, bad
 
 
-def diverging(error_norms_mm: FloatArray, limits: SafetyLimits) -> BoolArray:
-    """Whether the estimated error has grown over the divergence window.
+class DivergenceWatch:
+    """Whether the estimated error has grown over the divergence window, kept incrementally.
 
     Only finite estimates count (a run that held still or had its camera set changed
     made none): the window is each run's last `divergence_window` finite estimates, and
-    a run with no finite estimate before them is never diverging.
-
-    Args:
-        error_norms_mm: (K, B) ‖d_e‖ estimated at each of the K iterations so far, mm
-            (NaN where a run made no estimate).
-
-    Returns:
-        (B,) True where the smallest ‖d_e‖ of the window exceeds `divergence_factor` ×
-        the smallest before it + `divergence_margin_mm`.
-    """
-    W = limits.divergence_window
-    finite = np.isfinite(error_norms_mm)
-    # rank of each finite entry counted from the newest: 1 = the last estimate
-    from_end = np.cumsum(finite[::-1], axis=0)[::-1]
-    recent = finite & (from_end <= W)
-    before = finite & (from_end > W)
-    norms = np.where(finite, error_norms_mm, np.inf)
-    recent_min = np.where(recent, norms, np.inf).min(axis=0, initial=np.inf)
-    before_min = np.where(before, norms, np.inf).min(axis=0, initial=np.inf)
-    threshold = limits.divergence_factor * before_min + limits.divergence_margin_mm
-    full = recent.sum(axis=0) == W
-    return full & np.isfinite(before_min) & (recent_min > threshold)
-
-
-class DivergenceWatch:
-    """`diverging` kept incrementally: O(B·W) per iteration instead of O(B·K).
+    a run with no finite estimate before them is never diverging. A run diverges where
+    the smallest ‖d_e‖ of the window exceeds `divergence_factor` × the smallest before it
+    + `divergence_margin_mm`.
 
     Holds each run's last `divergence_window` finite estimates ‖d_e‖ in a ring and the
-    smallest of the ones before them; gives the same verdict as `diverging` on the
-    whole history (a test checks the two against each other).
+    smallest of the ones before them: O(B·W) per iteration instead of O(B·K) (a test
+    checks it against the rule applied to the whole history).
 
     Args:
         n_runs: B.
@@ -224,7 +246,7 @@ class DivergenceWatch:
         self._count += finite
 
     def diverging(self) -> BoolArray:
-        """(B,) the verdict of `diverging` on everything added since each run's restart."""
+        """(B,) the verdict on everything added since each run's restart."""
         limits = self.limits
         full = self._count >= limits.divergence_window
         threshold = limits.divergence_factor * self._before_min + limits.divergence_margin_mm
