@@ -4,9 +4,11 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from eyefuse.core.estimators import LeastSquares
-from eyefuse.core.health import CameraState, HealthSettings, checks
+from eyefuse.core.health import CameraMonitor, CameraState, Evidence, HealthSettings, checks
 from eyefuse.servo import ServoConfig, servo
 from eyefuse.sim import SimWorld, paper_cameras, sample_scenario
 from eyefuse.sim.faults import CameraMeasurement, Fault
@@ -78,3 +80,47 @@ def test_test_move_strength_is_nan_where_h_is_not_finite():
     assert np.all(np.isfinite(strength[0]))
     assert np.isnan(strength[1, 0]) and np.isfinite(strength[1, 1])
     assert np.isnan(strength[2, 1]) and np.isfinite(strength[2, 0])
+
+
+_PIXELS = st.sampled_from(
+    [0.0, -1.0, 1.5, 640.0, 65535.0, 1e5, 1e12, 1e200, np.inf, -np.inf, np.nan]
+)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 2**31),
+    garbage=st.lists(st.tuples(st.integers(0, 4), st.integers(0, 2), _PIXELS), max_size=12),
+)
+def test_no_pixel_crashes_the_monitor(seed, garbage):
+    """Any mix of garbage pixels in test moves and frames: weights finite in [0, 1]."""
+    rng = np.random.default_rng(seed)
+    B, J = 5, 3
+    D = 50.0 * np.eye(3)
+    H = rng.normal(0, 30, (B, 2 * J, 3))
+    frames = rng.normal(300, 50, (7, B, J, 2))
+    for b, j, value in garbage[: len(garbage) // 2]:
+        H.reshape(B, J, 2, 3)[b, j, 0, 0] = value
+        frames[1, b, j] = value
+    monitor = CameraMonitor(HealthSettings(), B, J, D)
+    valid = rng.random((B, J)) > 0.1
+    with np.errstate(all="ignore"):
+        monitor.calibrate(frames, np.ones((7, B, J), bool), H, valid, np.ones(B, bool), 0)
+        tool, target = rng.normal(300, 50, (2, B, J, 2))
+        for k in range(4):
+            previous_tool, previous_target = tool, target
+            tool, target = rng.normal(300, 50, (2, B, J, 2))
+            for b, j, value in garbage[len(garbage) // 2 :]:
+                (tool if k % 2 else target)[b, j] = value
+            z = (tool - target).reshape(B, 2 * J)
+            health = monitor.assess(
+                Evidence(
+                    iteration=k, tool_px=tool, target_px=target, valid=valid,
+                    previous_tool_px=previous_tool, previous_target_px=previous_target,
+                    previous_valid=valid, moved_mm=rng.normal(0, 20, (B, 3)),
+                    affine=(H.reshape(B, J, 2, 3) / 50.0), H=H, z=z,
+                    running=np.ones(B, bool),
+                )
+            )  # fmt: skip
+            assert np.all(np.isfinite(health.weights))
+            assert np.all((health.weights >= 0) & (health.weights <= 1))
