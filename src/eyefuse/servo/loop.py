@@ -251,9 +251,10 @@ def judge_cameras(run: RunState) -> None:
     obs, prev = run.obs, run.previous
     run.health = run.monitor.assess(
         Evidence(
-            run.k, obs.tool_px, obs.target_px, run.seen, prev.tool_px, prev.target_px,
-            prev.valid & run.h_valid, run.last_move, run.affine, run.H, run.z_seen,
-            run.status == _RUNNING,
+            iteration=run.k, tool_px=obs.tool_px, target_px=obs.target_px, valid=run.seen,
+            previous_tool_px=prev.tool_px, previous_target_px=prev.target_px,
+            previous_valid=prev.valid & run.h_valid, moved_mm=run.last_move,
+            affine=run.affine, H=run.H, z=run.z_seen, running=run.status == _RUNNING,
         )
     )  # fmt: skip
     # the divergence window compares estimates made with the same cameras only
