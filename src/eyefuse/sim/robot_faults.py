@@ -151,7 +151,7 @@ class LostSteps(RobotFault):
             raise ConfigError("robot_fault.probability", self.probability, "0 <= p <= 1")
 
     def motion(self, delta_mm: FloatArray, rng: np.random.Generator) -> FloatArray:
-        kept = rng.random(delta_mm.shape[0]) >= self.probability
+        kept = np.asarray(rng.random(delta_mm.shape[0]) >= self.probability)
         return np.where(kept[:, None], delta_mm, 0.0)
 
 
