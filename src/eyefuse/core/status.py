@@ -22,9 +22,15 @@ class Status(IntEnum):
     UNDETERMINED = 5
     """Stopped safely: the cameras in use no longer determine a 3D move (rank(H) < 3)."""
     ABORTED = 6
-    """Aborted: the estimate was not finite; no move was commanded."""
+    """Aborted: no safe move existed: the estimate was not finite, or a test move fitted
+    the workspace box neither way; no move was commanded."""
     COVARIANCE = 7
     """Converged: the estimator's own covariance says the error is small enough."""
+    ROBOT_MISMATCH = 8
+    """Stopped: the robot's reported motion disagreed with the command (a scaled, flipped,
+    permuted or rotated move); `ServoResult.reasons` says which axis, by how much."""
+    STALLED = 9
+    """Stopped: the robot did not move when commanded (drive off, e-stop, brake on)."""
 
     @property
     def converged(self) -> bool:

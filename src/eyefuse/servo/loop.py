@@ -27,7 +27,7 @@ once.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -143,6 +143,15 @@ class RunState:
     health: CameraHealth | None = None
     estimate: Estimate | None = None
     k: int = 0
+    reasons: list[str] = field(default_factory=list)
+
+    def hear_robot(self) -> None:
+        """Stop the running runs whose arm did not do what it was told (ROBOT_MISMATCH,
+        STALLED; `ServoWorld.move` compared every move with the robot's report)."""
+        failed = (self.robot.stopped != 0) & (self.status == _RUNNING)
+        self.status[failed] = self.robot.stopped[failed]
+        for b in np.flatnonzero(failed):
+            self.reasons[b] = self.robot.reasons[b]
 
     @property
     def cameras(self) -> CameraHealth:
@@ -163,9 +172,10 @@ class RunState:
             self.iterations,
             np.stack(self.robot.trajectory),
             self.H,
-            self.log.log(),
+            self.log.log(self.robot.B, self.robot.J),
             self.camera_state,
             self.monitor.events(),
+            tuple(self.reasons),
         )
 
 
@@ -192,15 +202,19 @@ def start(world: World, estimator: Estimator, config: ServoConfig) -> RunState:
     monitor = CameraMonitor(health, B, J, D, config.h_noise, safety.min_conditioning)
     status = np.full(B, _RUNNING, dtype=np.int8)
     H, h_valid, last, failed = _measure_test_moves(robot, monitor, config, np.ones(B, bool), 0)
-    status[failed] = _ABORTED
-    cond = check_test_moves(H, h_valid, safety)
-    status[(cond < safety.min_conditioning) & (status == _RUNNING)] = _UNDETERMINED
+    arm_ok = robot.stopped == 0
+    status[failed & arm_ok] = _ABORTED
+    if arm_ok.any():  # a run whose arm failed says so, not that its cameras are bad
+        cond = check_test_moves(H[arm_ok], h_valid[arm_ok], safety)
+        undetermined = np.zeros(B, dtype=bool)
+        undetermined[arm_ok] = cond < safety.min_conditioning
+        status[undetermined & (status == _RUNNING)] = _UNDETERMINED
     affine = affine_from_test_moves(H, D)
     offset_px = project_displacement(affine, np.asarray(config.goal_offset_mm, dtype=float))
     estimator.reset(B, J)
     estimator.new_test_moves(H, D, np.zeros((B, 3)), np.zeros((B, J, 2)))
     K = config.termination.max_iterations
-    return RunState(
+    run = RunState(
         robot=robot,
         estimator=estimator,
         config=config,
@@ -232,7 +246,10 @@ def start(world: World, estimator: Estimator, config: ServoConfig) -> RunState:
         bad=np.zeros(B, dtype=bool),
         rescued=np.zeros(B, dtype=bool),
         moving=np.zeros(B, dtype=bool),
+        reasons=[""] * B,
     )
+    run.hear_robot()
+    return run
 
 
 def observe(run: RunState) -> None:
@@ -341,6 +358,7 @@ def move(run: RunState) -> None:
     still = held | rescued  # no correction move: waiting, or about to make test moves
     step = np.where((moving & ~still)[:, None], run.move_mm, 0.0)
     run.robot.move(step, moving)
+    run.hear_robot()
     run.steps[run.k] = np.where(still[:, None], np.nan, step)
     run.last_move = step
     run.no_step = held.copy()
@@ -370,13 +388,14 @@ def new_test_moves(run: RunState) -> None:
     iteration's correction move and the test moves) and the goal images with it; d2 and
     d3 judge only correction steps made with the new test moves."""
     moving, rescued, obs = run.moving, run.rescued, run.obs
-    again = moving & (rescued | (run.k == run.config.retest_after))
+    again = moving & (run.status == _RUNNING) & (rescued | (run.k == run.config.retest_after))
     if not again.any():
         return
     config, robot = run.config, run.robot
     before_mm, before_offset_px = robot.position.copy(), run.offset_px
     H_new, valid_new, last, failed = _measure_test_moves(robot, run.monitor, config, again, run.k)
-    run.status[failed] = _ABORTED
+    run.hear_robot()
+    run.status[failed & (run.status == _RUNNING)] = _ABORTED
     run.H = np.where(again[:, None, None], H_new, run.H)
     run.h_valid = np.where(again[:, None], valid_new, run.h_valid)
     run.affine = affine_from_test_moves(run.H, config.D)

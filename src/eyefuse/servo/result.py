@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -51,6 +52,21 @@ class IterationLog:
     sigma_px: FloatArray
     held: BoolArray
 
+    @classmethod
+    def empty(cls, n_runs: int, n_cameras: int) -> IterationLog:
+        """The log of an approach that stopped before its first iteration (K = 0)."""
+        B, J = n_runs, n_cameras
+
+        def none(*shape: int, dtype: type = float) -> Any:
+            return np.zeros((0, B, *shape), dtype=dtype)
+
+        return cls(
+            z=none(2 * J), xi=none(3), error_mm=none(3), move_mm=none(3), weights=none(J),
+            tool_px=none(J, 2), goal_px=none(J, 2), active=none(dtype=bool),
+            camera_state=none(J, dtype=np.int8), flags=none(J, dtype=np.int8),
+            sigma_px=none(J), held=none(dtype=bool),
+        )  # fmt: skip
+
 
 class LogRecorder:
     """Builds an `IterationLog` row by row into preallocated arrays.
@@ -80,10 +96,10 @@ class LogRecorder:
             self._arrays[name][self.rows] = value
         self.rows += 1
 
-    def log(self) -> IterationLog:
-        """The (K, B, ...) log of the K rows added."""
+    def log(self, n_runs: int, n_cameras: int) -> IterationLog:
+        """The (K, B, ...) log of the K rows added (K = 0: `IterationLog.empty`)."""
         if self.rows == 0:
-            raise ValueError("need at least one iteration to make a log")
+            return IterationLog.empty(n_runs, n_cameras)
         return IterationLog(**{name: a[: self.rows] for name, a in self._arrays.items()})  # type: ignore[arg-type]
 
 
@@ -95,13 +111,16 @@ class ServoResult:
         status: (B,) `Status` codes (int8).
         iterations: (B,) correction moves made (test moves and iterations held still
             waiting for a camera not counted; I_max counts both).
-        trajectory_mm: (T, B, 3) commanded tool positions after every move, the start
-            first and the test moves included, base frame, mm (from the encoders and
-            commanded moves, not vision).
+        trajectory_mm: (T, B, 3) the tool positions the robot reported after every move,
+            the start first and the test moves included, base frame, mm (its encoders,
+            not vision).
         H: (B, 2J, 3) the fusion matrix in use at the end, px.
         log: the per-iteration record.
         camera_state: (B, J) each camera's `CameraState` at the run's last iteration.
         events: every ISOLATE / READMIT / BLIND decision of the camera monitor.
+        reasons: (B,) why a run stopped where a status alone does not say it: which axis
+            of the arm disagreed by how much, what would determine an undetermined H;
+            "" elsewhere.
     """
 
     status: NDArray[np.int8]
@@ -111,6 +130,7 @@ class ServoResult:
     log: IterationLog
     camera_state: NDArray[np.int8]
     events: HealthEvents
+    reasons: tuple[str, ...] = ()
 
     def statuses(self) -> list[Status]:
         return [Status(int(s)) for s in self.status]

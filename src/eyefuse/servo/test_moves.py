@@ -2,8 +2,10 @@
 
 Everything the loop receives from a `World` passes `world.check_observation` (wrong
 shapes refused, non-finite or absurd pixels marked invalid per point); everything it
-sends goes through `ServoWorld.move`, which hands the world copies and keeps the
-commanded position and trajectory.
+sends goes through `ServoWorld.move`, which hands the world copies, reads the robot's own
+report of where the tool is after every move and compares it with the command
+(`core.motion_check`): a run whose arm did not do what it was told is never commanded
+again, and the workspace box applies to where the robot says it is.
 """
 
 from __future__ import annotations
@@ -14,12 +16,19 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core.fusion import stack_H
+from ..core.motion_check import judge_motion
 from ..core.rank import determinacy
 from ..core.safety import SafetyLimits, inside_box, orient_test_move
-from ..errors import ConfigError, RankDeficientError
+from ..core.status import Status
+from ..errors import ConfigError, MeasurementError, RankDeficientError
 from ..world import Observation, World, check_observation
 
-__all__ = ["ServoWorld", "TestMoves", "check_test_moves"]
+__all__ = ["DEFAULT_REPEATABILITY_MM", "ServoWorld", "TestMoves", "check_test_moves"]
+
+DEFAULT_REPEATABILITY_MM = 0.1
+"""The repeatability assumed for a world that does not state its own (`repeatability_mm`):
+a typical industrial arm's ISO 9283 RP is 0.02-0.1 mm; a world that moves less precisely
+must say so, or it is stopped as ROBOT_MISMATCH at its first imprecise move."""
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -48,7 +57,17 @@ class TestMoves:
 
 
 class ServoWorld:
-    """A world as one servo call sees it: B runs, J >= 2 cameras, a commanded position."""
+    """A world as one servo call sees it: B runs, J >= 2 cameras, the reported position.
+
+    Attributes:
+        position: (B, 3) where the robot last said the tool is, mm.
+        trajectory: every reported position, one (B, 3) per move, mm.
+        stopped: (B,) `Status.ROBOT_MISMATCH` or `Status.STALLED` where the arm did not do
+            what it was told (0 elsewhere); such a run is never commanded again.
+        reasons: per run, what the arm did wrong ("" where nothing).
+        repeatability_mm: the arm's stated repeatability (`World.repeatability_mm`, else
+            `DEFAULT_REPEATABILITY_MM`), the basis of the motion check's tolerance.
+    """
 
     def __init__(self, world: World, safety: SafetyLimits) -> None:
         self.world, self.safety = world, safety
@@ -58,7 +77,18 @@ class ServoWorld:
                 f"{self.J} camera(s): one camera gives 2 equations for 3 unknowns "
                 "(eq. 6 is under-determined); use at least two cameras"
             )
-        self.position = np.array(world.position_mm(), dtype=float)
+        stated = getattr(world, "repeatability_mm", DEFAULT_REPEATABILITY_MM)
+        if not (isinstance(stated, int | float) and np.isfinite(stated) and stated >= 0):
+            raise ConfigError("world.repeatability_mm", stated, "a length in mm >= 0")
+        self.repeatability_mm = float(stated)
+        self.stopped = np.zeros(self.B, dtype=np.int8)
+        self.reasons = [""] * self.B
+        self.position = self._reported()
+        if not np.all(np.isfinite(self.position)):
+            raise MeasurementError(
+                f"position_mm() reported {self.position.tolist()} at the start: "
+                "a finite (B, 3) position in mm is needed"
+            )
         outside = ~inside_box(self.position, safety)
         if outside.any():
             b = int(np.argmax(outside))
@@ -92,15 +122,34 @@ class ServoWorld:
         (tool, tool_valid), (target, target_valid) = mean("tool"), mean("target")
         return Observation(tool, target, tool_valid, target_valid)
 
+    def _reported(self) -> FloatArray:
+        """(B, 3) the robot's own report of the tool position, mm (NaN where unusable)."""
+        reported = np.array(self.world.position_mm(), dtype=float)
+        if reported.shape != (self.B, 3):
+            raise MeasurementError(
+                f"position_mm() has shape {reported.shape}, expected {(self.B, 3)} "
+                f"(B={self.B} runs)"
+            )
+        return reported
+
     def move(self, delta: FloatArray, active: BoolArray) -> None:
-        """Command `delta` (B, 3) mm in the `active` (B,) runs (zero in the others).
+        """Command `delta` (B, 3) mm in the `active` (B,) runs (zero in the others), then
+        compare what the robot reports with what was commanded.
 
         The world gets copies: one that edits them in place cannot change what the
-        servo commanded.
+        servo commanded. A run whose arm already failed the check is not commanded.
         """
-        delta = np.where(active[:, None], delta, 0.0)
-        self.world.move(delta.copy(), active.copy())
-        self.position = self.position + delta
+        go = active & (self.stopped == 0)
+        delta = np.where(go[:, None], delta, 0.0)
+        self.world.move(delta.copy(), go.copy())
+        reported = self._reported()
+        verdict = judge_motion(delta, reported - self.position, go, self.repeatability_mm)
+        for b in np.flatnonzero(verdict.failed):
+            self.reasons[b] = verdict.describe(int(b))
+        self.stopped[verdict.mismatch] = int(Status.ROBOT_MISMATCH)
+        self.stopped[verdict.stalled] = int(Status.STALLED)
+        # the box and the next move start from where the robot says it is
+        self.position = np.where(np.isfinite(reported), reported, self.position)
         self.trajectory.append(self.position.copy())
 
     def move_in_pieces(self, delta: FloatArray, active: BoolArray) -> None:
