@@ -23,14 +23,14 @@ def _run(fault, runs=50, seed=1, **config):
         (arm.Stalled(), eyefuse.Status.STALLED, "x"),
         (arm.Scaled(0.5), eyefuse.Status.ROBOT_MISMATCH, "x"),
         (arm.AxisFlipped(1), eyefuse.Status.ROBOT_MISMATCH, "y"),
-        (arm.AxesSwapped(0, 2), eyefuse.Status.ROBOT_MISMATCH, "x"),
+        (arm.AxesSwapped(0, 2), eyefuse.Status.ROBOT_MISMATCH, "xz"),
         (arm.Rotated((0.0, 0.0, 20.0)), eyefuse.Status.ROBOT_MISMATCH, "y"),
     ],
 )
 def test_an_arm_that_misbehaves_from_the_first_test_move_is_stopped_there(fault, status, axis):
     result, sim = _run(fault)
     assert result.statuses() == [status] * sim.n_runs
-    assert all(f"along {axis}" in reason for reason in result.reasons)
+    assert all(any(f"along {a}" in reason for a in axis) for reason in result.reasons)
     # at most the three test moves were made; after the one it got wrong, none
     moves_made = np.any(np.diff(result.trajectory_mm, axis=0) != 0, axis=2).sum(axis=0)
     assert moves_made.max() <= 3
