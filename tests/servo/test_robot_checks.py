@@ -37,7 +37,7 @@ def test_an_arm_that_misbehaves_from_the_first_test_move_is_stopped_there(fault,
 
 
 def test_an_arm_that_moves_ten_times_too_far_after_the_test_moves_gets_one_move_only():
-    result, sim = _run(arm.Scaled(10.0, after=3))
+    result, _sim = _run(arm.Scaled(10.0, after=3))
     assert set(result.statuses()) == {eyefuse.Status.ROBOT_MISMATCH}
     # start, three test moves, the first correction; then never commanded again
     assert (result.trajectory_mm[4:] == result.trajectory_mm[4]).all()
@@ -46,7 +46,7 @@ def test_an_arm_that_moves_ten_times_too_far_after_the_test_moves_gets_one_move_
 
 
 def test_an_arm_that_stalls_midway_stops_where_it_stalled_and_never_claims_convergence():
-    result, sim = _run(arm.Stalled(after=6))
+    result, _sim = _run(arm.Stalled(after=6))
     assert set(result.statuses()) == {eyefuse.Status.STALLED}
     assert not any(s.converged for s in result.statuses())
 

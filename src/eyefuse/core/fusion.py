@@ -17,6 +17,7 @@ from .linalg3 import det3, eigvalsh3, inv3
 __all__ = [
     "NormalMatrix",
     "conditioning",
+    "explained_error",
     "image_error",
     "normal_equations",
     "normal_inverse",
@@ -160,3 +161,34 @@ def solve_normal(inverse: tuple[FloatArray, NDArray[np.bool_]], b: FloatArray) -
     A_inv, singular = inverse
     xi = np.einsum("bik,bk->bi", A_inv, b)
     return np.where(singular[:, None], np.nan, xi)
+
+
+def explained_error(
+    H: FloatArray, z: FloatArray, camera_weights: FloatArray, sigma_px: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """How much of z a move can remove, and how much of that the pixel noise explains.
+
+    The servo drives the least-squares ξ of z = H ξ (eq. 9) to zero; what is left of z
+    then is the cameras' disagreement, which no move removes. The part of z a move can
+    remove is H ξ, of weighted norm ‖W^½ H ξ‖ = √(bᵀ A⁻¹ b). For z made of pixel noise
+    alone (variance 2σ_j² per coordinate: tool and goal both noisy) its mean square is
+    tr(A⁻¹ Hᵀ W Σ W H), Σ = diag(2σ_j²).
+
+    Args:
+        H: (B, 2J, 3) the fusion matrix, px.
+        z: (B, 2J) the image error, px (zero rows where a camera is unused).
+        camera_weights: (B, J) weights (0: unused).
+        sigma_px: (B, J) pixel noise σ_j per camera, px.
+
+    Returns:
+        (B,) the removable part ‖W^½ H ξ‖ and (B,) its rms under noise alone (NaN both
+        where the weighted H does not determine ξ).
+    """
+    A, b = normal_equations(H, z, camera_weights)
+    A_inv, singular = normal_inverse(A)
+    explained = np.sqrt(np.maximum(np.einsum("bi,bij,bj->b", b, A_inv, b), 0.0))
+    noise = row_weights(camera_weights**2 * 2.0 * sigma_px**2)
+    M = np.swapaxes(H, 1, 2) @ (H * noise[..., None])
+    floor = np.sqrt(np.maximum(np.einsum("bij,bji->b", A_inv, M), 0.0))
+    return np.where(singular, np.nan, explained), np.where(singular, np.nan, floor)
+

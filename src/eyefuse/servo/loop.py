@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 
 from ..core.affine import affine_from_test_moves, project_displacement
 from ..core.estimators.base import Estimate, Estimator, Frame
-from ..core.fusion import image_error
+from ..core.fusion import explained_error, image_error
 from ..core.health import CameraHealth, CameraMonitor, Evidence, HealthSettings
 from ..core.lastaxis import norm_last
 from ..core.rank import RankWatch
@@ -144,6 +144,7 @@ class RunState:
     estimate: Estimate | None = None
     k: int = 0
     reasons: list[str] = field(default_factory=list)
+    removable_first: FloatArray = field(default_factory=lambda: np.zeros(0))
 
     def hear_robot(self) -> None:
         """Stop the running runs whose arm did not do what it was told (ROBOT_MISMATCH,
@@ -260,6 +261,8 @@ def observe(run: RunState) -> None:
     run.seen = obs.valid & run.h_valid
     run.goal_px = obs.target_px + run.offset_px
     run.z_seen = image_error(obs.tool_px, run.goal_px, run.seen)
+    if run.k == 0:
+        run.removable_first = _removable(run, run.seen.astype(float))[0]
 
 
 def judge_cameras(run: RunState) -> None:
@@ -301,12 +304,48 @@ def stop(run: RunState) -> bool:
     stopped = termination.check_criteria(progress)
     coarse = config.retest_after is not None and run.k < config.retest_after
     stopped[run.no_step | coarse] = _RUNNING
+    stopped[~_has_evidence(run, stopped)] = _RUNNING
     stopped = termination.with_max_iterations(run.k, stopped)
     newly = (run.status == _RUNNING) & (stopped != _RUNNING)
     run.status[newly] = stopped[newly]
     active = run.active = run.status == _RUNNING
     run.camera_state = np.where(active[:, None], health.state, run.camera_state)
     return bool(active.any())
+
+
+_SHRINK = 0.1
+"""A converged run has removed at least 90 % of the first frame's removable error (an
+approach from 375 mm that removed less has 38 mm or more left, in any geometry)."""
+_CONVERGED = np.array([int(s) for s in Status if s.converged], dtype=np.int8)
+
+
+def _has_evidence(run: RunState, stopped: NDArray[np.int8]) -> BoolArray:
+    """(B,) False where a criterion claims convergence without evidence for it.
+
+    A claim needs this frame's z to say the goal is near: the part of z a move can remove
+    (`fusion.explained_error`, the least-squares H ξ of the cameras in use; the cameras'
+    disagreement is what no move removes) must have shrunk as the correction moves
+    predict — each removes the fraction s of it, so a run that arrived has removed nearly
+    all of the first frame's: at least `_SHRINK` of it must be gone — or to within 3
+    standard deviations of what the measured pixel noise alone would leave. The cameras in use must determine ξ at all. An arm that barely moves, a gain too
+    small for the criterion's step threshold, or a camera whose image froze leave the
+    removable error where it was, and a step criterion would take the short steps for
+    arrival. (The robot itself is checked after every move: a run whose arm disagreed
+    has stopped already.)
+    """
+    claims = np.isin(stopped, _CONVERGED)
+    if not claims.any():
+        return np.ones_like(claims)
+    removable, floor = _removable(run, run.cameras.weights)
+    return ~claims | (removable <= _SHRINK * run.removable_first) | (removable <= 3.0 * floor)
+
+
+def _removable(run: RunState, weights: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """(B,) the part of this frame's z a move can remove, px, and its noise-only rms."""
+    in_use = weights > 0
+    z = image_error(run.obs.tool_px, run.goal_px, in_use)
+    sigma = np.nan_to_num(run.monitor.sigma_px, nan=0.0)
+    return explained_error(run.H, z, in_use.astype(float), sigma)
 
 
 def estimate(run: RunState) -> None:
