@@ -327,11 +327,11 @@ def _has_evidence(run: RunState, stopped: NDArray[np.int8]) -> BoolArray:
     disagreement is what no move removes) must have shrunk as the correction moves
     predict — each removes the fraction s of it, so a run that arrived has removed nearly
     all of the first frame's: at least `_SHRINK` of it must be gone — or to within 3
-    standard deviations of what the measured pixel noise alone would leave. The cameras in use must determine ξ at all. An arm that barely moves, a gain too
-    small for the criterion's step threshold, or a camera whose image froze leave the
-    removable error where it was, and a step criterion would take the short steps for
-    arrival. (The robot itself is checked after every move: a run whose arm disagreed
-    has stopped already.)
+    standard deviations of what the measured pixel noise alone would leave. The cameras
+    in use must determine ξ at all. An arm that barely moves, a gain too small for the
+    criterion's step threshold, or a camera whose image froze leave the removable error
+    where it was, and a step criterion would take the short steps for arrival. (The
+    robot itself is checked after every move: a run whose arm disagreed has stopped.)
     """
     claims = np.isin(stopped, _CONVERGED)
     if not claims.any():
