@@ -131,7 +131,7 @@ def test_km_rls_attains_the_affine_bound_in_an_affine_world():
     world = SimWorld(cameras, scenario, 5.0, rng)
     config = ServoConfig(gain=1.0, termination=Termination((), 30))
     result = servo(world, KnownMotionRLS(RLSSettings(curvature_px_per_mm2=0.0)), config)
-    true = result.trajectory_mm[3:33] - scenario.target  # p_k at iteration frames
+    true = result.log.position_mm - scenario.target  # p_k at iteration frames
     err = np.linalg.norm(result.log.error_mm - true, axis=2)  # (K, B)
     start = result.trajectory_mm[0] - scenario.target
     tests = start[:, None] + np.cumsum(np.concatenate([np.zeros((1, 3)), 50 * np.eye(3)]), axis=0)

@@ -94,7 +94,7 @@ def test_reported_covariance_is_consistent_in_the_loop():
 
     est.update = recording  # type: ignore[method-assign]
     result = servo(world, est, ServoConfig(gain=0.45, termination=Termination((), 30)))
-    error = result.log.error_mm - (result.trajectory_mm[3:33] - scenario.target)
+    error = result.log.error_mm - (result.log.position_mm - scenario.target)
     for k in (9, 29):
         nees = np.einsum("bi,bik,bk->b", error[k], np.linalg.inv(covariances[k]), error[k])
         assert 2.4 < nees.mean() < 4.0, (k, nees.mean())

@@ -120,8 +120,9 @@ def test_a_fault_on_a_camera_that_does_not_exist_is_refused():
 
 
 def _run(fault, detect, seed=11, n_runs=200):
+    """The paper's procedure (fixed rank check, no longer test moves), detection on or off."""
     world = _world(seed, n_runs, {2: fault} if fault is not None else None)
-    config = ServoConfig(health=HealthSettings() if detect else None)
+    config = ServoConfig(health=HealthSettings() if detect else None, test_move_growth=0)
     return world, servo(world, KalmanFilter(), config)
 
 
@@ -165,7 +166,7 @@ def test_noisy_camera_without_detection_hurts_and_detection_repairs_it():
         paper_cameras(3)[:2], sample_scenario(200, np.random.default_rng(11)), SIGMA,
         np.random.default_rng(11),
     )  # fmt: skip
-    servo(world_two, KalmanFilter(), ServoConfig())
+    servo(world_two, KalmanFilter(), ServoConfig(test_move_growth=0))
     assert world_off.residual_mm().mean() > 2 * world_two.residual_mm().mean()
     assert world_on.residual_mm().mean() < 1.25 * world_two.residual_mm().mean()
     assert on.count(Status.DIVERGED) == 0

@@ -75,9 +75,13 @@ def test_parallel_optical_axes_are_refused_with_the_reason(rng):
         PinholeCamera(look_at(c, centre), c)
         for c in (np.array([0.0, -2000.0, 0.0]), np.array([10.0, -2500.0, 0.0]))
     ]
+    world = SimWorld(cams, sample_scenario(5, rng, travel_mm=50, target_spread_mm=0), 1.0, rng)
+    with pytest.raises(RankDeficientError, match="wider baseline between the optical axes"):
+        servo(world, LeastSquares())
+    # the paper's fixed threshold refuses it too, even without noise
     world = SimWorld(cams, sample_scenario(5, rng, travel_mm=50, target_spread_mm=0), 0.0, rng)
     with pytest.raises(RankDeficientError, match="optical axes"):
-        servo(world, LeastSquares())
+        servo(world, LeastSquares(), ServoConfig(test_move_growth=0))
 
 
 class _NaNWorld:

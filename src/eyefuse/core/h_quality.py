@@ -3,19 +3,19 @@
 The test moves measure H with noise: each entry is a difference of two noisy frames, of
 variance 2σ_j²·h_noise in camera j (`ServoConfig.h_noise`). Whitened by the cameras'
 noise (rows of camera j divided by σ_j), the noise E of H̃ has independent entries of
-standard deviation τ = √(2·h_noise), so its expected spectral norm is about
-τ(√m + √3) for m = 2J' rows in use (Gordon's bound for Gaussian matrices). Two numbers
-follow, per run:
+standard deviation τ = √(2·h_noise), and E[EᵀE] = m τ² I for m = 2J' rows in use: on
+average the noise adds m τ² to every eigenvalue of H̃ᵀH̃. That much is taken off before
+judging (two cameras on one optical axis otherwise look as if the noise gave them a third
+direction). Two numbers follow, per run:
 
-- ε = τ(√m + √3) / σ_min(H̃), the relative error H's noise may cause in the correction
-  direction. Where ε ≥ 1 the noise alone can account for H's weakest direction: the
-  "determined" third axis may be noise (two cameras on one optical axis pass a fixed
-  conditioning threshold that way). The servo's iteration x ← x − s·Ĥ⁺H x contracts for
-  every s ≤ 1 as long as ‖Ĥ⁺H − I‖ < 1; ε ≤ 1/2 keeps that with a factor two of margin
-  for the fluctuation of ‖E‖ about its expectation. ε falls in proportion to the test
-  moves' length and with the square root of their repeats, so longer or repeated test
-  moves are the remedy.
-- worst_mm = √λ_max(D (H̃ᵀH̃)⁻¹ Dᵀ)·1 px-equivalent: one frame's standard deviation of the
+- ε = τ√m / σ_min, σ_min² the smallest eigenvalue of H̃ᵀH̃ − m τ² I: the typical relative
+  error H's noise causes in a correction along the weakest direction (‖E v‖ ≈ τ√m for a
+  unit v). Where ε ≥ 1 the noise alone can account for that direction. The servo's
+  iteration x ← x − s·Ĥ⁺H x contracts for every s ≤ 1 as long as ‖Ĥ⁺H − I‖ < 1;
+  ε ≤ 1/2 keeps that with a factor two of margin for the fluctuation of ‖E v‖. ε falls
+  in proportion to the test moves' length and with the square root of their repeats, so
+  longer or repeated test moves are the remedy.
+- worst_mm = √λ_max(D (H̃ᵀH̃ − m τ² I)⁻¹ Dᵀ): one frame's standard deviation of the
   Cartesian error estimate along the rig's worst direction, mm. It does not depend on the
   test moves (D and H scale together): only another camera, a wider baseline or less noise
   lowers it. A rig whose single frame cannot resolve a test move's length in some
@@ -78,7 +78,8 @@ class HQuality:
             return (
                 f"the test moves' image displacements are too weak against the pixel noise "
                 f"(relative error of H ε = {eps:.2g} > {MAX_EPSILON}); longer or repeated "
-                "test moves (test_moves_mm, test_repeats, frames_per_pose) would help"
+                "test moves (test_moves_mm, test_repeats, frames_per_pose), or a camera "
+                "that sees the weakest direction better, would help"
             )
         if self.remedy[b] == Remedy.CAMERAS:
             return (
@@ -93,7 +94,7 @@ def judge_h(
     H: FloatArray,
     weights: FloatArray,
     sigma_px: FloatArray,
-    h_noise: float,
+    h_noise: float | FloatArray,
     test_moves_mm: FloatArray,
 ) -> HQuality:
     """Judge H (B, 2J, 3), px, of cameras with `weights` (B, J) > 0 and noise `sigma_px` (B, J).
@@ -102,7 +103,9 @@ def judge_h(
         H: the fusion matrix measured by the test moves D (columns of `test_moves_mm`).
         weights: camera weights; cameras with weight 0 are not in use.
         sigma_px: the measured pixel noise σ_j per camera and run, px (0: noise-free).
-        h_noise: variance of one H entry in units of 2σ² (`ServoConfig.h_noise`).
+        h_noise: variance of one H entry in units of 2σ² (`ServoConfig.h_noise`), for
+            every run or (B,) per run (H measured by test moves f times as long and
+            divided by f has h_noise / f²).
         test_moves_mm: D (3, 3), the test moves as columns, mm.
     """
     in_use = (weights > 0) & np.isfinite(sigma_px)
@@ -112,18 +115,21 @@ def judge_h(
     scale = np.where(in_use, 1.0 / np.maximum(sigma_px, floor), 0.0)
     Ht = np.nan_to_num(H) * np.repeat(scale, 2, axis=1)[..., None]
     m = 2 * in_use.sum(axis=1)
-    tau = np.sqrt(2.0 * h_noise)
+    tau = np.sqrt(2.0 * np.asarray(h_noise, dtype=float))
     noiseless = np.all(~in_use | (sigma_px == 0), axis=1)
     with np.errstate(over="ignore", invalid="ignore"):
         A = np.swapaxes(Ht, 1, 2) @ Ht
     finite = np.all(np.isfinite(A), axis=(1, 2))
     A = np.where(finite[:, None, None], A, 0.0)
-    eig = np.linalg.eigvalsh(A)  # ascending; σ_min(H̃)² = eig[:, 0]
-    s_min = np.sqrt(np.maximum(eig[:, 0], 0.0))
-    with np.errstate(divide="ignore", invalid="ignore"):
+    # E[EᵀE] = m τ² I: the noise adds m τ² to every eigenvalue of H̃ᵀH̃ on average, so
+    # that much of a weak direction's measured strength may be noise; take it off
+    A = A - (m * tau**2)[:, None, None] * np.eye(3)
+    eig = np.linalg.eigvalsh(A)  # ascending
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        s_min = np.sqrt(np.maximum(eig[:, 0], 0.0))
         epsilon = np.where(noiseless & (s_min > 0), 0.0, tau * np.sqrt(m) / s_min)
         rel = eig[:, 0] / np.maximum(eig[:, -1], np.finfo(float).tiny)
-        singular = ~finite | (m < 3) | (rel < 1e-12)
+        singular = ~finite | (m < 3) | ~(rel > 1e-12)
         A_inv = np.linalg.inv(np.where(singular[:, None, None], np.eye(3), A))
         C = test_moves_mm @ A_inv @ test_moves_mm.T
         worst = np.sqrt(np.maximum(np.linalg.eigvalsh(C)[:, -1], 0.0))
@@ -132,6 +138,7 @@ def judge_h(
     worst = np.where(singular, np.inf, worst)
     shortest = float(np.linalg.norm(test_moves_mm, axis=0).min())
     remedy = np.full(H.shape[0], int(Remedy.NONE), dtype=np.int8)
-    remedy[~(epsilon <= MAX_EPSILON)] = int(Remedy.LONGER_MOVES)
     remedy[~(worst <= shortest)] = int(Remedy.CAMERAS)
+    # a noise-dominated H cannot tell whether the cameras would do: measure it better first
+    remedy[~(epsilon <= MAX_EPSILON) & ~((m < 3) & finite)] = int(Remedy.LONGER_MOVES)
     return HQuality(epsilon, worst, remedy)

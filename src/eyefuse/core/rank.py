@@ -11,6 +11,8 @@ camera, two cameras with parallel optical axes), and two orthogonal paper camera
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -41,14 +43,24 @@ def determinacy(H: FloatArray, camera_weights: FloatArray) -> FloatArray:
 
 
 class RankWatch:
-    """`determinacy` recomputed only for runs whose cameras in use changed, or after
-    `new_jacobian`.
+    """`score(H, weights)` recomputed only for runs whose cameras in use changed, or after
+    `new_jacobian`; `determinacy` unless another score is given.
 
     The servo asks every iteration; in a healthy run the answer changes only when a
     camera drops out or returns, so nearly every call is a comparison of masks.
+
+    Args:
+        H: (B, 2J, 3) the fusion matrix, px.
+        score: (H_r, weights_r, runs) -> (R,) for the R runs `runs` (B,) selects;
+            None: `determinacy(H_r, weights_r)`.
     """
 
-    def __init__(self, H: FloatArray) -> None:
+    def __init__(
+        self,
+        H: FloatArray,
+        score: Callable[[FloatArray, FloatArray, NDArray[np.bool_]], FloatArray] | None = None,
+    ) -> None:
+        self._score = score or (lambda H, w, runs: determinacy(H, w))
         self.new_jacobian(H)
 
     def new_jacobian(self, H: FloatArray) -> None:
@@ -58,14 +70,15 @@ class RankWatch:
         self._value: FloatArray = np.zeros(0)
 
     def __call__(self, camera_weights: FloatArray) -> FloatArray:
-        """(B,) `determinacy(H, camera_weights)`."""
+        """(B,) the score of H with these camera weights."""
         H, usable = self._H, camera_weights > 0
         if usable.shape == self._usable.shape:
             changed = any_last(usable != self._usable)
             if changed.any():
                 self._value = self._value.copy()
-                self._value[changed] = determinacy(H[changed], camera_weights[changed])
+                self._value[changed] = self._score(H[changed], camera_weights[changed], changed)
         else:
-            self._value = determinacy(H, camera_weights)
+            every = np.ones(H.shape[0], dtype=bool)
+            self._value = self._score(H, camera_weights, every)
         self._usable = usable
         return self._value

@@ -43,6 +43,18 @@ class ServoConfig:
             window, makes new test moves up to this many times (a fresh H may be free of
             the noise accident or the bad camera behind the old one) before it stops with
             status UNDETERMINED or DIVERGED.
+        test_move_growth: where H is not good enough against the measured pixel noise
+            (`core.h_quality`: its noise may account for its weakest direction), the test
+            moves are made again up to this many times, each time twice as long (within
+            the box; the tool comes back after each), and H is taken from the longest
+            that fitted; a run whose H is still not good enough stops UNDETERMINED with a
+            reason saying what would help. The same judgement decides, every iteration,
+            whether the cameras in use determine a move. 0: the paper's procedure, a
+            fixed threshold `safety.min_conditioning` on σ_min/σ_max of H instead.
+        require_evidence: a criterion's claim of convergence stands only on a frame
+            that is evidence for it: the image error a move can remove has shrunk by 90 %
+            since the first frame, or to within the measured noise (`servo.loop`). False:
+            the paper's criteria alone (Tables 1-2 reproduce them).
     """
 
     test_moves_mm: tuple[tuple[float, float, float], ...] = (
@@ -59,6 +71,8 @@ class ServoConfig:
     safety: SafetyLimits = field(default_factory=SafetyLimits)
     health: HealthSettings | None = None
     held_retests: int = 1
+    test_move_growth: int = 3
+    require_evidence: bool = True
 
     def __post_init__(self) -> None:
         D = np.asarray(self.test_moves_mm, dtype=float)
@@ -78,8 +92,10 @@ class ServoConfig:
             value = getattr(self, key)
             if not (isinstance(value, int) and value >= 1):
                 raise ConfigError(key, value, "an integer >= 1")
-        if not (isinstance(self.held_retests, int) and self.held_retests >= 0):
-            raise ConfigError("held_retests", self.held_retests, "an integer >= 0")
+        for key in ("held_retests", "test_move_growth"):
+            value = getattr(self, key)
+            if not (isinstance(value, int) and not isinstance(value, bool) and value >= 0):
+                raise ConfigError(key, value, "an integer >= 0")
         if self.retest_after is not None and not (
             isinstance(self.retest_after, int) and self.retest_after >= 1
         ):

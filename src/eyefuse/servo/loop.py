@@ -35,12 +35,14 @@ from numpy.typing import NDArray
 from ..core.affine import affine_from_test_moves, project_displacement
 from ..core.estimators.base import Estimate, Estimator, Frame
 from ..core.fusion import explained_error, image_error
+from ..core.h_quality import HQuality, Remedy, judge_h
 from ..core.health import CameraHealth, CameraMonitor, Evidence, HealthSettings
 from ..core.lastaxis import norm_last
 from ..core.rank import RankWatch
 from ..core.safety import DivergenceWatch, bound_move
 from ..core.status import Status
 from ..core.termination import Progress
+from ..errors import RankDeficientError
 from ..world import Observation, World
 from .config import ServoConfig
 from .result import LogRecorder, ServoResult
@@ -97,7 +99,8 @@ class RunState:
 
     Collaborators: `robot`, `estimator`, `config`, `monitor`, `divergence`, `rank`, `log`.
     Across iterations: `k` (iterations so far), `status` (B,) int8, `iterations` (B,)
-    correction moves, `H` (B, 2J, 3) px and `h_valid` (B, J) from the test moves,
+    correction moves, `H` (B, 2J, 3) px, `h_valid` (B, J) and `h_noise` (B,) (the
+    variance of H's entries, `_measure_test_moves`) from the test moves,
     `affine` (B, J, 2, 3) px/mm, `offset_px` (B, J, 2) the image of Δc, `previous` the
     previous frame, `last_move` (B, 3) mm, `steps` (I_max, B, 3) correction moves (NaN
     where a run held), `no_step` (B,) no correction step since the previous frame,
@@ -119,6 +122,7 @@ class RunState:
     iterations: NDArray[np.int64]
     H: FloatArray
     h_valid: BoolArray
+    h_noise: FloatArray
     affine: FloatArray
     offset_px: FloatArray
     previous: Observation
@@ -145,6 +149,7 @@ class RunState:
     k: int = 0
     reasons: list[str] = field(default_factory=list)
     removable_first: FloatArray = field(default_factory=lambda: np.zeros(0))
+    evidence: BoolArray = field(default_factory=lambda: np.zeros(0, dtype=bool))
 
     def hear_robot(self) -> None:
         """Stop the running runs whose arm did not do what it was told (ROBOT_MISMATCH,
@@ -182,16 +187,73 @@ class RunState:
 
 def _measure_test_moves(
     robot: ServoWorld, monitor: CameraMonitor, config: ServoConfig, runs: BoolArray, k: int
-) -> tuple[FloatArray, BoolArray, Observation, BoolArray]:
-    """Make the test moves in `runs` (eq. 7) and calibrate the camera monitor on them.
+) -> tuple[FloatArray, BoolArray, Observation, BoolArray, HQuality | None, FloatArray]:
+    """Make the test moves in `runs` (eq. 7) and calibrate the camera monitor on them;
+    where H is not good enough against the measured noise, make them again, longer.
 
     Returns:
-        H (B, 2J, 3) px, the cameras that saw them (B, J), the last frame, and (B,) the
-        runs where a test move fitted the workspace box neither way.
+        H (B, 2J, 3) px (per the configured test moves D), the cameras that saw them
+        (B, J), the last frame, (B,) the runs where a test move fitted the workspace box
+        neither way, the judgement of H (None with `test_move_growth` 0), and (B,) the
+        variance of H's entries in units of 2σ² (`ServoConfig.h_noise`, divided by f² where
+        H came from test moves f times as long).
     """
     t = robot.test_moves(config.D, runs, config.test_repeats, config.frames_per_pose)
     monitor.calibrate(t.target_px, t.frame_valid, t.H, t.valid, runs, k)
-    return t.H, t.valid, t.last, runs & t.failed
+    H, valid, last = t.H, t.valid, t.last
+    h_noise = np.full(robot.B, config.h_noise)
+    if not config.test_move_growth:
+        return H, valid, last, runs & t.failed, None, h_noise
+    quality = judge_h(H, valid.astype(float), monitor.sigma_px, h_noise, config.D)
+    for r in range(1, config.test_move_growth + 1):
+        redo = runs & (quality.remedy == Remedy.LONGER_MOVES) & (robot.stopped == 0)
+        if not redo.any():
+            break
+        factor = 2.0**r  # ε falls in proportion to the test moves' length
+        back_to = robot.position.copy()
+        longer = robot.test_moves(
+            config.D * factor, redo, config.test_repeats, config.frames_per_pose
+        )
+        robot.move_in_pieces(back_to - robot.position, redo)
+        fits = redo & ~longer.failed & (robot.stopped == 0)
+        monitor.calibrate(
+            longer.target_px, longer.frame_valid, longer.H / factor, longer.valid, fits, k
+        )
+        H = np.where(fits[:, None, None], longer.H / factor, H)
+        valid = np.where(fits[:, None], longer.valid, valid)
+        h_noise = np.where(fits, config.h_noise / factor**2, h_noise)
+        here = robot.observe()  # the tool is back where these test moves began
+        last = Observation(
+            np.where(redo[:, None, None], here.tool_px, last.tool_px),
+            np.where(redo[:, None, None], here.target_px, last.target_px),
+            np.where(redo[:, None], here.tool_valid, last.tool_valid),
+            np.where(redo[:, None], here.target_valid, last.target_valid),
+        )
+        quality = judge_h(H, valid.astype(float), monitor.sigma_px, h_noise, config.D)
+    return H, valid, last, runs & t.failed, quality, h_noise
+
+
+def _rank_watch(
+    H: FloatArray, config: ServoConfig, monitor: CameraMonitor, h_noise: FloatArray
+) -> RankWatch:
+    """Whether the cameras in use determine a move, per run: `determinacy` against the
+    fixed `safety.min_conditioning` (`test_move_growth` 0), else `core.h_quality`'s
+    judgement against the measured noise (1 determined, 0 not); `h_noise` (B,) is read
+    when a run is judged, so new test moves may update it in place."""
+    if not config.test_move_growth:
+        return RankWatch(H)
+
+    def determined(H: FloatArray, weights: FloatArray, runs: BoolArray) -> FloatArray:
+        sigma = monitor.sigma_px[runs]
+        quality = judge_h(H, weights, sigma, h_noise[runs], config.D)
+        return quality.determined.astype(float)
+
+    return RankWatch(H, determined)
+
+
+def _min_score(config: ServoConfig) -> float:
+    """The `_rank_watch` score below which a run's cameras do not determine a move."""
+    return 0.5 if config.test_move_growth else config.safety.min_conditioning
 
 
 def start(world: World, estimator: Estimator, config: ServoConfig) -> RunState:
@@ -202,13 +264,26 @@ def start(world: World, estimator: Estimator, config: ServoConfig) -> RunState:
     health = config.health or HealthSettings(detect=False)
     monitor = CameraMonitor(health, B, J, D, config.h_noise, safety.min_conditioning)
     status = np.full(B, _RUNNING, dtype=np.int8)
-    H, h_valid, last, failed = _measure_test_moves(robot, monitor, config, np.ones(B, bool), 0)
+    reasons = [""] * B
+    H, h_valid, last, failed, quality, h_noise = _measure_test_moves(
+        robot, monitor, config, np.ones(B, bool), 0
+    )
     arm_ok = robot.stopped == 0
     status[failed & arm_ok] = _ABORTED
     if arm_ok.any():  # a run whose arm failed says so, not that its cameras are bad
-        cond = check_test_moves(H[arm_ok], h_valid[arm_ok], safety)
-        undetermined = np.zeros(B, dtype=bool)
-        undetermined[arm_ok] = cond < safety.min_conditioning
+        if quality is None:
+            cond = check_test_moves(H[arm_ok], h_valid[arm_ok], safety)
+            undetermined = np.zeros(B, dtype=bool)
+            undetermined[arm_ok] = cond < safety.min_conditioning
+        else:
+            undetermined = arm_ok & ~quality.determined
+            if undetermined[arm_ok].all():
+                raise RankDeficientError(
+                    "the test moves give a fusion matrix H that does not determine a 3D "
+                    f"move in any run: {quality.describe(int(np.argmax(arm_ok)))}"
+                )
+            for b in np.flatnonzero(undetermined & (status == _RUNNING)):
+                reasons[b] = quality.describe(int(b))
         status[undetermined & (status == _RUNNING)] = _UNDETERMINED
     affine = affine_from_test_moves(H, D)
     offset_px = project_displacement(affine, np.asarray(config.goal_offset_mm, dtype=float))
@@ -221,7 +296,8 @@ def start(world: World, estimator: Estimator, config: ServoConfig) -> RunState:
         config=config,
         monitor=monitor,
         divergence=DivergenceWatch(B, safety),
-        rank=RankWatch(H),
+        rank=_rank_watch(H, config, monitor, h_noise),
+        h_noise=h_noise,
         log=LogRecorder(K),
         status=status,
         iterations=np.zeros(B, dtype=np.int64),
@@ -247,7 +323,7 @@ def start(world: World, estimator: Estimator, config: ServoConfig) -> RunState:
         bad=np.zeros(B, dtype=bool),
         rescued=np.zeros(B, dtype=bool),
         moving=np.zeros(B, dtype=bool),
-        reasons=[""] * B,
+        reasons=reasons,
     )
     run.hear_robot()
     return run
@@ -304,7 +380,9 @@ def stop(run: RunState) -> bool:
     stopped = termination.check_criteria(progress)
     coarse = config.retest_after is not None and run.k < config.retest_after
     stopped[run.no_step | coarse] = _RUNNING
-    stopped[~_has_evidence(run, stopped)] = _RUNNING
+    run.evidence = _evidence(run)
+    if config.require_evidence:
+        stopped[np.isin(stopped, _CONVERGED) & ~run.evidence] = _RUNNING
     stopped = termination.with_max_iterations(run.k, stopped)
     newly = (run.status == _RUNNING) & (stopped != _RUNNING)
     run.status[newly] = stopped[newly]
@@ -319,25 +397,24 @@ approach from 375 mm that removed less has 38 mm or more left, in any geometry).
 _CONVERGED = np.array([int(s) for s in Status if s.converged], dtype=np.int8)
 
 
-def _has_evidence(run: RunState, stopped: NDArray[np.int8]) -> BoolArray:
-    """(B,) False where a criterion claims convergence without evidence for it.
+def _evidence(run: RunState) -> BoolArray:
+    """(B,) whether this frame is evidence that the goal is near; a criterion's claim of
+    convergence stands only where it is (logged, so that criteria evaluated after the fact
+    on one trajectory, `experiments.paper.cells.stops_on_trajectory`, apply it too).
 
-    A claim needs this frame's z to say the goal is near: the part of z a move can remove
-    (`fusion.explained_error`, the least-squares H ξ of the cameras in use; the cameras'
-    disagreement is what no move removes) must have shrunk as the correction moves
-    predict — each removes the fraction s of it, so a run that arrived has removed nearly
-    all of the first frame's: at least `_SHRINK` of it must be gone — or to within 3
-    standard deviations of what the measured pixel noise alone would leave. The cameras
-    in use must determine ξ at all. An arm that barely moves, a gain too small for the
-    criterion's step threshold, or a camera whose image froze leave the removable error
-    where it was, and a step criterion would take the short steps for arrival. (The
-    robot itself is checked after every move: a run whose arm disagreed has stopped.)
+    The part of z a move can remove (`fusion.explained_error`, the least-squares H ξ of
+    the cameras in use; the cameras' disagreement is what no move removes) must have
+    shrunk as the correction moves predict — each removes the fraction s of it, so a run
+    that arrived has removed nearly all of the first frame's: at least `_SHRINK` of it
+    must be gone — or to within 3 standard deviations of what the measured pixel noise
+    alone would leave; and the cameras in use must determine ξ at all. An arm that barely
+    moves, a gain too small for the criterion's step threshold, or a camera whose image
+    froze leave the removable error where it was, and a step criterion would take the
+    short steps for arrival. (The robot itself is checked after every move: a run whose
+    arm disagreed has stopped.)
     """
-    claims = np.isin(stopped, _CONVERGED)
-    if not claims.any():
-        return np.ones_like(claims)
     removable, floor = _removable(run, run.cameras.weights)
-    return ~claims | (removable <= _SHRINK * run.removable_first) | (removable <= 3.0 * floor)
+    return (removable <= _SHRINK * run.removable_first) | (removable <= 3.0 * floor)
 
 
 def _removable(run: RunState, weights: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -353,7 +430,7 @@ def estimate(run: RunState) -> None:
     a run whose cameras in use do not determine a 3D move is held still."""
     obs, active, weights = run.obs, run.active, run.cameras.weights
     in_use = weights > 0
-    held = run.held = active & (run.rank(weights) < run.config.safety.min_conditioning)
+    held = run.held = active & (run.rank(weights) < _min_score(run.config))
     run.holding_for = np.where(held, run.holding_for + 1, 0)
     # the cameras in use are the seen ones unless the monitor rejected some
     z = run.z_seen
@@ -396,6 +473,7 @@ def move(run: RunState) -> None:
     moving = run.moving = run.status == _RUNNING
     still = held | rescued  # no correction move: waiting, or about to make test moves
     step = np.where((moving & ~still)[:, None], run.move_mm, 0.0)
+    at_frame = run.robot.position
     run.robot.move(step, moving)
     run.hear_robot()
     run.steps[run.k] = np.where(still[:, None], np.nan, step)
@@ -415,6 +493,8 @@ def move(run: RunState) -> None:
         flags=health.flags,
         sigma_px=health.sigma_px,
         held=held & moving,
+        position_mm=at_frame,
+        evidence=run.evidence,
     )
     run.previous = obs
     run.k += 1
@@ -432,7 +512,10 @@ def new_test_moves(run: RunState) -> None:
         return
     config, robot = run.config, run.robot
     before_mm, before_offset_px = robot.position.copy(), run.offset_px
-    H_new, valid_new, last, failed = _measure_test_moves(robot, run.monitor, config, again, run.k)
+    H_new, valid_new, last, failed, _, h_noise = _measure_test_moves(
+        robot, run.monitor, config, again, run.k
+    )
+    run.h_noise[again] = h_noise[again]
     run.hear_robot()
     run.status[failed & (run.status == _RUNNING)] = _ABORTED
     run.H = np.where(again[:, None, None], H_new, run.H)

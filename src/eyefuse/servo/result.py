@@ -37,6 +37,11 @@ class IterationLog:
         sigma_px: (K, B, J) the monitor's noise estimate σ̂ per camera, px (NaN with
             detection off: the paper's loop estimates no noise).
         held: (K, B) the run held still because its cameras did not determine a move.
+        position_mm: (K, B, 3) where the robot reported the tool when the frame was taken
+            (after k correction moves and every test move before them), mm.
+        evidence: (K, B) the frame was evidence that the goal is near (the image error a
+            move can remove had shrunk by 90 % or to within the noise); a convergence
+            criterion's claim stands only where it was.
     """
 
     z: FloatArray
@@ -51,6 +56,8 @@ class IterationLog:
     flags: NDArray[np.int8]
     sigma_px: FloatArray
     held: BoolArray
+    position_mm: FloatArray
+    evidence: BoolArray
 
     @classmethod
     def empty(cls, n_runs: int, n_cameras: int) -> IterationLog:
@@ -64,7 +71,8 @@ class IterationLog:
             z=none(2 * J), xi=none(3), error_mm=none(3), move_mm=none(3), weights=none(J),
             tool_px=none(J, 2), goal_px=none(J, 2), active=none(dtype=bool),
             camera_state=none(J, dtype=np.int8), flags=none(J, dtype=np.int8),
-            sigma_px=none(J), held=none(dtype=bool),
+            sigma_px=none(J), held=none(dtype=bool), position_mm=none(3),
+            evidence=none(dtype=bool),
         )  # fmt: skip
 
 

@@ -130,7 +130,9 @@ def cells_on_one_trajectory(
     cells = {}
     for criterion in criteria:
         termination = Termination.parse(criterion, settings.correction_limit, settings.step_measure)
-        status, at, residual = stops_on_trajectory(result, world.target, config.D, termination)
+        status, at, residual = stops_on_trajectory(
+            result, world.target, config.D, termination, config.require_evidence
+        )
         cells[criterion] = summarise(status, at, residual, settings)
     return cells
 
@@ -140,6 +142,7 @@ def stops_on_trajectory(
     target_mm: NDArray[np.float64],
     test_moves_mm: NDArray[np.float64],
     termination: Termination,
+    require_evidence: bool = False,
 ) -> tuple[NDArray[np.int8], NDArray[np.int64], NDArray[np.float64]]:
     """Where `termination` would have stopped each run of one batch that ran uncapped.
 
@@ -155,6 +158,7 @@ def stops_on_trajectory(
         target_mm: (B, 3) the runs' targets, mm.
         test_moves_mm: (3, 3) D, the batch's test moves as columns, mm.
         termination: the criteria and the cap I_max to evaluate.
+        require_evidence: apply `ServoConfig.require_evidence` (the paper's settings do not).
 
     Returns:
         status: (B,) the `Status` each run would have ended with.
@@ -181,6 +185,9 @@ def stops_on_trajectory(
             affine,
         )
         fire = termination.check(progress)
+        if require_evidence:  # as the servo does: a claim stands only on evidence
+            claims = np.isin(fire, [s for s in Status if s.converged])
+            fire[claims & ~log.evidence[k]] = Status.RUNNING
         new = running & (fire != Status.RUNNING)
         status[new] = fire[new]
         at[new] = k

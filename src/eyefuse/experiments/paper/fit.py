@@ -156,7 +156,9 @@ def run_batch(
     stops = {}
     for measure, text, offset in itertools.product(measures, CRITERIA, offsets):
         term = Termination(_criteria(text, measure, error_px), settings.max_iterations - offset)
-        stops[(measure, text, offset)] = stops_on_trajectory(result, world.target, config.D, term)
+        stops[(measure, text, offset)] = stops_on_trajectory(
+            result, world.target, config.D, term, config.require_evidence
+        )
     return Batch(result, world.target, stops)
 
 

@@ -98,6 +98,9 @@ class PaperSettings:
             gain=self.gain,
             termination=Termination.parse(criterion, self.correction_limit, self.step_measure),
             safety=self.safety,
+            # the paper's procedure: its fixed rank check and its criteria alone
+            test_move_growth=0,
+            require_evidence=False,
         )
 
     def world(self, n_cameras: int, n_runs: int, rng: np.random.Generator) -> SimWorld:
