@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from .errors import MeasurementError
 
-__all__ = ["MAX_ABS_PX", "Observation", "World", "check_observation"]
+__all__ = ["MAX_ABS_PX", "Observation", "World", "check_observation", "check_position"]
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -64,10 +64,14 @@ class Observation:
 def check_observation(obs: Observation, B: int, J: int) -> Observation:
     """Refuse malformed observations; mark non-finite or absurd pixels invalid (NaN).
 
-    Each point is judged on its own: a garbage target pixel leaves the tool valid.
+    Each point is judged on its own: a garbage target pixel leaves the tool valid. A
+    pixel value never raises: NaN, inf or beyond `MAX_ABS_PX` makes that point invalid
+    for that frame.
 
     Raises:
-        MeasurementError: an array of the wrong shape (B runs, J cameras expected).
+        MeasurementError: an array of the wrong shape (B runs, J cameras expected), a
+            validity that is not boolean (NaN, -1, 0/1 ints, floats or the string
+            "False" would otherwise count as valid), or pixels that are not real numbers.
     """
     for name, arr, shape in (
         ("tool_px", obs.tool_px, (B, J, 2)),
@@ -79,6 +83,20 @@ def check_observation(obs: Observation, B: int, J: int) -> Observation:
             raise MeasurementError(
                 f"observation {name} has shape {np.shape(arr)}, expected {shape} "
                 f"(B={B} runs, J={J} cameras)"
+            )
+        dtype = np.asarray(arr).dtype
+        if name.endswith("_valid") and dtype != np.bool_:
+            raise MeasurementError(
+                f"observation {name} has dtype {dtype}, expected bool (a numpy bool array: "
+                "True where the camera saw the point); NaN, -1, 0/1 or 'False' are refused, "
+                "not guessed"
+            )
+        if name.endswith("_px") and not (
+            np.issubdtype(dtype, np.floating) or np.issubdtype(dtype, np.integer)
+        ):
+            raise MeasurementError(
+                f"observation {name} has dtype {dtype}, expected real numbers (float or int "
+                "pixels; NaN where not seen)"
             )
     tool, tool_valid = _checked_point(obs.tool_px, obs.tool_valid)
     target, target_valid = _checked_point(obs.target_px, obs.target_valid)
@@ -97,6 +115,40 @@ def _checked_point(px: FloatArray, valid: BoolArray) -> tuple[FloatArray, BoolAr
             px = np.nan_to_num(px)
     nan = 0.0 if valid.all() else np.where(valid[..., None], 0.0, np.nan)
     return px + nan, valid
+
+
+def check_position(position: object, B: int) -> FloatArray:
+    """The robot's reported tool position as a finite (B, 3) float array.
+
+    Args:
+        position: what `World.position_mm()` returned.
+        B: the world's runs.
+
+    Returns:
+        (B, 3) float64, mm (a fresh array: the world cannot change it afterwards).
+
+    Raises:
+        MeasurementError: not a real (B, 3) array, or not finite somewhere (the robot's
+            position is unknown: nothing may be moved relative to it).
+    """
+    arr = np.asarray(position)
+    if arr.shape != (B, 3):
+        raise MeasurementError(
+            f"position_mm() has shape {arr.shape}, expected ({B}, 3) (B={B} runs, x y z in mm)"
+        )
+    if (isinstance(position, np.ndarray) and position.dtype == np.bool_) or not (
+        np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)
+    ):
+        raise MeasurementError(f"position_mm() has dtype {arr.dtype}, expected real numbers (mm)")
+    out = np.array(arr, dtype=float)
+    finite = np.isfinite(out).all(axis=1)
+    if not finite.all():
+        b = int(np.argmin(finite))
+        raise MeasurementError(
+            f"position_mm() of run {b} is {out[b].tolist()}: the robot's reported position "
+            "must be finite (is an encoder disconnected?)"
+        )
+    return out
 
 
 @runtime_checkable

@@ -26,6 +26,7 @@ from .lastaxis import all_last, any_last, norm_last
 from .status import Status
 
 __all__ = [
+    "MAX_ITERATIONS",
     "CartesianStep",
     "Criterion",
     "ImageStep",
@@ -127,7 +128,7 @@ class CartesianStep(Criterion):
     def __post_init__(self) -> None:
         if not (np.isfinite(self.mm) and self.mm > 0):
             raise ConfigError("termination.cartesian_step_mm", self.mm, "a length in mm > 0")
-        if self.count < 1:
+        if isinstance(self.count, bool) or not (isinstance(self.count, int) and self.count >= 1):
             raise ConfigError("termination.cartesian_step_count", self.count, "an integer >= 1")
 
     @property
@@ -141,6 +142,10 @@ class CartesianStep(Criterion):
         return np.all(recent < self.mm, axis=0)
 
 
+MAX_ITERATIONS = 1_000_000
+"""The largest I_max accepted: a million correction moves is days of a real arm's time
+and gigabytes of log per thousand runs; more is a typo (`servo.memory` judges what fits)."""
+
 _TOKEN = re.compile(r"^\s*(\d+(?:\.\d+)?)\s*(p|px|mm)\s*$")
 
 
@@ -152,8 +157,11 @@ class Termination:
     max_iterations: int = 200
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.max_iterations, int) and self.max_iterations >= 1):
-            raise ConfigError("termination.max_iterations", self.max_iterations, "an integer >= 1")
+        n = self.max_iterations
+        if isinstance(n, bool) or not (isinstance(n, int) and 1 <= n <= MAX_ITERATIONS):
+            raise ConfigError(
+                "termination.max_iterations", n, f"an integer from 1 to {MAX_ITERATIONS}"
+            )
 
     @classmethod
     def parse(

@@ -18,8 +18,11 @@ from typing import Any, TypeVar
 import numpy as np
 
 from ..errors import EyefuseError
+from ..servo.memory import ResourceError, available_memory, servo_memory_bytes
+from ..servo.memory import check_memory as servo_check_memory
 
 __all__ = [
+    "MAX_CAMERAS",
     "Options",
     "OutputError",
     "Report",
@@ -77,10 +80,6 @@ class Report:
 
 class OutputError(EyefuseError):
     """The output folder cannot be written; raised before any work starts."""
-
-
-class ResourceError(EyefuseError):
-    """The requested runs would not fit in the machine's memory."""
 
 
 def settings_record(settings: Any, leave_out: tuple[str, ...] = ()) -> dict[str, Any]:
@@ -183,32 +182,14 @@ def check_out(out: Path) -> None:
     os.unlink(probe)
 
 
-BYTES_PER_RUN_ITERATION = 8 * (8 * 6 + 12) + 2 * 6 + 2
-"""What the servo keeps per run and iteration with J = 6 cameras (the most any experiment
-uses): the log's z, tool and goal images (2J floats each), weights and σ̂ (J), ξ, d_e,
-the move, the step history and the trajectory (3 each), float64; the int8 camera state
-and flags (J each) and two booleans."""
+MAX_CAMERAS = 6
+"""The most cameras any experiment uses (the memory estimate assumes them)."""
 
 
 def estimated_memory(runs: int, iterations: int = 201) -> int:
-    """Bytes the servo needs for `runs` runs of `iterations` iterations in one call, twice
-    the log rows (the log doubles its capacity when full)."""
-    return 2 * iterations * runs * BYTES_PER_RUN_ITERATION
-
-
-def available_memory() -> int | None:
-    """MemAvailable of /proc/meminfo in bytes, else the free physical pages, else None."""
-    try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except (OSError, ValueError, IndexError):
-        pass
-    try:
-        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (AttributeError, ValueError, OSError):
-        return None
+    """Bytes the servo needs for `runs` runs of `iterations` iterations with
+    `MAX_CAMERAS` cameras in one call (`servo.memory.servo_memory_bytes`)."""
+    return servo_memory_bytes(runs, MAX_CAMERAS, iterations)
 
 
 def check_memory(runs: int, available: int | None = None) -> None:
@@ -222,13 +203,9 @@ def check_memory(runs: int, available: int | None = None) -> None:
         ResourceError: the estimate exceeds the available memory.
     """
     available = available_memory() if available is None else available
-    need = estimated_memory(runs)
-    if available is not None and need > available:
-        raise ResourceError(
-            f"--runs {runs} would need about {need / 1e9:.1f} GB ({need} bytes) for the "
-            f"servo's arrays, more than the {available / 1e9:.1f} GB ({available} bytes) "
-            "of memory available: use fewer runs"
-        )
+    if available is None:  # unknown: no check
+        return
+    servo_check_memory(estimated_memory(runs), f"--runs {runs}", "use fewer runs", available)
 
 
 def progress(items: Iterable[T], total: int | None, desc: str, enabled: bool) -> Iterator[T]:

@@ -8,11 +8,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core.health import HealthSettings
-from ..core.safety import SafetyLimits
-from ..core.termination import Termination
-from ..errors import ConfigError
+from ..core.safety import SafetyLimits, pieces_needed
+from ..core.termination import CartesianStep, Termination
+from ..errors import ConfigError, RankDeficientError
+from .memory import check_memory, servo_memory_bytes
 
-__all__ = ["ServoConfig"]
+__all__ = ["ServoConfig", "check_world", "halving_gain"]
 
 FloatArray = NDArray[np.float64]
 
@@ -84,6 +85,54 @@ class ServoConfig:
             isinstance(self.retest_after, int) and self.retest_after >= 1
         ):
             raise ConfigError("retest_after", self.retest_after, "None or an integer >= 1")
+        self._check_consistent()
+
+    def _check_consistent(self) -> None:
+        """Refuse settings that each pass but contradict each other (issue 9, item 4).
+
+        - d3 against the step limit: every correction move is capped below
+          `safety.max_step_mm`, so with max_step_mm <= d3 every move is shorter than d3
+          and the criterion stops every run after `count` moves, wherever it is.
+        - the gain against I_max: see `halving_gain`.
+        - the test moves against the step limit: each must take at most
+          `safety.max_pieces` pieces (`pieces_needed` raises).
+        """
+        termination, safety = self.termination, self.safety
+        for criterion in termination.criteria:
+            if isinstance(criterion, CartesianStep) and safety.max_step_mm <= criterion.mm:
+                raise ConfigError(
+                    "safety.max_step_mm",
+                    safety.max_step_mm,
+                    f"a length > d3 = {criterion.mm:g} mm (termination "
+                    f"'{termination.label}'): every correction move is capped below "
+                    f"max_step_mm, so d3 would stop every run after {criterion.count} moves "
+                    "wherever it is",
+                )
+        smallest = halving_gain(termination.max_iterations)
+        if self.gain < smallest:
+            raise ConfigError(
+                "gain",
+                self.gain,
+                f"s >= {smallest:.3g} with I_max = {termination.max_iterations}: with "
+                f"s = {self.gain:g} even an exact model leaves (1 - s)^I_max = "
+                f"{(1 - self.gain) ** termination.max_iterations:.2f} of the start error "
+                "(a larger gain or I_max)",
+            )
+        for d in self.test_moves_mm:
+            pieces_needed(float(np.linalg.norm(d)), safety)
+
+    def memory_bytes(self, n_runs: int, n_cameras: int) -> int:
+        """What one servo call with these settings keeps (`servo.memory`), bytes."""
+        longest = max(float(np.linalg.norm(d)) for d in self.test_moves_mm)
+        legs = 3 * (2 * self.test_repeats - 1)
+        return servo_memory_bytes(
+            n_runs,
+            n_cameras,
+            self.termination.max_iterations,
+            test_set_moves=legs * pieces_needed(longest, self.safety),
+            test_set_frames=(legs + 1) * self.frames_per_pose,
+            held_retests=self.held_retests,
+        )
 
     @property
     def D(self) -> FloatArray:
@@ -101,3 +150,48 @@ class ServoConfig:
         """
         k = self.test_repeats
         return (4 * k - 3) / ((2 * k - 1) ** 2 * self.frames_per_pose)
+
+
+def halving_gain(max_iterations: int) -> float:
+    """The smallest gain s that can halve the error in I_max correction moves.
+
+    Each correction move is -s·d_e (eq. 5); with an exact model d_e is the true error e,
+    so one move leaves (1 - s)·e and I_max moves leave (1 - s)^I_max·e. A gain with
+    (1 - s)^I_max > 1/2 cannot halve the start error even without noise: d2 and d3
+    then judge steps s·|e| made far from the goal, and every run "converges", or runs
+    out of iterations, near where it started. Solving (1 - s)^I_max = 1/2:
+    s = 1 - 2^(-1/I_max) (about ln 2 / I_max: 0.0035 for the paper's I_max = 200).
+    """
+    return float(1.0 - 0.5 ** (1.0 / max_iterations))
+
+
+def check_world(config: ServoConfig, n_runs: object, n_cameras: object) -> None:
+    """Refuse a world the servo cannot run, before it reads or moves anything.
+
+    Args:
+        config: the approach's settings.
+        n_runs: the world's B (an integer >= 1).
+        n_cameras: the world's J (an integer >= 2).
+
+    Raises:
+        ConfigError: B is not an integer >= 1, or J not an integer.
+        RankDeficientError: fewer than two cameras.
+        ResourceError: the servo's arrays (`ServoConfig.memory_bytes`) would not fit in
+            the memory available; the message gives both numbers.
+    """
+    for key, value in (("world.n_runs", n_runs), ("world.n_cameras", n_cameras)):
+        if isinstance(value, bool) or not isinstance(value, int | np.integer):
+            raise ConfigError(key, value, "an integer")
+    B, J = int(n_runs), int(n_cameras)  # type: ignore[call-overload]
+    if B < 1:
+        raise ConfigError("world.n_runs", B, "an integer >= 1 (a world with no runs)")
+    if J < 2:
+        raise RankDeficientError(
+            f"{J} camera(s): one camera gives 2 equations for 3 unknowns "
+            "(eq. 6 is under-determined); use at least two cameras"
+        )
+    check_memory(
+        config.memory_bytes(B, J),
+        f"{B} runs x {J} cameras x I_max = {config.termination.max_iterations}",
+        "use fewer runs, a smaller I_max (termination.max_iterations) or fewer cameras",
+    )

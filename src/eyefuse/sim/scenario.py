@@ -21,6 +21,25 @@ class Scenario:
     start: FloatArray
     target: FloatArray
 
+    def __post_init__(self) -> None:
+        for key in ("start", "target"):
+            value = np.asarray(getattr(self, key))
+            ok = value.ndim == 2 and value.shape[0] >= 1 and value.shape[1] == 3
+            if not ok or not np.issubdtype(value.dtype, np.number):
+                raise ConfigError(
+                    f"scenario.{key}",
+                    f"an array of shape {value.shape}",
+                    "(B, 3) mm with B >= 1 runs",
+                )
+            if not np.all(np.isfinite(value)):
+                raise ConfigError(f"scenario.{key}", "non-finite values", "finite positions in mm")
+        if np.shape(self.start) != np.shape(self.target):
+            raise ConfigError(
+                "scenario.target",
+                f"shape {np.shape(self.target)}",
+                f"the shape of start, {np.shape(self.start)} (one target per run)",
+            )
+
 
 def sample_scenario(
     n_runs: int,
@@ -34,7 +53,7 @@ def sample_scenario(
 
     The paper gives only "the distance to be moved is about 375 mm".
     """
-    if n_runs < 1:
+    if isinstance(n_runs, bool) or not isinstance(n_runs, int | np.integer) or n_runs < 1:
         raise ConfigError("runs", n_runs, "an integer >= 1")
     if not travel_mm >= 0 or not target_spread_mm >= 0:
         raise ConfigError(

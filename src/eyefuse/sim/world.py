@@ -30,7 +30,7 @@ class SimWorld:
 
     Args:
         cameras: the J true cameras (the controller never sees them).
-        scenario: start and target of every run.
+        scenario: start and target of every run (B >= 1 runs, `Scenario` checks).
         noise_px: σ of the pixel noise, px.
         rng: the only source of randomness.
         faults: camera index -> its failure (none by default).
@@ -47,6 +47,8 @@ class SimWorld:
         if not (np.isfinite(noise_px) and noise_px >= 0):
             raise ConfigError("noise_px", noise_px, "a standard deviation in px >= 0")
         self.cameras = list(cameras)
+        if not self.cameras:
+            raise ConfigError("cameras", self.cameras, "at least one camera (the servo needs two)")
         self.faults = dict(faults or {})
         for j, fault in self.faults.items():
             if not (isinstance(j, int) and 0 <= j < len(self.cameras)):
