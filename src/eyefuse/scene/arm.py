@@ -19,13 +19,24 @@ from numpy.typing import NDArray
 
 from eyefuse.errors import EyefuseError
 
-__all__ = ["Arm", "GuardedMoveResult", "IKError"]
+__all__ = ["Q_SEED", "Arm", "GuardedMoveResult", "IKError"]
 
 FloatArray = NDArray[np.float64]
 
+Q_SEED = np.array([-0.16, 0.83, -3.07, 0.0, -0.9, 0.0])
+"""An elbow-up, wrist-down seed for the first inverse kinematics, rad."""
+
 
 class IKError(EyefuseError):
-    """The inverse kinematics did not reach the pose (out of reach or at a joint limit)."""
+    """The inverse kinematics did not reach the pose (out of reach or at a joint limit).
+
+    Attributes:
+        remaining_mm: how far from the target the tool point stayed, mm.
+    """
+
+    def __init__(self, message: str, remaining_mm: float = float("nan")) -> None:
+        super().__init__(message)
+        self.remaining_mm = remaining_mm
 
 
 @dataclass(frozen=True)
@@ -130,7 +141,8 @@ class Arm:
             f"the arm cannot reach {np.round(target_m * 1000, 1).tolist()} mm (DH frame 0) "
             f"with the peg vertical (remaining error {np.linalg.norm(err[:3]) * 1000:.1f} mm, "
             f"{np.rad2deg(np.linalg.norm(err[3:])):.1f} deg): keep the start, the hole and the "
-            "workspace box within the PUMA's reach"
+            "workspace box within the PUMA's reach",
+            float(np.linalg.norm(err[:3]) * 1000),
         )
 
     # --- servoing ---------------------------------------------------------------------

@@ -94,6 +94,10 @@ class ProcedureConfig(Settings, frozen=True):
         retest_after: new test moves after this many iterations (0: never).
         workspace_min_mm: (3,) corner of the safety box for the commanded tool point.
         workspace_max_mm: (3,) opposite corner; its z keeps the ball above the cube top.
+            The box must lie within the arm's reach with the peg vertical
+            (`scene.reach.check_reach`, checked before the procedure moves): the default
+            is reached on a 13³ grid; the earlier (-250, 100, -200)..(400, 550, 150) mm
+            was not (5 of its 8 corners, about a fifth of its volume).
     """
 
     estimator: str = "kalman"
@@ -103,8 +107,8 @@ class ProcedureConfig(Settings, frozen=True):
     goal_offset_mm: tuple[_GoalMm, _GoalMm, _GoalMm] = (0.0, 0.0, -50.0)
     test_move_mm: Annotated[float, number(5.0, 150.0)] = 35.0
     retest_after: Annotated[int, integer(0, 500)] = 9
-    workspace_min_mm: tuple[_BoxMm, _BoxMm, _BoxMm] = (-250.0, 100.0, -200.0)
-    workspace_max_mm: tuple[_BoxMm, _BoxMm, _BoxMm] = (400.0, 550.0, 150.0)
+    workspace_min_mm: tuple[_BoxMm, _BoxMm, _BoxMm] = (-150.0, 180.0, -200.0)
+    workspace_max_mm: tuple[_BoxMm, _BoxMm, _BoxMm] = (250.0, 450.0, 150.0)
 
     def __post_init__(self) -> None:
         try:
@@ -215,15 +219,23 @@ def run_peg_in_hole(
         config: scene, tracking and procedure.
         rng: source of the image noise.
         keep_images: keep the first and last camera images in the result.
+
+    Raises:
+        ConfigError: before the arm moves, when the start or the goal (hole + Δc) lies
+            outside the workspace box, or the box or the goal is out of the arm's reach
+            (`scene.reach.check_reach`); or the servo settings contradict each other.
     """
     from eyefuse.scene.evaluation import error_budget
+    from eyefuse.scene.reach import check_reach
     from eyefuse.scene.world import SceneWorld
 
     t0 = time.perf_counter()
     proc = config.procedure
+    servo_config = proc.servo_config()
+    check_reach(config)
     with SceneWorld(config.scene, rng, config.tracking) as world:
         t_setup = time.perf_counter()
-        result = servo(world, make_estimator(proc.estimator), proc.servo_config())
+        result = servo(world, make_estimator(proc.estimator), servo_config)
         t_servo = time.perf_counter()
         goal = np.asarray(config.scene.hole_mm) + np.asarray(proc.goal_offset_mm)
         offset = world.tool_true_mm() - goal

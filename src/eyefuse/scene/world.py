@@ -15,7 +15,7 @@ from numpy.typing import NDArray
 
 from eyefuse._optional import import_mujoco
 from eyefuse.errors import EyefuseError
-from eyefuse.scene.arm import Arm
+from eyefuse.scene.arm import Q_SEED, Arm
 from eyefuse.scene.cameras import CameraRig
 from eyefuse.scene.config import SceneConfig
 from eyefuse.scene.frames import R_TASK, task_to_world, world_to_task
@@ -30,8 +30,6 @@ __all__ = ["InsertionResult", "MarkingError", "SceneWorld", "StageTimes"]
 FloatArray = NDArray[np.float64]
 Image = NDArray[np.uint8]
 
-# an elbow-up, wrist-down seed for the first inverse kinematics (rad)
-_Q_SEED = np.array([-0.16, 0.83, -3.07, 0.0, -0.9, 0.0])
 # the target does not move: a small search window suffices (and costs little)
 _TARGET_SEARCH_PX = 6
 # whole annuli measure < 0.03; one with the tool's cube in front of a quarter of it, 0.13
@@ -106,7 +104,7 @@ class SceneWorld:
         self.times = StageTimes()
         t0 = time.perf_counter()
         start_w = task_to_world(config.start_mm, config.task_origin_mm)
-        self.arm.reset(self.arm.ik(start_w, _Q_SEED))
+        self.arm.reset(self.arm.ik(start_w, Q_SEED))
         self.arm.settle()
         self.times.control_s += time.perf_counter() - t0
         self.rig = CameraRig(mj, self.model, config.cameras)
