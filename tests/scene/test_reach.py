@@ -64,7 +64,7 @@ def test_a_start_outside_the_box_is_refused_before_the_arm_moves(no_scene):
     config = msgspec.structs.replace(
         base, scene=msgspec.structs.replace(base.scene, start_mm=(150.0, 250.0, 160.0))
     )
-    with pytest.raises(ConfigError, match="scene.start_mm"):
+    with pytest.raises(ConfigError, match=r"scene\.start_mm"):
         run_peg_in_hole(config, np.random.default_rng(0))
 
 

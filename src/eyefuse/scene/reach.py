@@ -122,7 +122,7 @@ def check_reach(config: DemoConfig) -> None:
         raise ConfigError(
             "procedure.goal_offset_mm",
             proc.goal_offset_mm,
-            f"a goal the arm reaches with the peg vertical: {_where(goal[None], [goal_error])}",
+            f"a goal the arm reaches with the peg vertical: {_where(goal[None], np.array([goal_error]))}",
         )
     points = box_points(lo, hi)
     errors = reach_errors(scene, points)
