@@ -117,12 +117,12 @@ def check_reach(config: DemoConfig) -> None:
                 key, value, f"{what}{np.round(point, 1).tolist()} mm inside {box} (the servo "
                 "keeps the tool in the box: it would stop at the wall, not at the goal)"
             )  # fmt: skip
-    goal_error = reach_errors(scene, goal[None])[0]
-    if goal_error != 0:
+    goal_error = reach_errors(scene, goal[None])
+    if goal_error[0] != 0:
         raise ConfigError(
             "procedure.goal_offset_mm",
             proc.goal_offset_mm,
-            f"a goal the arm reaches with the peg vertical: {_where(goal[None], np.array([goal_error]))}",
+            f"a goal the arm reaches with the peg vertical: {_where(goal[None], goal_error)}",
         )
     points = box_points(lo, hi)
     errors = reach_errors(scene, points)
