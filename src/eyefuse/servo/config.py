@@ -25,9 +25,11 @@ class ServoConfig:
     Attributes:
         test_moves_mm: the three test moves d_1, d_2, d_3 (one per row), mm; they must be
             linearly independent; one longer than `safety.max_step_mm` is made in equal
-            pieces no longer than that. The paper uses 50 mm along x, y and z.
-        gain: s, the down-scaling of each correction move, 0 < s <= 1.
-        termination: when to stop.
+            pieces no longer than that, at most `safety.max_pieces` of them (else
+            refused). The paper uses 50 mm along x, y and z.
+        gain: s, the down-scaling of each correction move, 0 < s <= 1, and large
+            enough to halve the error in I_max moves (`halving_gain`).
+        termination: when to stop; its d3 must be below `safety.max_step_mm`.
         goal_offset_mm: Δc, the goal relative to the target, mm (goal = target + Δc).
         test_repeats: each test move is made this many times, there and back, and its
             image displacement averaged over the 2k - 1 measured moves (the paper's
