@@ -52,7 +52,7 @@ def reach_errors(scene: SceneConfig, points_mm: FloatArray) -> FloatArray:
         (N,) 0 where the inverse kinematics reached the point, else the distance the
         tool point stayed away, mm (NaN where it failed on the orientation alone).
     """
-    return _reach_errors(scene, tuple(map(tuple, np.asarray(points_mm, dtype=float))))
+    return _reach_errors(scene, tuple(map(tuple, np.asarray(points_mm, dtype=float)))).copy()
 
 
 @functools.lru_cache(maxsize=16)
