@@ -13,10 +13,10 @@ def _world(runs=100, seed=4, noise=1.0, J=3):
 
 def test_a_gain_too_small_for_the_step_criterion_never_claims_arrival_where_it_started():
     sim = _world()
-    config = eyefuse.ServoConfig(gain=0.01, termination=eyefuse.Termination.parse("5mm", 60))
+    config = eyefuse.ServoConfig(gain=0.02, termination=eyefuse.Termination.parse("5mm", 60))
     result = eyefuse.servo(sim, eyefuse.KalmanFilter(), config)
     converged = np.array([s.converged for s in result.statuses()])
-    # before the gate every run stopped CARTESIAN_STEP after three 3.75 mm steps, 375 mm away
+    # before the gate every run stopped CARTESIAN_STEP once its 2 % steps fell under 5 mm, 250 mm away
     assert not converged.any()
     assert set(result.statuses()) == {eyefuse.Status.MAX_ITERATIONS}
 

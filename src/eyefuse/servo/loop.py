@@ -44,7 +44,7 @@ from ..core.status import Status
 from ..core.termination import Progress
 from ..errors import RankDeficientError
 from ..world import Observation, World
-from .config import ServoConfig
+from .config import ServoConfig, check_world
 from .result import LogRecorder, ServoResult
 from .test_moves import ServoWorld, check_test_moves
 
@@ -205,11 +205,13 @@ def _measure_test_moves(
     if not config.test_move_growth:
         return H, valid, last, runs & t.failed, None, h_noise
     quality = judge_h(H, valid.astype(float), monitor.sigma_px, h_noise, config.D)
+    longest = float(np.linalg.norm(config.D, axis=0).max())
+    reach = config.safety.max_step_mm * config.safety.max_pieces / longest
     for r in range(1, config.test_move_growth + 1):
         redo = runs & (quality.remedy == Remedy.LONGER_MOVES) & (robot.stopped == 0)
-        if not redo.any():
-            break
         factor = 2.0**r  # ε falls in proportion to the test moves' length
+        if not redo.any() or factor > reach:  # (no more pieces than `max_pieces`)
+            break
         back_to = robot.position.copy()
         longer = robot.test_moves(
             config.D * factor, redo, config.test_repeats, config.frames_per_pose
@@ -259,6 +261,7 @@ def _min_score(config: ServoConfig) -> float:
 def start(world: World, estimator: Estimator, config: ServoConfig) -> RunState:
     """Section 2.2, step 1: the first test moves give H (eq. 7) and R̂ = H D⁻¹ (eq. 4);
     the estimator is reset and told of them (zero displacement)."""
+    check_world(config, world.n_runs, world.n_cameras)
     robot = ServoWorld(world, config.safety)
     B, J, D, safety = robot.B, robot.J, config.D, config.safety
     health = config.health or HealthSettings(detect=False)

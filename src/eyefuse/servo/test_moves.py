@@ -18,10 +18,10 @@ from numpy.typing import NDArray
 from ..core.fusion import stack_H
 from ..core.motion_check import judge_motion
 from ..core.rank import determinacy
-from ..core.safety import SafetyLimits, inside_box, orient_test_move
+from ..core.safety import SafetyLimits, inside_box, orient_test_move, pieces_needed
 from ..core.status import Status
 from ..errors import ConfigError, MeasurementError, RankDeficientError
-from ..world import Observation, World, check_observation
+from ..world import Observation, World, check_observation, check_position
 
 __all__ = ["DEFAULT_REPEATABILITY_MM", "ServoWorld", "TestMoves", "check_test_moves"]
 
@@ -72,23 +72,14 @@ class ServoWorld:
     def __init__(self, world: World, safety: SafetyLimits) -> None:
         self.world, self.safety = world, safety
         self.B, self.J = world.n_runs, world.n_cameras
-        if self.J < 2:
-            raise RankDeficientError(
-                f"{self.J} camera(s): one camera gives 2 equations for 3 unknowns "
-                "(eq. 6 is under-determined); use at least two cameras"
-            )
+        # (`servo.config.check_world` refused B < 1 and J < 2 before)
         stated = getattr(world, "repeatability_mm", DEFAULT_REPEATABILITY_MM)
         if not (isinstance(stated, int | float) and np.isfinite(stated) and stated >= 0):
             raise ConfigError("world.repeatability_mm", stated, "a length in mm >= 0")
         self.repeatability_mm = float(stated)
         self.stopped = np.zeros(self.B, dtype=np.int8)
         self.reasons = [""] * self.B
-        self.position = self._reported()
-        if not np.all(np.isfinite(self.position)):
-            raise MeasurementError(
-                f"position_mm() reported {self.position.tolist()} at the start: "
-                "a finite (B, 3) position in mm is needed"
-            )
+        self.position = check_position(world.position_mm(), self.B)
         outside = ~inside_box(self.position, safety)
         if outside.any():
             b = int(np.argmax(outside))
@@ -123,14 +114,20 @@ class ServoWorld:
         return Observation(tool, target, tool_valid, target_valid)
 
     def _reported(self) -> FloatArray:
-        """(B, 3) the robot's own report of the tool position, mm (NaN where unusable)."""
-        reported = np.array(self.world.position_mm(), dtype=float)
-        if reported.shape != (self.B, 3):
-            raise MeasurementError(
-                f"position_mm() has shape {reported.shape}, expected {(self.B, 3)} "
-                f"(B={self.B} runs)"
-            )
-        return reported
+        """(B, 3) the robot's own report of the tool position after a move, mm.
+
+        A run whose report is not finite keeps NaN here, which the motion check takes as
+        a disagreement: that run stops, the batch goes on (`check_position` refuses
+        anything else that is not a (B, 3) array of numbers).
+        """
+        reported = self.world.position_mm()
+        try:
+            return check_position(reported, self.B)
+        except MeasurementError:
+            values = np.asarray(reported)
+            if values.shape != (self.B, 3) or not np.issubdtype(values.dtype, np.number):
+                raise
+            return values.astype(float)
 
     def move(self, delta: FloatArray, active: BoolArray) -> None:
         """Command `delta` (B, 3) mm in the `active` (B,) runs (zero in the others), then
@@ -155,7 +152,7 @@ class ServoWorld:
     def move_in_pieces(self, delta: FloatArray, active: BoolArray) -> None:
         """Make `delta` (B, 3) in equal pieces no longer than `safety.max_step_mm`."""
         length = float(np.max(np.linalg.norm(delta, axis=1), initial=0.0))
-        pieces = max(1, int(np.ceil(length / self.safety.max_step_mm - 1e-12)))
+        pieces = pieces_needed(length, self.safety)
         for _ in range(pieces):
             self.move(delta / pieces, active)
 
