@@ -18,7 +18,7 @@ demo: $(STAMP)
 	MUJOCO_GL=egl $(BIN)/eyefuse demo --out out/demo
 
 lint: $(STAMP)
-	$(BIN)/ruff check src tests benchmarks scripts
+	$(BIN)/ruff check src tests benchmarks scripts examples
 	$(BIN)/mypy src
 
 test: lint

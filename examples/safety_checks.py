@@ -31,7 +31,8 @@ def robot_table(runs: int, seed: int) -> None:
     print(f"{'robot fault':28} {'statuses':44} {'outside box':>11} {'false claims':>12}")
     for fault in faults:
         rng = np.random.default_rng(seed)
-        sim = eyefuse.SimWorld(eyefuse.paper_cameras(3), eyefuse.sample_scenario(runs, rng), 1.0, rng)
+        scenario = eyefuse.sample_scenario(runs, rng)
+        sim = eyefuse.SimWorld(eyefuse.paper_cameras(3), scenario, 1.0, rng)
         world = sim if fault is None else arm.MisbehavingRobot(sim, fault, rng)
         result = eyefuse.servo(world, eyefuse.KalmanFilter(), eyefuse.ServoConfig(safety=BOX))
         statuses = Counter(s.name for s in result.statuses())
@@ -61,7 +62,8 @@ def geometry_table(runs: int, seed: int) -> None:
             ("default", eyefuse.ServoConfig()),
         ):
             rng = np.random.default_rng(seed)
-            sim = eyefuse.SimWorld(_pair(angle), eyefuse.sample_scenario(runs, rng), np.sqrt(5), rng)
+            scenario = eyefuse.sample_scenario(runs, rng)
+            sim = eyefuse.SimWorld(_pair(angle), scenario, np.sqrt(5), rng)
             try:
                 result = eyefuse.servo(sim, eyefuse.KalmanFilter(), config)
             except eyefuse.RankDeficientError:

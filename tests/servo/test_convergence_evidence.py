@@ -16,7 +16,8 @@ def test_a_gain_too_small_for_the_step_criterion_never_claims_arrival_where_it_s
     config = eyefuse.ServoConfig(gain=0.02, termination=eyefuse.Termination.parse("5mm", 60))
     result = eyefuse.servo(sim, eyefuse.KalmanFilter(), config)
     converged = np.array([s.converged for s in result.statuses()])
-    # before the gate every run stopped CARTESIAN_STEP once its 2 % steps fell under 5 mm, 250 mm away
+    # before the gate every run stopped CARTESIAN_STEP once its 2 % steps fell under 5 mm,
+    # 250 mm away
     assert not converged.any()
     assert set(result.statuses()) == {eyefuse.Status.MAX_ITERATIONS}
 
