@@ -8,12 +8,23 @@ and the fusion equation z = H ξ, solved each frame, gives the next correction m
     >>> rng = np.random.default_rng(1)
     >>> world = eyefuse.SimWorld(eyefuse.paper_cameras(2), eyefuse.sample_scenario(100, rng),
     ...                          noise_px=np.sqrt(5), rng=rng)
-    >>> result = eyefuse.servo(world, eyefuse.KalmanFilter(), eyefuse.ServoConfig())
+    >>> result = eyefuse.servo(world, eyefuse.make_estimator("paper-kf"), eyefuse.ServoConfig())
+    >>> print(result.statuses()[0])
+    IMAGE_STEP
+
+The names below are the public API: what the README, the docs and the examples use.
+Beyond them, these sub-packages keep an API of their own (their `__all__`):
+`eyefuse.methods` (the estimator registry), `eyefuse.sim` (cameras, placements, faults;
+`eyefuse.sim.robot_faults`: robots that misbehave), `eyefuse.baselines`, `eyefuse.scene`
+and `eyefuse.vision` (the MuJoCo/OpenCV extra), `eyefuse.experiments` (the registry
+behind `eyefuse reproduce`; `eyefuse.experiments.paper.settings`: the paper's readings).
+Everything else is an implementation module, free to change.
 """
 
 from .core.estimators import (
     Estimate,
     Estimator,
+    EstimatorWrapper,
     Frame,
     KalmanFilter,
     KalmanSettings,
@@ -24,11 +35,18 @@ from .core.estimators import (
     RLSSettings,
     StaticTarget,
 )
-from .core.health import HealthSettings
+from .core.health import CameraState, Decision, HealthSettings
 from .core.safety import SafetyLimits
 from .core.status import Status
 from .core.stopping import CovarianceStop
-from .core.termination import CartesianStep, Criterion, ImageStep, StepMeasure, Termination
+from .core.termination import (
+    CartesianStep,
+    Criterion,
+    ImageStep,
+    Progress,
+    StepMeasure,
+    Termination,
+)
 from .errors import (
     ConfigError,
     EyefuseError,
@@ -36,11 +54,13 @@ from .errors import (
     NotInstalledError,
     RankDeficientError,
 )
+from .methods import ESTIMATORS, MethodSpec, estimator_names, make_estimator
 from .servo import IterationLog, ServoConfig, ServoResult, servo
 from .sim import (
     FAULTS,
     Bumped,
     Dropout,
+    Fault,
     IntermittentDropout,
     Noisy,
     ParallelCamera,
@@ -57,51 +77,66 @@ from .world import Observation, World
 
 __version__ = "0.1.0"
 
-__all__ = [
-    "FAULTS",
-    "Bumped",
-    "CartesianStep",
-    "ConfigError",
-    "CovarianceStop",
-    "Criterion",
-    "Dropout",
-    "Estimate",
-    "Estimator",
-    "EyefuseError",
-    "Frame",
-    "HealthSettings",
-    "ImageStep",
-    "IntermittentDropout",
+__all__ = [  # noqa: RUF022 (grouped by concept, as the README reads)
+    # the loop and what it returns
+    "servo",
+    "ServoConfig",
+    "ServoResult",
     "IterationLog",
+    "Status",
+    # the world a servo drives
+    "World",
+    "Observation",
+    # settings: safety, termination, camera health
+    "SafetyLimits",
+    "Termination",
+    "Criterion",
+    "Progress",
+    "ImageStep",
+    "CartesianStep",
+    "CovarianceStop",
+    "StepMeasure",
+    "HealthSettings",
+    "CameraState",
+    "Decision",
+    # estimators: the contract, the registry, the classes
+    "Estimator",
+    "EstimatorWrapper",
+    "Frame",
+    "Estimate",
+    "make_estimator",
+    "ESTIMATORS",
+    "MethodSpec",
+    "estimator_names",
     "KalmanFilter",
     "KalmanSettings",
+    "LeastSquares",
     "KnownMotionKalman",
     "KnownMotionRLS",
     "KnownMotionSettings",
-    "LeastSquares",
-    "MeasurementError",
-    "Noisy",
-    "NotInstalledError",
-    "Observation",
-    "ParallelCamera",
-    "PinholeCamera",
     "RLSSettings",
-    "RankDeficientError",
-    "SafetyLimits",
-    "SameDifferentPoints",
-    "SamePoint",
-    "ServoConfig",
-    "ServoResult",
-    "SimWorld",
     "StaticTarget",
-    "Status",
-    "StepMeasure",
-    "Termination",
-    "World",
-    "WrongMatches",
-    "__version__",
+    # the simulation
+    "SimWorld",
+    "PinholeCamera",
+    "ParallelCamera",
     "paper_cameras",
     "random_cameras",
     "sample_scenario",
-    "servo",
+    "Fault",
+    "FAULTS",
+    "Bumped",
+    "Dropout",
+    "IntermittentDropout",
+    "Noisy",
+    "SameDifferentPoints",
+    "SamePoint",
+    "WrongMatches",
+    # errors
+    "EyefuseError",
+    "ConfigError",
+    "MeasurementError",
+    "NotInstalledError",
+    "RankDeficientError",
+    "__version__",
 ]

@@ -17,6 +17,7 @@ def test_a_bad_seed_is_an_argparse_error(seed, capsys):
     assert "Traceback" not in err
 
 
+@pytest.mark.cli
 def test_seed_zero_is_allowed(tmp_path):
     assert main(["reproduce", "fig1", "--seed", "0", "--out", str(tmp_path), "--no-progress"]) == 0
 

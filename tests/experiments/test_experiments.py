@@ -39,6 +39,7 @@ def test_table2_reports_both_camera_counts(tmp_path):
     assert sorted({c["cameras"] for c in data["cells"]}) == [2, 3]
 
 
+@pytest.mark.cli
 @pytest.mark.parametrize("name", ["fig1", "fig2", "fig3"])
 def test_figures_are_written(tmp_path, name):
     report = get(name).run(Options(runs=30, seed=1, out=tmp_path, progress=False))
@@ -56,6 +57,7 @@ def test_cli_refuses_unknown_experiment_and_bad_runs(capsys):
     assert "integer >= 1" in capsys.readouterr().err
 
 
+@pytest.mark.cli
 def test_cli_reproduce_writes_files(tmp_path, capsys):
     assert main(["reproduce", "fig1", "--out", str(tmp_path), "--no-progress"]) == 0
     assert "fig1.png" in capsys.readouterr().out

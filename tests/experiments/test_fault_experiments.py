@@ -2,6 +2,8 @@
 
 import json
 
+import pytest
+
 from eyefuse.experiments import Options, get, load_all
 from eyefuse.sim.faults import FAULTS
 
@@ -25,6 +27,7 @@ def _run(name, tmp_path, runs):
     return get(name).run(Options(runs=runs, seed=3, out=tmp_path, progress=False))
 
 
+@pytest.mark.cli
 def test_faults_json_has_every_mode_with_detection_on_and_off(tmp_path):
     report = _run("faults", tmp_path, 30)
     data = json.loads((tmp_path / "faults.json").read_text())
@@ -39,6 +42,7 @@ def test_faults_json_has_every_mode_with_detection_on_and_off(tmp_path):
     assert "wrong_matches" in report.text
 
 
+@pytest.mark.cli
 def test_fig4_writes_its_figure_and_the_papers_statements(tmp_path):
     report = _run("fig4", tmp_path, 12)
     data = json.loads((tmp_path / "fig4.json").read_text())
@@ -47,6 +51,7 @@ def test_fig4_writes_its_figure_and_the_papers_statements(tmp_path):
     assert "16 iterations" in report.text
 
 
+@pytest.mark.cli
 def test_table3_has_every_criterion_with_and_without_new_tests(tmp_path):
     report = _run("table3", tmp_path, 5)
     data = json.loads((tmp_path / "table3.json").read_text())

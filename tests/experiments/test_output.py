@@ -75,6 +75,7 @@ def test_read_only_out_is_refused_before_any_work(tmp_path, monkeypatch, capsys)
     assert "cannot be written" in capsys.readouterr().err
 
 
+@pytest.mark.cli
 def test_a_failed_run_keeps_the_previous_result(tmp_path, monkeypatch):
     get("fig2").run(Options(runs=20, seed=1, out=tmp_path, progress=False))
     before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}

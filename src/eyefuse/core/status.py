@@ -26,6 +26,16 @@ class Status(IntEnum):
     COVARIANCE = 7
     """Converged: the estimator's own covariance says the error is small enough."""
 
+    def __str__(self) -> str:
+        """The member's name (`IMAGE_STEP`), not its code: what a user prints."""
+        return self.name
+
+    def __format__(self, spec: str) -> str:
+        """The name for `f"{status}"` and string specs; the code for numeric ones (`:d`)."""
+        if spec and spec[-1] in "bcdnoxX":
+            return format(int(self), spec)
+        return format(self.name, spec)
+
     @property
     def converged(self) -> bool:
         return self in (Status.IMAGE_STEP, Status.CARTESIAN_STEP, Status.COVARIANCE)

@@ -112,6 +112,49 @@ class ServoResult:
     camera_state: NDArray[np.int8]
     events: HealthEvents
 
+    def status_counts(self) -> dict[Status, int]:
+        """How many runs ended in each status that occurs, in `Status` order."""
+        codes, counts = np.unique(self.status, return_counts=True)
+        return {Status(int(c)): int(n) for c, n in zip(codes, counts, strict=True)}
+
+    def estimated_error_mm(self) -> FloatArray:
+        """(B,) |d_e| at each run's last logged active iteration, mm (NaN: never active).
+
+        The estimator's own view of the remaining error, not the truth (a `SimWorld`
+        knows that: `world.residual_mm()`).
+        """
+        active = self.log.active
+        K, B = active.shape
+        ran = active.any(axis=0)
+        last = np.where(ran, K - 1 - np.argmax(active[::-1], axis=0), 0)
+        d = np.linalg.norm(self.log.error_mm[last, np.arange(B)], axis=-1)
+        return np.where(ran, d, np.nan)
+
+    def __str__(self) -> str:
+        """A few lines: runs, statuses by count, iterations, the estimated error."""
+        B, J = self.camera_state.shape
+        counts = ", ".join(f"{s.name} {n}" for s, n in self.status_counts().items())
+        lines = [
+            f"ServoResult: {B} run{'s' if B != 1 else ''}, {J} camera{'s' if J != 1 else ''}",
+            f"  status      {counts}",
+            f"  iterations  mean {self.iterations.mean():.1f}, max {self.iterations.max()}",
+        ]
+        d = self.estimated_error_mm()
+        if np.isfinite(d).any():
+            lines.append(
+                f"  |d_e| est.  median {np.nanmedian(d):.2f} mm, max {np.nanmax(d):.2f} mm"
+                " (estimated error at the last iteration)"
+            )
+        return "\n".join(lines)
+
+    def __repr__(self) -> str:
+        B, J = self.camera_state.shape
+        counts = ", ".join(f"{s.name}: {n}" for s, n in self.status_counts().items())
+        return (
+            f"<ServoResult runs={B} cameras={J} status={{{counts}}} "
+            f"iterations mean={self.iterations.mean():.1f} max={self.iterations.max()}>"
+        )
+
     def statuses(self) -> list[Status]:
         return [Status(int(s)) for s in self.status]
 
