@@ -10,18 +10,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from eyefuse.core.status import Status
-from eyefuse.core.stopping import CovarianceStop
-from eyefuse.core.termination import Termination
+import eyefuse
 from eyefuse.experiments.paper.settings import REPRODUCED
-from eyefuse.methods import make_estimator
-from eyefuse.servo import ServoConfig, servo
-from eyefuse.sim import SimWorld, paper_cameras, sample_scenario
 
 RULES = {
-    "5p|5mm (paper)": Termination.parse("5p|5mm", 200),
-    "cov<2mm": Termination((CovarianceStop(2.0),), 200),
-    "cov<2mm or gain<0.02mm": Termination((CovarianceStop(2.0, min_gain_mm=0.02),), 200),
+    "5p|5mm (paper)": eyefuse.Termination.parse("5p|5mm", 200),
+    "cov<2mm": eyefuse.Termination((eyefuse.CovarianceStop(2.0),), 200),
+    "cov<2mm or gain<0.02mm": eyefuse.Termination(
+        (eyefuse.CovarianceStop(2.0, min_gain_mm=0.02),), 200
+    ),
 }
 
 
@@ -31,13 +28,15 @@ def main(runs: int = 1000, seed: int = 1) -> None:
     for method in ("paper-kf", "km-rls"):
         for label, termination in RULES.items():
             rng = np.random.default_rng(seed)
-            scenario = sample_scenario(runs, rng, s.travel_mm, s.target_spread_mm)
-            cameras = paper_cameras(2, distance_mm=s.camera_distance_mm)
-            world = SimWorld(cameras, scenario, s.noise_px, rng)
-            config = ServoConfig(gain=s.gain, termination=termination)
-            result = servo(world, make_estimator(method, cameras=cameras, kalman=s.kalman), config)
+            scenario = eyefuse.sample_scenario(runs, rng, s.travel_mm, s.target_spread_mm)
+            cameras = eyefuse.paper_cameras(2, distance_mm=s.camera_distance_mm)
+            world = eyefuse.SimWorld(cameras, scenario, s.noise_px, rng)
+            config = eyefuse.ServoConfig(gain=s.gain, termination=termination)
+            result = eyefuse.servo(
+                world, eyefuse.make_estimator(method, cameras=cameras, kalman=s.kalman), config
+            )
             d = world.residual_mm()
-            by = {Status(k).name: int(n) for k, n in enumerate(np.bincount(result.status)) if n}
+            by = {status.name: n for status, n in result.status_counts().items()}
             print(
                 f"{method:9s} {label:24s} moves {result.iterations.mean():6.1f}  "
                 f"d {d.mean():5.2f} mm  p95 {np.percentile(d, 95):5.2f} mm  {by}"

@@ -15,7 +15,8 @@ def test_every_public_name_resolves():
 def test_core_imports_without_matplotlib_mujoco_or_opencv():
     code = (
         "import sys; sys.modules.update({m: None for m in ('matplotlib', 'mujoco', 'cv2', "
-        "'mink', 'tqdm', 'msgspec')}); import eyefuse, eyefuse.experiments; eyefuse.experiments.load_all()"
+        "'mink', 'tqdm', 'msgspec')}); "
+        "import eyefuse, eyefuse.experiments; eyefuse.experiments.load_all()"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
 

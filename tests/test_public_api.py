@@ -20,8 +20,6 @@ from pathlib import Path
 
 import pytest
 
-import eyefuse
-
 ROOT = Path(__file__).resolve().parents[1]
 SRC = ROOT / "src" / "eyefuse"
 DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]

@@ -15,16 +15,16 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from eyefuse.core.status import Status
-from eyefuse.errors import ConfigError
-from eyefuse.experiments.common import atomic_write, write_json
-from eyefuse.experiments.paper.settings import REPRODUCED
-from eyefuse.methods import make_estimator
-from eyefuse.servo import servo
+from ..core.status import Status
+from ..errors import ConfigError
+from ..methods import make_estimator
+from ..servo import servo
+from .common import atomic_write, write_json
+from .paper.settings import REPRODUCED
 
 if TYPE_CHECKING:
-    from eyefuse.scene.config import DemoConfig
-    from eyefuse.scene.procedure import PegInHoleResult
+    from ..scene.config import DemoConfig
+    from ..scene.procedure import PegInHoleResult
 
 __all__ = ["DemoSummary", "run_demo", "run_sim_demo"]
 
@@ -82,8 +82,8 @@ def _write_png(cv2: Any, path: Path, rgb: NDArray[np.uint8]) -> Path:
 
 def _write_images(res: PegInHoleResult, out: Path) -> list[Path]:
     """Per camera: first and last image with the tracked trajectory; figure 6 montages."""
-    from eyefuse._optional import import_cv2
-    from eyefuse.vision.draw import draw_trajectory, montage
+    from .._optional import import_cv2
+    from ..vision.draw import draw_trajectory, montage
 
     cv2 = import_cv2()
     files, first_row, last_row = [], [], []
@@ -110,8 +110,8 @@ def run_demo(
         out_dir: output directory (created).
         seed: seed of the image noise.
     """
-    from eyefuse.scene.config import DemoConfig, load_demo_config
-    from eyefuse.scene.procedure import run_peg_in_hole
+    from ..scene.config import DemoConfig, load_demo_config
+    from ..scene.procedure import run_peg_in_hole
 
     t0 = time.perf_counter()
     cfg = config if isinstance(config, DemoConfig) else load_demo_config(config)
@@ -161,8 +161,8 @@ def run_sim_demo(out: Path, seed: int = 1, cameras: int = 3, method: str = "pape
     Returns:
         A short human-readable account of the run.
     """
-    from eyefuse.experiments.plots import approach_figure
-    from eyefuse.scene.procedure import PROCEDURES
+    from ..scene.procedure import PROCEDURES
+    from .plots import approach_figure
 
     if method not in PROCEDURES:
         raise ConfigError("method", method, "one of " + ", ".join(PROCEDURES))

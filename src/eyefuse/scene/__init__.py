@@ -5,23 +5,23 @@ Importing this package does not import MuJoCo or OpenCV; building a `SceneWorld`
 msgspec Structs (`config`, `procedure`), read from TOML by `load_demo_config`.
 """
 
-from eyefuse.scene.arm import Arm, GuardedMoveResult, IKError
-from eyefuse.scene.config import (
+from .arm import Arm, GuardedMoveResult, IKError
+from .config import (
     CameraConfig,
     DemoConfig,
     SceneConfig,
     default_cameras,
     load_demo_config,
 )
-from eyefuse.scene.procedure import (
+from .procedure import (
     PROCEDURES,
     PegInHoleResult,
     ProcedureConfig,
     run_peg_in_hole,
     with_method,
 )
-from eyefuse.scene.puma import PUMA560, DHTable, dh_fk
-from eyefuse.scene.world import InsertionResult, MarkingError, SceneWorld, StageTimes
+from .puma import PUMA560, DHTable, dh_fk
+from .world import InsertionResult, MarkingError, SceneWorld, StageTimes
 
 __all__ = [
     "PROCEDURES",

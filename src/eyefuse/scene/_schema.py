@@ -21,7 +21,7 @@ import typing
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
 
-from eyefuse.errors import ConfigError, NotInstalledError
+from ..errors import ConfigError, NotInstalledError
 
 try:
     import msgspec

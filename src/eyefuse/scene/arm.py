@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from eyefuse.errors import EyefuseError
+from ..errors import EyefuseError
 
 __all__ = ["Arm", "GuardedMoveResult", "IKError"]
 

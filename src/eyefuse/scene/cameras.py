@@ -15,9 +15,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from eyefuse._optional import import_cv2
-from eyefuse.scene.config import CameraConfig
-from eyefuse.scene.mjcf import HIDDEN_GROUP
+from .._optional import import_cv2
+from .config import CameraConfig
+from .mjcf import HIDDEN_GROUP
 
 __all__ = ["CameraRig"]
 

@@ -18,10 +18,10 @@ from typing import Annotated
 
 import msgspec
 
-from eyefuse.errors import ConfigError
-from eyefuse.scene._schema import Position, Settings, integer, number, read
-from eyefuse.scene.procedure import ProcedureConfig
-from eyefuse.vision.template import TrackerConfig
+from ..errors import ConfigError
+from ..vision.template import TrackerConfig
+from ._schema import Position, Settings, integer, number, read
+from .procedure import ProcedureConfig
 
 __all__ = ["CameraConfig", "DemoConfig", "SceneConfig", "default_cameras", "load_demo_config"]
 

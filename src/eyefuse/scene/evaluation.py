@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 if TYPE_CHECKING:
-    from eyefuse.scene.world import SceneWorld
+    from .world import SceneWorld
 
 __all__ = ["ErrorBudget", "error_budget"]
 

@@ -21,9 +21,9 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from eyefuse.scene.config import CameraConfig, SceneConfig
-from eyefuse.scene.frames import task_to_world
-from eyefuse.scene.puma import PUMA560, DHTable
+from .config import CameraConfig, SceneConfig
+from .frames import task_to_world
+from .puma import PUMA560, DHTable
 
 __all__ = ["HIDDEN_GROUP", "TOOL_POINT_M", "build_mjcf", "camera_axes"]
 

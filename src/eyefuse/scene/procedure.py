@@ -26,18 +26,18 @@ import msgspec
 import numpy as np
 from numpy.typing import NDArray
 
-from eyefuse.core.safety import SafetyLimits
-from eyefuse.core.status import Status
-from eyefuse.core.stopping import CovarianceStop
-from eyefuse.core.termination import Termination
-from eyefuse.errors import ConfigError
-from eyefuse.methods import make_estimator, method_spec
-from eyefuse.scene._schema import Settings, integer, number
-from eyefuse.scene.evaluation import ErrorBudget
-from eyefuse.servo import ServoConfig, servo
+from ..core.safety import SafetyLimits
+from ..core.status import Status
+from ..core.stopping import CovarianceStop
+from ..core.termination import Termination
+from ..errors import ConfigError
+from ..methods import make_estimator, method_spec
+from ..servo import ServoConfig, servo
+from ._schema import Settings, integer, number
+from .evaluation import ErrorBudget
 
 if TYPE_CHECKING:
-    from eyefuse.scene.config import DemoConfig
+    from .config import DemoConfig
 
 __all__ = [
     "PROCEDURES",
@@ -216,8 +216,8 @@ def run_peg_in_hole(
         rng: source of the image noise.
         keep_images: keep the first and last camera images in the result.
     """
-    from eyefuse.scene.evaluation import error_budget
-    from eyefuse.scene.world import SceneWorld
+    from .evaluation import error_budget
+    from .world import SceneWorld
 
     t0 = time.perf_counter()
     proc = config.procedure

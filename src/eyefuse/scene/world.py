@@ -13,17 +13,17 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from eyefuse._optional import import_mujoco
-from eyefuse.errors import EyefuseError
-from eyefuse.scene.arm import Arm
-from eyefuse.scene.cameras import CameraRig
-from eyefuse.scene.config import SceneConfig
-from eyefuse.scene.frames import R_TASK, task_to_world, world_to_task
-from eyefuse.scene.mjcf import build_mjcf
-from eyefuse.vision.detect import detect_mark
-from eyefuse.vision.features import GREEN_MARK, ORANGE_MARK
-from eyefuse.vision.template import TemplateTracker, TrackerConfig
-from eyefuse.world import Observation
+from .._optional import import_mujoco
+from ..errors import EyefuseError
+from ..vision.detect import detect_mark
+from ..vision.features import GREEN_MARK, ORANGE_MARK
+from ..vision.template import TemplateTracker, TrackerConfig
+from ..world import Observation
+from .arm import Arm
+from .cameras import CameraRig
+from .config import SceneConfig
+from .frames import R_TASK, task_to_world, world_to_task
+from .mjcf import build_mjcf
 
 __all__ = ["InsertionResult", "MarkingError", "SceneWorld", "StageTimes"]
 

@@ -3,9 +3,9 @@
 Importing this package does not import OpenCV; using a tracker does.
 """
 
-from eyefuse.vision.detect import Blob, detect_mark
-from eyefuse.vision.features import GREEN_MARK, ORANGE_MARK, MarkColour
-from eyefuse.vision.template import TemplateTracker, TrackerConfig, TrackResult
+from .detect import Blob, detect_mark
+from .features import GREEN_MARK, ORANGE_MARK, MarkColour
+from .template import TemplateTracker, TrackerConfig, TrackResult
 
 __all__ = [
     "GREEN_MARK",

@@ -17,8 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from eyefuse._optional import import_cv2
-from eyefuse.vision.features import MarkColour
+from .._optional import import_cv2
+from .features import MarkColour
 
 __all__ = ["Blob", "detect_mark"]
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from eyefuse._optional import import_cv2
+from .._optional import import_cv2
 
 __all__ = ["draw_trajectory", "montage"]
 

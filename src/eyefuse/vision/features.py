@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from eyefuse._optional import import_cv2
+from .._optional import import_cv2
 
 __all__ = ["GREEN_MARK", "ORANGE_MARK", "MarkColour"]
 

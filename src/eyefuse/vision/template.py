@@ -21,10 +21,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from eyefuse._optional import import_cv2
-from eyefuse.errors import ConfigError
-from eyefuse.vision.detect import detect_mark
-from eyefuse.vision.features import MarkColour
+from .._optional import import_cv2
+from ..errors import ConfigError
+from .detect import detect_mark
+from .features import MarkColour
 
 __all__ = ["TemplateTracker", "TrackResult", "TrackerConfig"]
 

@@ -20,9 +20,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from eyefuse.errors import EyefuseError
-from eyefuse.experiments import register
-from eyefuse.experiments.common import (
+from ...errors import EyefuseError
+from .. import register
+from ..common import (
     Options,
     Report,
     compare_table,
@@ -32,8 +32,8 @@ from eyefuse.experiments.common import (
 )
 
 if TYPE_CHECKING:
-    from eyefuse.scene.config import CameraConfig, DemoConfig
-    from eyefuse.scene.procedure import ProcedureConfig
+    from ...scene.config import CameraConfig, DemoConfig
+    from ...scene.procedure import ProcedureConfig
 
 __all__ = ["PAPER_TABLE4", "run_table4", "series_config"]
 
@@ -70,7 +70,7 @@ def series_config(base: DemoConfig, series: int, rng: np.random.Generator) -> De
 def _one_run(cfg: DemoConfig, series: int, run: int, rng: np.random.Generator) -> dict[str, Any]:
     from msgspec.structs import replace
 
-    from eyefuse.scene.procedure import run_peg_in_hole
+    from ...scene.procedure import run_peg_in_hole
 
     start = np.asarray(cfg.scene.start_mm) + rng.uniform(-START_JITTER_MM, START_JITTER_MM, 3)
     cfg = replace(cfg, scene=replace(cfg.scene, start_mm=tuple(start)))
@@ -138,7 +138,7 @@ def _block(rows: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def _figure(rows: list[dict[str, Any]], path: Path, title: str) -> Path | None:
-    from eyefuse.experiments.plots import end_distribution_figure
+    from ..plots import end_distribution_figure
 
     ok = [r for r in rows if r["status"] != "FAILED"]
     if not ok:
@@ -189,8 +189,8 @@ def run_table4(
     """
     from msgspec.structs import asdict, replace
 
-    from eyefuse.scene.config import DemoConfig
-    from eyefuse.scene.procedure import ProcedureConfig, with_method
+    from ...scene.config import DemoConfig
+    from ...scene.procedure import ProcedureConfig, with_method
 
     base = base or DemoConfig()
     if eyefuse is True:
@@ -261,7 +261,7 @@ def _procedure_record(proc: ProcedureConfig) -> dict[str, Any]:
     but the stopping rule's text, the covariance stop's parameters by name, its label."""
     from msgspec.structs import asdict
 
-    from eyefuse.core.stopping import CovarianceStop
+    from ...core.stopping import CovarianceStop
 
     rule = proc.servo_config().termination
     record = {k: v for k, v in asdict(proc).items() if k != "termination"}
