@@ -7,7 +7,7 @@ every examples/*.py may import and use only such names: `import eyefuse` and
 `eyefuse.NAME`, `from eyefuse import NAME`, `from eyefuse.SUB import NAME`,
 `eyefuse.SUB.NAME`. Tests may reach deeper: they test the modules themselves.
 
-Every `src/eyefuse/...py` path, every module path such as `core/fusion.py` and every dotted
+Every `src/eyefuse/...py`, `tests/...py`, `examples/...` path, every module path such as `core/fusion.py` and every dotted
 `eyefuse.x.y` name in README.md and docs/*.md must exist.
 """
 
@@ -135,7 +135,7 @@ def test_docs_and_examples_import_only_public_names(name, source):
 # --- every path and dotted name the docs give exists ---------------------------------
 
 _PACKAGES = "|".join(p.name for p in SRC.iterdir() if p.is_dir() and p.name[0] != "_")
-_SRC_PATH = re.compile(r"src/eyefuse/[\w/]+\.py")
+_SRC_PATH = re.compile(r"(?:src/eyefuse|tests|examples|scripts)/[\w/.-]+\.(?:py|sh|toml)")
 _MODULE_PATH = re.compile(rf"(?<![\w/.])(?:{_PACKAGES})/[\w/]+\.py")
 _DOTTED = re.compile(r"(?<![\w/.`-])eyefuse(?:\.[A-Za-z_]\w*)+")
 

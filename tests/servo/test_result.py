@@ -23,17 +23,17 @@ def test_the_summary_names_every_status_with_its_count():
         assert f"{status.name} {n}" in text
     assert text.splitlines()[0] == "ServoResult: 40 runs, 3 cameras"
     assert f"mean {result.iterations.mean():.1f}, max {result.iterations.max()}" in text
-    assert f"median {np.nanmedian(result.estimated_error_mm()):.2f} mm" in text
+    assert f"median {np.nanmedian(result.estimated_residual_mm()):.2f} mm" in text
     assert "\n" not in repr(result) and "array" not in repr(result)
 
 
-def test_the_estimated_error_is_the_last_active_rows_estimate():
+def test_the_estimated_residual_is_the_last_active_rows_estimate_less_its_move():
     result = _result(runs=5)
     log = result.log
     for b in range(5):
         k = np.flatnonzero(log.active[:, b])[-1]
-        expected = np.linalg.norm(log.error_mm[k, b])
-        assert result.estimated_error_mm()[b] == expected
+        expected = np.linalg.norm(log.error_mm[k, b] + log.move_mm[k, b])
+        assert result.estimated_residual_mm()[b] == expected
 
 
 def test_statuses_print_as_names():

@@ -117,21 +117,23 @@ class ServoResult:
         codes, counts = np.unique(self.status, return_counts=True)
         return {Status(int(c)): int(n) for c, n in zip(codes, counts, strict=True)}
 
-    def estimated_error_mm(self) -> FloatArray:
-        """(B,) |d_e| at each run's last logged active iteration, mm (NaN: never active).
+    def estimated_residual_mm(self) -> FloatArray:
+        """(B,) |d_e + Δ| after each run's last logged active iteration, mm (NaN: never active).
 
-        The estimator's own view of the remaining error, not the truth (a `SimWorld`
-        knows that: `world.residual_mm()`).
+        The estimated error d_e of that iteration less the correction move Δ then made:
+        the estimator's own view of what remains, not the truth (a `SimWorld` knows
+        that: `world.residual_mm()`).
         """
         active = self.log.active
         K, B = active.shape
         ran = active.any(axis=0)
         last = np.where(ran, K - 1 - np.argmax(active[::-1], axis=0), 0)
-        d = np.linalg.norm(self.log.error_mm[last, np.arange(B)], axis=-1)
+        rows = (last, np.arange(B))
+        d = np.linalg.norm(self.log.error_mm[rows] + self.log.move_mm[rows], axis=-1)
         return np.where(ran, d, np.nan)
 
     def __str__(self) -> str:
-        """A few lines: runs, statuses by count, iterations, the estimated error."""
+        """A few lines: runs, statuses by count, iterations, the estimated residual."""
         B, J = self.camera_state.shape
         counts = ", ".join(f"{s.name} {n}" for s, n in self.status_counts().items())
         lines = [
@@ -139,11 +141,11 @@ class ServoResult:
             f"  status      {counts}",
             f"  iterations  mean {self.iterations.mean():.1f}, max {self.iterations.max()}",
         ]
-        d = self.estimated_error_mm()
+        d = self.estimated_residual_mm()
         if np.isfinite(d).any():
             lines.append(
-                f"  |d_e| est.  median {np.nanmedian(d):.2f} mm, max {np.nanmax(d):.2f} mm"
-                " (estimated error at the last iteration)"
+                f"  residual    median {np.nanmedian(d):.2f} mm, max {np.nanmax(d):.2f} mm"
+                " (estimated: the last d_e less the last move)"
             )
         return "\n".join(lines)
 
