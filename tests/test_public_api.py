@@ -7,8 +7,9 @@ every examples/*.py may import and use only such names: `import eyefuse` and
 `eyefuse.NAME`, `from eyefuse import NAME`, `from eyefuse.SUB import NAME`,
 `eyefuse.SUB.NAME`. Tests may reach deeper: they test the modules themselves.
 
-Every `src/eyefuse/...py`, `tests/...py`, `examples/...` path, every module path such as `core/fusion.py` and every dotted
-`eyefuse.x.y` name in README.md and docs/*.md must exist.
+Every `src/eyefuse/...py`, `tests/...py` and `examples/...` path, every module path such
+as `core/fusion.py` and every dotted `eyefuse.x.y` name in README.md and docs/*.md must
+exist (a ```diff block shows a change, not the tree: it is skipped).
 """
 
 from __future__ import annotations
@@ -157,7 +158,7 @@ def _resolves(dotted: str) -> bool:
 
 @pytest.mark.parametrize("doc", DOCS, ids=[d.name for d in DOCS])
 def test_every_module_path_and_dotted_name_in_the_docs_exists(doc):
-    text = doc.read_text()
+    text = re.sub(r"```diff\n.*?```", "", doc.read_text(), flags=re.DOTALL)  # proposals
     missing = [p for p in _SRC_PATH.findall(text) if not (ROOT / p).is_file()]
     missing += [
         p
