@@ -8,7 +8,8 @@ every examples/*.py may import and use only such names: `import eyefuse` and
 `eyefuse.SUB.NAME`. Tests may reach deeper: they test the modules themselves.
 
 Every `src/eyefuse/...py`, `tests/...py` and `examples/...` path, every module path such
-as `core/fusion.py` and every dotted `eyefuse.x.y` name in README.md and docs/*.md must
+as `core/fusion.py` and every dotted `eyefuse.x.y` (or
+`core.x.y` in backticks) name in README.md and docs/*.md must
 exist (a ```diff block shows a change, not the tree: it is skipped).
 """
 
@@ -136,9 +137,10 @@ def test_docs_and_examples_import_only_public_names(name, source):
 # --- every path and dotted name the docs give exists ---------------------------------
 
 _PACKAGES = "|".join(p.name for p in SRC.iterdir() if p.is_dir() and p.name[0] != "_")
-_SRC_PATH = re.compile(r"(?:src/eyefuse|tests|examples|scripts)/[\w/.-]+\.(?:py|sh|toml)")
+_SRC_PATH = re.compile(r"(?:src/eyefuse|tests|examples|scripts|benchmarks)/[\w/.-]+\.(?:py|sh|toml)")
 _MODULE_PATH = re.compile(rf"(?<![\w/.])(?:{_PACKAGES})/[\w/]+\.py")
 _DOTTED = re.compile(r"(?<![\w/.`-])eyefuse(?:\.[A-Za-z_]\w*)+")
+_SUB_DOTTED = re.compile(rf"`((?:{_PACKAGES}|methods|errors)(?:\.[A-Za-z_]\w*)+)(?<!\.py)`")
 
 
 def _resolves(dotted: str) -> bool:
@@ -166,4 +168,17 @@ def test_every_module_path_and_dotted_name_in_the_docs_exists(doc):
         if not (SRC / p).is_file() and not (ROOT / "tests" / p).is_file()
     ]
     missing += [d for d in _DOTTED.findall(text) if not _resolves(d)]
+    missing += [d for d in _SUB_DOTTED.findall(text) if not _resolves(f"eyefuse.{d}")]
     assert missing == [], f"{doc.name} names what does not exist"
+
+
+def test_the_path_check_refuses_what_does_not_exist():
+    assert _resolves("eyefuse.servo.loop.observe")
+    assert _resolves("eyefuse.scene.run_peg_in_hole")
+    assert not _resolves("eyefuse.servo.loop.no_such_phase")
+    assert not _resolves("eyefuse.experiments.paper_settings")
+    assert _MODULE_PATH.findall("see `core/health.py` and `servo/loop.py`") == [
+        "core/health.py",
+        "servo/loop.py",
+    ]
+    assert not (SRC / "core/health.py").is_file()
