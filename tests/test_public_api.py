@@ -137,7 +137,8 @@ def test_docs_and_examples_import_only_public_names(name, source):
 # --- every path and dotted name the docs give exists ---------------------------------
 
 _PACKAGES = "|".join(p.name for p in SRC.iterdir() if p.is_dir() and p.name[0] != "_")
-_SRC_PATH = re.compile(r"(?:src/eyefuse|tests|examples|scripts|benchmarks)/[\w/.-]+\.(?:py|sh|toml)")
+_ROOTS = "src/eyefuse|tests|examples|scripts|benchmarks"
+_SRC_PATH = re.compile(rf"(?:{_ROOTS})/[\w/.-]+\.(?:py|sh|toml)")
 _MODULE_PATH = re.compile(rf"(?<![\w/.])(?:{_PACKAGES})/[\w/]+\.py")
 _DOTTED = re.compile(r"(?<![\w/.`-])eyefuse(?:\.[A-Za-z_]\w*)+")
 _SUB_DOTTED = re.compile(rf"`((?:{_PACKAGES}|methods|errors)(?:\.[A-Za-z_]\w*)+)(?<!\.py)`")
