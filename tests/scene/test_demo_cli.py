@@ -13,6 +13,7 @@ from eyefuse.experiments.paper.settings import REPRODUCED
 pytestmark = pytest.mark.scene
 
 
+@pytest.mark.cli
 @pytest.mark.parametrize(
     ("method", "estimator"),
     [(None, KalmanFilter), ("paper", KalmanFilter), ("km-rls", KnownMotionRLS)],
