@@ -15,6 +15,7 @@ def test_a_status_prints_as_its_name():
 def test_numeric_formats_and_arrays_still_use_the_code():
     assert f"{Status.CARTESIAN_STEP:d}" == "2"
     assert f"{Status.MAX_ITERATIONS:03d}" == "003"
+    assert f"{Status.ABORTED:.1f}" == "6.0"
     assert int(Status.ABORTED) == 6
     assert np.array([Status.IMAGE_STEP], dtype=np.int8)[0] == 1
     assert Status(np.int8(1)) is Status.IMAGE_STEP

@@ -32,7 +32,7 @@ class Status(IntEnum):
 
     def __format__(self, spec: str) -> str:
         """The name for `f"{status}"` and string specs; the code for numeric ones (`:d`)."""
-        if spec and spec[-1] in "bcdnoxX":
+        if spec and spec[-1] in "bcdnoxXeEfFgG%":
             return format(int(self), spec)
         return format(self.name, spec)
 
