@@ -32,6 +32,16 @@ class Status(IntEnum):
     STALLED = 9
     """Stopped: the robot did not move when commanded (drive off, e-stop, brake on)."""
 
+    def __str__(self) -> str:
+        """The member's name (`IMAGE_STEP`), not its code: what a user prints."""
+        return self.name
+
+    def __format__(self, spec: str) -> str:
+        """The name for `f"{status}"` and string specs; the code for numeric ones (`:d`)."""
+        if spec and spec[-1] in "bcdnoxXeEfFgG%":
+            return format(int(self), spec)
+        return format(self.name, spec)
+
     @property
     def converged(self) -> bool:
         return self in (Status.IMAGE_STEP, Status.CARTESIAN_STEP, Status.COVARIANCE)

@@ -26,18 +26,18 @@ import msgspec
 import numpy as np
 from numpy.typing import NDArray
 
-from eyefuse.core.safety import SafetyLimits
-from eyefuse.core.status import Status
-from eyefuse.core.stopping import CovarianceStop
-from eyefuse.core.termination import Termination
-from eyefuse.errors import ConfigError
-from eyefuse.methods import make_estimator, method_spec
-from eyefuse.scene._schema import Settings, integer, number
-from eyefuse.scene.evaluation import ErrorBudget
-from eyefuse.servo import ServoConfig, servo
+from ..core.safety import SafetyLimits
+from ..core.status import Status
+from ..core.stopping import CovarianceStop
+from ..core.termination import Termination
+from ..errors import ConfigError
+from ..methods import make_estimator, method_spec
+from ..servo import ServoConfig, servo
+from ._schema import Settings, integer, number
+from .evaluation import ErrorBudget
 
 if TYPE_CHECKING:
-    from eyefuse.scene.config import DemoConfig
+    from .config import DemoConfig
 
 __all__ = [
     "PROCEDURES",
@@ -225,9 +225,9 @@ def run_peg_in_hole(
             outside the workspace box, or the box or the goal is out of the arm's reach
             (`scene.reach.check_reach`); or the servo settings contradict each other.
     """
-    from eyefuse.scene.evaluation import error_budget
-    from eyefuse.scene.reach import check_reach
-    from eyefuse.scene.world import SceneWorld
+    from .evaluation import error_budget
+    from .reach import check_reach
+    from .world import SceneWorld
 
     t0 = time.perf_counter()
     proc = config.procedure

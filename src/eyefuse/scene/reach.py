@@ -18,14 +18,14 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from eyefuse._optional import import_mujoco
-from eyefuse.errors import ConfigError
-from eyefuse.scene.arm import Q_SEED, Arm, IKError
-from eyefuse.scene.frames import R_TASK, task_to_world
-from eyefuse.scene.mjcf import build_mjcf
+from .._optional import import_mujoco
+from ..errors import ConfigError
+from .arm import Q_SEED, Arm, IKError
+from .frames import R_TASK, task_to_world
+from .mjcf import build_mjcf
 
 if TYPE_CHECKING:
-    from eyefuse.scene.config import DemoConfig, SceneConfig
+    from .config import DemoConfig, SceneConfig
 
 __all__ = ["box_points", "check_reach", "reach_errors"]
 
