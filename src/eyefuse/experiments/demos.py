@@ -8,13 +8,14 @@ the paper's reproduced settings for the simulation.
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from eyefuse.core.health import HealthSettings
 from eyefuse.core.status import Status
 from eyefuse.errors import ConfigError
 from eyefuse.experiments.common import atomic_write, write_json
@@ -169,7 +170,7 @@ def run_sim_demo(out: Path, seed: int = 1, cameras: int = 3, method: str = "pape
 
     estimator = make_estimator(PROCEDURES[method].estimator, kalman=REPRODUCED.kalman)
     name = "Kalman servo" if method == "paper" else f"{method} servo"
-    config = REPRODUCED.servo_config("5p|5mm")
+    config = replace(REPRODUCED.servo_config("5p|5mm"), health=HealthSettings())
     start = time.perf_counter()
     rng = np.random.default_rng(seed)
     world = REPRODUCED.world(cameras, 1, rng)

@@ -36,8 +36,9 @@ class ServoConfig:
             Until then only I_max stops a run: the approach has a coarse phase of exactly
             `retest_after` iterations and a fine phase after the new test moves.
         safety: limits every commanded move obeys.
-        health: how the camera monitor judges cameras (`core.health`); None: the
-            paper's loop, every valid camera with weight 1.
+        health: how the camera monitor judges cameras (`core.health`); on by default,
+            its decisions in the result's `events` and log. None: the paper's loop, every
+            valid camera with weight 1 (the paper's experiments say so explicitly).
         held_retests: a run held still for `safety.hold_iterations` (its cameras in use
             do not determine a move), or whose estimated error grows over the divergence
             window, makes new test moves up to this many times (a fresh H may be free of
@@ -57,7 +58,7 @@ class ServoConfig:
     frames_per_pose: int = 1
     retest_after: int | None = None
     safety: SafetyLimits = field(default_factory=SafetyLimits)
-    health: HealthSettings | None = None
+    health: HealthSettings | None = field(default_factory=HealthSettings)
     held_retests: int = 1
 
     def __post_init__(self) -> None:

@@ -8,13 +8,24 @@ The paper's three defects (Section 3.1, Figure 4) and the failures real set-ups 
 - `Dropout`: no measurement in a range of frames (marker occluded);
 - `IntermittentDropout`: each frame lost with some probability;
 - `WrongMatches`: a tracked point replaced now and then by one far away (outliers);
-- `Bumped`: the camera's pose changes at some frame and stays changed.
+- `Bumped`: the camera's pose changes at some frame and stays changed;
+- `Frozen`: from some frame on the camera repeats the report of that frame (a hung
+  driver that keeps delivering its last image, flagged valid);
+- `NaNBurst`: NaN pixels flagged valid in a range of frames (a driver bug);
+- `HugePixels`: now and then a large but finite pixel, flagged valid (an overflow, a
+  sentinel such as 65535 or -1);
+- `RandomValidity`: the valid flag a coin toss, whatever was measured.
+
+Two cameras whose reports are exchanged (cables swapped) is not a failure of one camera:
+`SwappedCameras` wraps any world instead.
 
 `SimWorld` applies a camera's fault through one hook, in two steps per frame: the pose
 `Fault.camera(camera, frame)` projects the true points, the world adds its noise, then
-`Fault.corrupt(measurement, frame, rng)` changes what the camera reports. Frames count
-every `observe` call of the world from 0 (test-move frames included). Faults are frozen
-settings; their randomness comes from the world's generator.
+`Fault.corrupt(measurement, frame, rng)` changes what the camera reports; where
+`Fault.repeats(frame)` names an earlier frame, the world hands out again what the camera
+reported then (the world keeps that report: faults are frozen settings and hold no
+state). Frames count every `observe` call of the world from 0 (test-move frames
+included). The randomness of faults comes from the world's generator.
 """
 
 from __future__ import annotations
@@ -26,6 +37,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import ConfigError
+from ..world import Observation, World
 from .camera import ParallelCamera, PinholeCamera
 
 __all__ = [
@@ -34,10 +46,15 @@ __all__ = [
     "CameraMeasurement",
     "Dropout",
     "Fault",
+    "Frozen",
+    "HugePixels",
     "IntermittentDropout",
+    "NaNBurst",
     "Noisy",
+    "RandomValidity",
     "SameDifferentPoints",
     "SamePoint",
+    "SwappedCameras",
     "WrongMatches",
 ]
 
@@ -73,6 +90,11 @@ class Fault(ABC):  # noqa: B024 - both hooks have a harmless default; subclasses
     ) -> CameraMeasurement:
         """What the camera reports instead of `measurement` (noise already added)."""
         return measurement
+
+    def repeats(self, frame: int) -> int | None:
+        """The frame (<= `frame`) whose report the camera repeats at frame `frame`, or
+        None: a fresh report. The world keeps the report of that frame."""
+        return None
 
 
 def _pixel_pair(key: str, value: tuple[float, float]) -> None:
@@ -261,6 +283,138 @@ class Bumped(Fault):
         )
 
 
+def _frame_range(start: int, length: int | None) -> None:
+    if not (isinstance(start, int) and start >= 0):
+        raise ConfigError("fault.start_frame", start, "a frame index >= 0")
+    if length is not None and not (isinstance(length, int) and length >= 1):
+        raise ConfigError("fault.frames", length, "a number of frames >= 1 (or None)")
+
+
+@dataclass(frozen=True)
+class Frozen(Fault):
+    """From frame `frame` on the camera repeats what it reported at frame `frame`: the
+    same pixels (noise included), flagged as then (a hung driver re-sending its buffer)."""
+
+    frame: int = 10
+
+    def __post_init__(self) -> None:
+        _frame_range(self.frame, None)
+
+    def repeats(self, frame: int) -> int | None:
+        return self.frame if frame >= self.frame else None
+
+
+@dataclass(frozen=True)
+class NaNBurst(Fault):
+    """Both points NaN but flagged valid in `frames` frames from `start_frame` on."""
+
+    start_frame: int = 10
+    frames: int = 3
+
+    def __post_init__(self) -> None:
+        _frame_range(self.start_frame, self.frames)
+
+    def corrupt(
+        self, measurement: CameraMeasurement, frame: int, rng: np.random.Generator
+    ) -> CameraMeasurement:
+        if not self.start_frame <= frame < self.start_frame + self.frames:
+            return measurement
+        nan = np.full_like(measurement.tool_px, np.nan)
+        return CameraMeasurement(nan, nan.copy(), np.ones_like(measurement.valid))
+
+
+@dataclass(frozen=True)
+class HugePixels(Fault):
+    """Each tool point, with `probability`, reported at (`value_px`, `value_px`), valid."""
+
+    probability: float = 0.05
+    value_px: float = 65535.0
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.probability <= 1:
+            raise ConfigError("fault.probability", self.probability, "a probability in [0, 1]")
+        if not np.isfinite(self.value_px):
+            raise ConfigError("fault.value_px", self.value_px, "a finite pixel value")
+
+    def corrupt(
+        self, measurement: CameraMeasurement, frame: int, rng: np.random.Generator
+    ) -> CameraMeasurement:
+        hit = rng.random(measurement.valid.shape) < self.probability
+        tool = np.where(hit[:, None], self.value_px, measurement.tool_px)
+        return CameraMeasurement(tool, measurement.target_px, measurement.valid | hit)
+
+
+@dataclass(frozen=True)
+class RandomValidity(Fault):
+    """Each frame of each run is flagged valid with `probability`, whatever was seen
+    (the pixels of a frame seen are kept; of one not seen, they are what projection gave)."""
+
+    probability: float = 0.5
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.probability <= 1:
+            raise ConfigError("fault.probability", self.probability, "a probability in [0, 1]")
+
+    def corrupt(
+        self, measurement: CameraMeasurement, frame: int, rng: np.random.Generator
+    ) -> CameraMeasurement:
+        return replace(measurement, valid=rng.random(measurement.valid.shape) < self.probability)
+
+
+class SwappedCameras:
+    """`world` whose cameras `first` and `second` exchange their reports from frame
+    `frame` on (counted over this wrapper's `observe` calls from 0): cables swapped
+    behind the controller's back. Moves and positions pass through unchanged.
+
+    Args:
+        world: the world to wrap.
+        first, second: the two camera indices, different.
+        frame: the first frame with the reports exchanged.
+    """
+
+    def __init__(self, world: World, first: int, second: int, frame: int = 0) -> None:
+        J = world.n_cameras
+        for key, j in (("swap.first", first), ("swap.second", second)):
+            if not (isinstance(j, int) and 0 <= j < J):
+                raise ConfigError(key, j, f"a camera index in 0..{J - 1}")
+        if first == second:
+            raise ConfigError("swap.second", second, "a camera other than `first`")
+        if not (isinstance(frame, int) and frame >= 0):
+            raise ConfigError("swap.frame", frame, "a frame index >= 0")
+        self.world, self.frame, self.frames = world, frame, 0
+        self.order = np.arange(J)
+        self.order[[first, second]] = second, first
+
+    @property
+    def n_runs(self) -> int:
+        return self.world.n_runs
+
+    @property
+    def n_cameras(self) -> int:
+        return self.world.n_cameras
+
+    def observe(self) -> Observation:
+        obs = self.world.observe()
+        swapped = self.frames >= self.frame
+        self.frames += 1
+        if not swapped:
+            return obs
+        o = self.order
+        return Observation(
+            obs.tool_px[:, o], obs.target_px[:, o], obs.tool_valid[:, o], obs.target_valid[:, o]
+        )
+
+    def move(self, delta_mm: FloatArray, active: BoolArray) -> None:
+        self.world.move(delta_mm, active)
+
+    def position_mm(self) -> FloatArray:
+        return self.world.position_mm()
+
+    def __getattr__(self, name: str) -> object:
+        # evaluation helpers of the wrapped world (residual_mm, target, ...) stay reachable
+        return getattr(self.world, name)
+
+
 FAULTS: dict[str, Fault] = {
     "same_point": SamePoint(),
     "same_different_points": SameDifferentPoints(),
@@ -269,5 +423,6 @@ FAULTS: dict[str, Fault] = {
     "intermittent_dropout": IntermittentDropout(),
     "wrong_matches": WrongMatches(),
     "bumped": Bumped(),
+    "frozen": Frozen(),
 }
 """One representative setting of every failure mode, by name (the faults experiment)."""

@@ -26,7 +26,9 @@ class SimWorld:
     deviation `noise_px` per image coordinate (the paper: variance 5 px², σ = √5 px),
     the test-move frames included. Moves are exact. A camera listed in `faults` fails
     as its `Fault` says (`sim.faults`): its pose for each frame comes from
-    `Fault.camera`, its report from `Fault.corrupt` applied after the noise.
+    `Fault.camera`, its report from `Fault.corrupt` applied after the noise, or, where
+    `Fault.repeats` names an earlier frame, is the report of that frame again (the world
+    keeps it).
 
     Args:
         cameras: the J true cameras (the controller never sees them).
@@ -60,6 +62,8 @@ class SimWorld:
         self.rng = rng
         # (the target array and cameras it was made with, true target image, seen)
         self._target_image: tuple[list[object], FloatArray, BoolArray] | None = None
+        # camera -> (frame, tool px, target px, tool valid, target valid) it repeats
+        self._held: dict[int, tuple[int, FloatArray, FloatArray, BoolArray, BoolArray]] = {}
 
     @property
     def n_runs(self) -> int:
@@ -120,8 +124,34 @@ class SimWorld:
             told = m.valid != seen
             tool_valid[:, j] = np.where(told, m.valid, tool_seen[:, j])
             target_valid[:, j] = np.where(told, m.valid, target_seen[:, j])
+            held = fault.repeats(self.frame)
+            if held is not None:
+                self._repeat(j, held, tool_px, target_px, tool_valid, target_valid)
         self.frame += 1
         return Observation(tool_px, target_px, tool_valid, target_valid)
+
+    def _repeat(
+        self,
+        j: int,
+        frame: int,
+        tool_px: FloatArray,
+        target_px: FloatArray,
+        tool_valid: BoolArray,
+        target_valid: BoolArray,
+    ) -> None:
+        """Camera j's column of this frame's arrays becomes its report of `frame` (kept
+        when `frame` is this frame; a frame never kept leaves the fresh report)."""
+        if frame == self.frame:
+            self._held[j] = (
+                frame,
+                tool_px[:, j].copy(),
+                target_px[:, j].copy(),
+                tool_valid[:, j].copy(),
+                target_valid[:, j].copy(),
+            )
+        kept = self._held.get(j)
+        if kept is not None and kept[0] == frame:
+            tool_px[:, j], target_px[:, j], tool_valid[:, j], target_valid[:, j] = kept[1:]
 
     def move(self, delta_mm: FloatArray, active: BoolArray) -> None:
         self.tool += np.where(np.asarray(active)[:, None], delta_mm, 0.0)

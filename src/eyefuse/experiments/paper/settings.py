@@ -91,13 +91,18 @@ class PaperSettings:
                 raise ConfigError(key, getattr(self, key), "one of " + ", ".join(AVERAGES))
 
     def servo_config(self, criterion: str) -> ServoConfig:
-        """The servo settings for one termination criterion such as '5p|5mm'."""
+        """The servo settings for one termination criterion such as '5p|5mm'.
+
+        The paper's loop has no camera monitor: `health` is None (every valid camera at
+        weight 1), not the `ServoConfig` default.
+        """
         d = self.test_move_mm
         return ServoConfig(
             test_moves_mm=((d, 0.0, 0.0), (0.0, d, 0.0), (0.0, 0.0, d)),
             gain=self.gain,
             termination=Termination.parse(criterion, self.correction_limit, self.step_measure),
             safety=self.safety,
+            health=None,
         )
 
     def world(self, n_cameras: int, n_runs: int, rng: np.random.Generator) -> SimWorld:
