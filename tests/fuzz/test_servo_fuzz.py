@@ -129,6 +129,7 @@ def test_any_pixels_pass_the_boundary_without_an_exception(
 @given(data=st.data())
 def test_any_pixels_in_a_servo_never_raise(data: st.DataObject) -> None:
     """A world whose every frame is arbitrary garbage: the servo stops, it does not crash."""
+
     class Garbage:
         n_runs, n_cameras = B, J
 
