@@ -13,10 +13,15 @@ from eyefuse.sim.faults import (
     FAULTS,
     Bumped,
     Dropout,
+    Frozen,
+    HugePixels,
     IntermittentDropout,
+    NaNBurst,
     Noisy,
+    RandomValidity,
     SameDifferentPoints,
     SamePoint,
+    SwappedCameras,
     WrongMatches,
 )
 
@@ -104,6 +109,13 @@ def test_bumped_camera_changes_pose_at_its_frame():
         (lambda: WrongMatches(distance_px=(10.0, 5.0)), "distance_px"),
         (lambda: SamePoint((np.nan, 0.0)), "point_px"),
         (lambda: Bumped(frame=-1), "frame"),
+        (lambda: Frozen(frame=-1), "fault.frame"),
+        (lambda: NaNBurst(start_frame=-2), "start_frame"),
+        (lambda: NaNBurst(frames=0), "frames"),
+        (lambda: HugePixels(value_px=np.inf), "value_px"),
+        (lambda: RandomValidity(-0.1), "probability"),
+        (lambda: SwappedCameras(_world(1, 2), 0, 0), "swap.second"),
+        (lambda: SwappedCameras(_world(1, 2), 0, 3), "swap.second"),
     ],
 )
 def test_bad_fault_settings_are_refused_by_name(make, key):

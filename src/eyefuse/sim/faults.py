@@ -283,9 +283,9 @@ class Bumped(Fault):
         )
 
 
-def _frame_range(start: int, length: int | None) -> None:
+def _frame_range(key: str, start: int, length: int | None) -> None:
     if not (isinstance(start, int) and start >= 0):
-        raise ConfigError("fault.start_frame", start, "a frame index >= 0")
+        raise ConfigError(key, start, "a frame index >= 0")
     if length is not None and not (isinstance(length, int) and length >= 1):
         raise ConfigError("fault.frames", length, "a number of frames >= 1 (or None)")
 
@@ -298,7 +298,7 @@ class Frozen(Fault):
     frame: int = 10
 
     def __post_init__(self) -> None:
-        _frame_range(self.frame, None)
+        _frame_range("fault.frame", self.frame, None)
 
     def repeats(self, frame: int) -> int | None:
         return self.frame if frame >= self.frame else None
@@ -312,7 +312,7 @@ class NaNBurst(Fault):
     frames: int = 3
 
     def __post_init__(self) -> None:
-        _frame_range(self.start_frame, self.frames)
+        _frame_range("fault.start_frame", self.start_frame, self.frames)
 
     def corrupt(
         self, measurement: CameraMeasurement, frame: int, rng: np.random.Generator
