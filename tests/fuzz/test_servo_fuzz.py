@@ -11,9 +11,10 @@ disagreed.
 Profiles (the environment variable EYEFUSE_FUZZ picks one):
 
 - unset (CI): 200 examples x 50 runs = 10^4 adversarial runs, derandomized (the same
-  examples on every run), well under a minute;
-- EYEFUSE_FUZZ=long: 20 000 examples x 50 runs = 10^6 runs, random examples (hours:
-  run it on a quiet machine, e.g. `EYEFUSE_FUZZ=long pytest tests/fuzz -x`).
+  examples on every run), no shrinking, about 35 s on one core;
+- EYEFUSE_FUZZ=long: 20 000 examples x 50 runs = 10^6 runs, random examples, a failure
+  shrunk to a minimal rig (about an hour on one core:
+  `EYEFUSE_FUZZ=long pytest tests/fuzz -x`).
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from __future__ import annotations
 import os
 
 import numpy as np
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
 import eyefuse
@@ -40,6 +41,8 @@ settings.register_profile(
     deadline=None,
     derandomize=not LONG,
     database=None,
+    # CI reports the first falsifying rig as drawn; the long profile also shrinks it
+    phases=list(Phase) if LONG else [Phase.explicit, Phase.generate],
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
 )
 
