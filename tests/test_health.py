@@ -88,7 +88,7 @@ def test_detection_off_is_the_papers_loop():
     rng = np.random.default_rng(8)
     b = SimWorld(paper_cameras(3), sample_scenario(50, rng), SIGMA, rng, {2: Noisy(20.0)})
     off = servo(a, LeastSquares(), ServoConfig(health=HealthSettings(detect=False)))
-    none = servo(b, LeastSquares(), ServoConfig())
+    none = servo(b, LeastSquares(), ServoConfig(health=None))
     np.testing.assert_array_equal(off.trajectory_mm, none.trajectory_mm)
     assert len(off.events) == 0 and np.all(off.log.weights[off.log.active] <= 1.0)
     assert np.all(np.isin(off.log.camera_state, [CameraState.IN_USE, CameraState.UNSEEN]))
