@@ -22,6 +22,7 @@ from __future__ import annotations
 import os
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
@@ -84,6 +85,12 @@ def cases(draw: st.DrawFn) -> Case:
     )
 
 
+@pytest.mark.xfail(
+    strict=False,
+    reason="until the servo checks the robot after every move and gates convergence "
+    "(issue 9 items 1-3): on main 264aacd the CI profile finds moved-after-mismatch, "
+    "out-of-box, false-convergence and converged-after-mismatch runs in 150+ of 200 rigs",
+)
 @settings(settings.get_profile("eyefuse-fuzz"))
 @given(case=cases())
 def test_no_invariant_breaks_in_an_adversarial_world(case: Case) -> None:

@@ -174,6 +174,7 @@ def run_cell(
             test_moves_mm=tuple(tuple(float(v) for v in row) for row in D.T),  # type: ignore[misc]
             gain=_gain(m, settings),
             termination=Termination((), MOVES),
+            health=None,  # every camera at weight 1: the bounds assume every camera
         )
         for m in methods
     }
