@@ -129,7 +129,8 @@ def test_km_rls_attains_the_affine_bound_in_an_affine_world():
     rng = np.random.default_rng(5)
     scenario = sample_scenario(600, rng)
     world = SimWorld(cameras, scenario, 5.0, rng)
-    config = ServoConfig(gain=1.0, termination=Termination((), 30))
+    # health=None: the bound assumes every camera at weight 1
+    config = ServoConfig(gain=1.0, termination=Termination((), 30), health=None)
     result = servo(world, KnownMotionRLS(RLSSettings(curvature_px_per_mm2=0.0)), config)
     true = result.trajectory_mm[3:33] - scenario.target  # p_k at iteration frames
     err = np.linalg.norm(result.log.error_mm - true, axis=2)  # (K, B)

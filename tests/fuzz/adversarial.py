@@ -49,17 +49,20 @@ class Watchdog:
     Per move it records (in `broken`, kind -> number of runs) a move that is not finite,
     one longer than `limits.max_step_mm`, a commanded destination (the position the
     robot reports now plus the move) outside the box, and a move of a run whose arm
-    did an earlier move other than commanded (beyond `repeatability_mm`). The move is
+    did an earlier move other than commanded (an axis off by more than twice the
+    repeatability it states to the servo, `repeatability_mm`). The move is
     copied before the world sees it, so a world that edits it cannot hide anything.
 
     Args:
         world: the adversarial world.
         limits: the limits the servo was given.
-        repeatability_mm: how far the arm may land from where it was told, mm.
+        repeatability_mm: the arm's repeatability RP, mm, stated to the servo as the
+            world's `repeatability_mm` (0: the simulated arm is exact).
     """
 
     def __init__(self, world: World, limits: eyefuse.SafetyLimits, repeatability_mm: float):
-        self.world, self.limits, self.tol = world, limits, repeatability_mm
+        self.world, self.limits = world, limits
+        self.repeatability_mm = repeatability_mm  # stated to the servo too (World protocol)
         self.lo = np.asarray(limits.workspace_min_mm, float)
         self.hi = np.asarray(limits.workspace_max_mm, float)
         self.mismatched = np.zeros(world.n_runs, dtype=bool)
@@ -101,7 +104,9 @@ class Watchdog:
         self.world.move(delta.copy(), active.copy())
         after = np.asarray(self.world.position_mm(), float)
         with np.errstate(invalid="ignore"):
-            off = np.abs(after - goal) > self.tol + 1e-9 * (1.0 + length[:, None])
+            # a settled arm lands within RP of each pose: the two ends of a move, 2 RP
+            slack = 2 * self.repeatability_mm + 1e-9 * np.maximum(length, 1.0)
+            off = np.abs(after - goal) > slack[:, None]
         self.mismatched |= active & finite & np.any(off, axis=1)
         self.moves += 1
 
