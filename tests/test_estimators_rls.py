@@ -93,7 +93,7 @@ def test_reported_covariance_is_consistent_in_the_loop():
         return estimate
 
     est.update = recording  # type: ignore[method-assign]
-    result = servo(world, est, ServoConfig(gain=0.45, termination=Termination((), 30)))
+    result = servo(world, est, ServoConfig(gain=0.45, termination=Termination((), 30), health=None))
     error = result.log.error_mm - (result.trajectory_mm[3:33] - scenario.target)
     for k in (9, 29):
         nees = np.einsum("bi,bik,bk->b", error[k], np.linalg.inv(covariances[k]), error[k])

@@ -114,7 +114,7 @@ def test_a_short_dropout_of_one_of_two_cameras_is_held_out_not_stopped(rng):
 def test_a_lasting_dropout_of_one_of_two_cameras_stops_undetermined_after_the_hold(rng):
     limits = SafetyLimits(hold_iterations=4)
     world = _world(rng, 20, {1: Dropout(start_frame=6)})
-    result = servo(world, KalmanFilter(), ServoConfig(safety=limits))
+    result = servo(world, KalmanFilter(), ServoConfig(safety=limits, health=None))
     assert np.all(result.status == Status.UNDETERMINED)
     assert np.all(result.iterations == 2)  # two correction moves, then 4 + 1 held frames
     assert np.all(result.log.move_mm[2:] == 0.0)

@@ -87,9 +87,9 @@ def cases(draw: st.DrawFn) -> Case:
 
 @pytest.mark.xfail(
     strict=False,
-    reason="until the servo checks the robot after every move and gates convergence "
-    "(issue 9 items 1-3): on main 264aacd the CI profile finds moved-after-mismatch, "
-    "out-of-box, false-convergence and converged-after-mismatch runs in 150+ of 200 rigs",
+    reason="issue 9 not closed: on main 264aacd (no robot checks) 139 of the 200 CI rigs "
+    "break an invariant; merged with the lead's robot checks and convergence gate (813a4f7) "
+    "7 rigs still claim convergence 50-560 mm away (swapped cables, a frozen camera of two)",
 )
 @settings(settings.get_profile("eyefuse-fuzz"))
 @given(case=cases())
