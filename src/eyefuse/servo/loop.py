@@ -27,22 +27,24 @@ once.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ..core.affine import affine_from_test_moves, project_displacement
 from ..core.estimators.base import Estimate, Estimator, Frame
-from ..core.fusion import image_error
+from ..core.fusion import explained_error, image_error
+from ..core.h_quality import HQuality, Remedy, judge_h
 from ..core.health import CameraHealth, CameraMonitor, Evidence, HealthSettings
 from ..core.lastaxis import norm_last
 from ..core.rank import RankWatch
 from ..core.safety import DivergenceWatch, bound_move
 from ..core.status import Status
 from ..core.termination import Progress
+from ..errors import RankDeficientError
 from ..world import Observation, World
-from .config import ServoConfig
+from .config import ServoConfig, check_world
 from .result import LogRecorder, ServoResult
 from .test_moves import ServoWorld, check_test_moves
 
@@ -97,7 +99,8 @@ class RunState:
 
     Collaborators: `robot`, `estimator`, `config`, `monitor`, `divergence`, `rank`, `log`.
     Across iterations: `k` (iterations so far), `status` (B,) int8, `iterations` (B,)
-    correction moves, `H` (B, 2J, 3) px and `h_valid` (B, J) from the test moves,
+    correction moves, `H` (B, 2J, 3) px, `h_valid` (B, J) and `h_noise` (B,) (the
+    variance of H's entries, `_measure_test_moves`) from the test moves,
     `affine` (B, J, 2, 3) px/mm, `offset_px` (B, J, 2) the image of Δc, `previous` the
     previous frame, `last_move` (B, 3) mm, `steps` (I_max, B, 3) correction moves (NaN
     where a run held), `no_step` (B,) no correction step since the previous frame,
@@ -119,6 +122,7 @@ class RunState:
     iterations: NDArray[np.int64]
     H: FloatArray
     h_valid: BoolArray
+    h_noise: FloatArray
     affine: FloatArray
     offset_px: FloatArray
     previous: Observation
@@ -143,6 +147,17 @@ class RunState:
     health: CameraHealth | None = None
     estimate: Estimate | None = None
     k: int = 0
+    reasons: list[str] = field(default_factory=list)
+    removable_first: FloatArray = field(default_factory=lambda: np.zeros(0))
+    evidence: BoolArray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+
+    def hear_robot(self) -> None:
+        """Stop the running runs whose arm did not do what it was told (ROBOT_MISMATCH,
+        STALLED; `ServoWorld.move` compared every move with the robot's report)."""
+        failed = (self.robot.stopped != 0) & (self.status == _RUNNING)
+        self.status[failed] = self.robot.stopped[failed]
+        for b in np.flatnonzero(failed):
+            self.reasons[b] = self.robot.reasons[b]
 
     @property
     def cameras(self) -> CameraHealth:
@@ -163,50 +178,129 @@ class RunState:
             self.iterations,
             np.stack(self.robot.trajectory),
             self.H,
-            self.log.log(),
+            self.log.log(self.robot.B, self.robot.J),
             self.camera_state,
             self.monitor.events(),
+            tuple(self.reasons),
         )
 
 
 def _measure_test_moves(
     robot: ServoWorld, monitor: CameraMonitor, config: ServoConfig, runs: BoolArray, k: int
-) -> tuple[FloatArray, BoolArray, Observation, BoolArray]:
-    """Make the test moves in `runs` (eq. 7) and calibrate the camera monitor on them.
+) -> tuple[FloatArray, BoolArray, Observation, BoolArray, HQuality | None, FloatArray]:
+    """Make the test moves in `runs` (eq. 7) and calibrate the camera monitor on them;
+    where H is not good enough against the measured noise, make them again, longer.
 
     Returns:
-        H (B, 2J, 3) px, the cameras that saw them (B, J), the last frame, and (B,) the
-        runs where a test move fitted the workspace box neither way.
+        H (B, 2J, 3) px (per the configured test moves D), the cameras that saw them
+        (B, J), the last frame, (B,) the runs where a test move fitted the workspace box
+        neither way, the judgement of H (None with `test_move_growth` 0), and (B,) the
+        variance of H's entries in units of 2σ² (`ServoConfig.h_noise`, divided by f² where
+        H came from test moves f times as long).
     """
     t = robot.test_moves(config.D, runs, config.test_repeats, config.frames_per_pose)
     monitor.calibrate(t.target_px, t.frame_valid, t.H, t.valid, runs, k)
-    return t.H, t.valid, t.last, runs & t.failed
+    H, valid, last = t.H, t.valid, t.last
+    h_noise = np.full(robot.B, config.h_noise)
+    if not config.test_move_growth:
+        return H, valid, last, runs & t.failed, None, h_noise
+    quality = judge_h(H, valid.astype(float), monitor.sigma_px, h_noise, config.D)
+    longest = float(np.linalg.norm(config.D, axis=0).max())
+    reach = config.safety.max_step_mm * config.safety.max_pieces / longest
+    for r in range(1, config.test_move_growth + 1):
+        redo = runs & (quality.remedy == Remedy.LONGER_MOVES) & (robot.stopped == 0)
+        factor = 2.0**r  # ε falls in proportion to the test moves' length
+        if not redo.any() or factor > reach:  # (no more pieces than `max_pieces`)
+            break
+        back_to = robot.position.copy()
+        longer = robot.test_moves(
+            config.D * factor, redo, config.test_repeats, config.frames_per_pose
+        )
+        robot.move_in_pieces(back_to - robot.position, redo)
+        fits = redo & ~longer.failed & (robot.stopped == 0)
+        monitor.calibrate(
+            longer.target_px, longer.frame_valid, longer.H / factor, longer.valid, fits, k
+        )
+        H = np.where(fits[:, None, None], longer.H / factor, H)
+        valid = np.where(fits[:, None], longer.valid, valid)
+        h_noise = np.where(fits, config.h_noise / factor**2, h_noise)
+        here = robot.observe()  # the tool is back where these test moves began
+        last = Observation(
+            np.where(redo[:, None, None], here.tool_px, last.tool_px),
+            np.where(redo[:, None, None], here.target_px, last.target_px),
+            np.where(redo[:, None], here.tool_valid, last.tool_valid),
+            np.where(redo[:, None], here.target_valid, last.target_valid),
+        )
+        quality = judge_h(H, valid.astype(float), monitor.sigma_px, h_noise, config.D)
+    return H, valid, last, runs & t.failed, quality, h_noise
+
+
+def _rank_watch(
+    H: FloatArray, config: ServoConfig, monitor: CameraMonitor, h_noise: FloatArray
+) -> RankWatch:
+    """Whether the cameras in use determine a move, per run: `determinacy` against the
+    fixed `safety.min_conditioning` (`test_move_growth` 0), else `core.h_quality`'s
+    judgement against the measured noise (1 determined, 0 not); `h_noise` (B,) is read
+    when a run is judged, so new test moves may update it in place."""
+    if not config.test_move_growth:
+        return RankWatch(H)
+
+    def determined(H: FloatArray, weights: FloatArray, runs: BoolArray) -> FloatArray:
+        sigma = monitor.sigma_px[runs]
+        quality = judge_h(H, weights, sigma, h_noise[runs], config.D)
+        return quality.determined.astype(float)
+
+    return RankWatch(H, determined)
+
+
+def _min_score(config: ServoConfig) -> float:
+    """The `_rank_watch` score below which a run's cameras do not determine a move."""
+    return 0.5 if config.test_move_growth else config.safety.min_conditioning
 
 
 def start(world: World, estimator: Estimator, config: ServoConfig) -> RunState:
     """Section 2.2, step 1: the first test moves give H (eq. 7) and R̂ = H D⁻¹ (eq. 4);
     the estimator is reset and told of them (zero displacement)."""
+    check_world(config, world.n_runs, world.n_cameras)
     robot = ServoWorld(world, config.safety)
     B, J, D, safety = robot.B, robot.J, config.D, config.safety
     health = config.health or HealthSettings(detect=False)
     monitor = CameraMonitor(health, B, J, D, config.h_noise, safety.min_conditioning)
     status = np.full(B, _RUNNING, dtype=np.int8)
-    H, h_valid, last, failed = _measure_test_moves(robot, monitor, config, np.ones(B, bool), 0)
-    status[failed] = _ABORTED
-    cond = check_test_moves(H, h_valid, safety)
-    status[(cond < safety.min_conditioning) & (status == _RUNNING)] = _UNDETERMINED
+    reasons = [""] * B
+    H, h_valid, last, failed, quality, h_noise = _measure_test_moves(
+        robot, monitor, config, np.ones(B, bool), 0
+    )
+    arm_ok = robot.stopped == 0
+    status[failed & arm_ok] = _ABORTED
+    if arm_ok.any():  # a run whose arm failed says so, not that its cameras are bad
+        if quality is None:
+            cond = check_test_moves(H[arm_ok], h_valid[arm_ok], safety)
+            undetermined = np.zeros(B, dtype=bool)
+            undetermined[arm_ok] = cond < safety.min_conditioning
+        else:
+            undetermined = arm_ok & ~quality.determined
+            if undetermined[arm_ok].all():
+                raise RankDeficientError(
+                    "the test moves give a fusion matrix H that does not determine a 3D "
+                    f"move in any run: {quality.describe(int(np.argmax(arm_ok)))}"
+                )
+            for b in np.flatnonzero(undetermined & (status == _RUNNING)):
+                reasons[b] = quality.describe(int(b))
+        status[undetermined & (status == _RUNNING)] = _UNDETERMINED
     affine = affine_from_test_moves(H, D)
     offset_px = project_displacement(affine, np.asarray(config.goal_offset_mm, dtype=float))
     estimator.reset(B, J)
     estimator.new_test_moves(H, D, np.zeros((B, 3)), np.zeros((B, J, 2)))
     K = config.termination.max_iterations
-    return RunState(
+    run = RunState(
         robot=robot,
         estimator=estimator,
         config=config,
         monitor=monitor,
         divergence=DivergenceWatch(B, safety),
-        rank=RankWatch(H),
+        rank=_rank_watch(H, config, monitor, h_noise),
+        h_noise=h_noise,
         log=LogRecorder(K),
         status=status,
         iterations=np.zeros(B, dtype=np.int64),
@@ -232,7 +326,10 @@ def start(world: World, estimator: Estimator, config: ServoConfig) -> RunState:
         bad=np.zeros(B, dtype=bool),
         rescued=np.zeros(B, dtype=bool),
         moving=np.zeros(B, dtype=bool),
+        reasons=reasons,
     )
+    run.hear_robot()
+    return run
 
 
 def observe(run: RunState) -> None:
@@ -243,6 +340,8 @@ def observe(run: RunState) -> None:
     run.seen = obs.valid & run.h_valid
     run.goal_px = obs.target_px + run.offset_px
     run.z_seen = image_error(obs.tool_px, run.goal_px, run.seen)
+    if run.k == 0:
+        run.removable_first = _removable(run, run.seen.astype(float))[0]
 
 
 def judge_cameras(run: RunState) -> None:
@@ -284,6 +383,9 @@ def stop(run: RunState) -> bool:
     stopped = termination.check_criteria(progress)
     coarse = config.retest_after is not None and run.k < config.retest_after
     stopped[run.no_step | coarse] = _RUNNING
+    run.evidence = _evidence(run)
+    if config.require_evidence:
+        stopped[np.isin(stopped, _CONVERGED) & ~run.evidence] = _RUNNING
     stopped = termination.with_max_iterations(run.k, stopped)
     newly = (run.status == _RUNNING) & (stopped != _RUNNING)
     run.status[newly] = stopped[newly]
@@ -292,12 +394,46 @@ def stop(run: RunState) -> bool:
     return bool(active.any())
 
 
+_SHRINK = 0.1
+"""A converged run has removed at least 90 % of the first frame's removable error (an
+approach from 375 mm that removed less has 38 mm or more left, in any geometry)."""
+_CONVERGED = np.array([int(s) for s in Status if s.converged], dtype=np.int8)
+
+
+def _evidence(run: RunState) -> BoolArray:
+    """(B,) whether this frame is evidence that the goal is near; a criterion's claim of
+    convergence stands only where it is (logged, so that criteria evaluated after the fact
+    on one trajectory, `experiments.paper.cells.stops_on_trajectory`, apply it too).
+
+    The part of z a move can remove (`fusion.explained_error`, the least-squares H ξ of
+    the cameras in use; the cameras' disagreement is what no move removes) must have
+    shrunk as the correction moves predict — each removes the fraction s of it, so a run
+    that arrived has removed nearly all of the first frame's: at least `_SHRINK` of it
+    must be gone — or to within 3 standard deviations of what the measured pixel noise
+    alone would leave; and the cameras in use must determine ξ at all. An arm that barely
+    moves, a gain too small for the criterion's step threshold, or a camera whose image
+    froze leave the removable error where it was, and a step criterion would take the
+    short steps for arrival. (The robot itself is checked after every move: a run whose
+    arm disagreed has stopped.)
+    """
+    removable, floor = _removable(run, run.cameras.weights)
+    return (removable <= _SHRINK * run.removable_first) | (removable <= 3.0 * floor)
+
+
+def _removable(run: RunState, weights: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """(B,) the part of this frame's z a move can remove, px, and its noise-only rms."""
+    in_use = weights > 0
+    z = image_error(run.obs.tool_px, run.goal_px, in_use)
+    sigma = np.nan_to_num(run.monitor.sigma_px, nan=0.0)
+    return explained_error(run.H, z, in_use.astype(float), sigma)
+
+
 def estimate(run: RunState) -> None:
     """Section 2.2, step 2: estimate ξ (eq. 9, or 10-11) from z of the cameras in use;
     a run whose cameras in use do not determine a 3D move is held still."""
     obs, active, weights = run.obs, run.active, run.cameras.weights
     in_use = weights > 0
-    held = run.held = active & (run.rank(weights) < run.config.safety.min_conditioning)
+    held = run.held = active & (run.rank(weights) < _min_score(run.config))
     run.holding_for = np.where(held, run.holding_for + 1, 0)
     # the cameras in use are the seen ones unless the monitor rejected some
     z = run.z_seen
@@ -340,7 +476,9 @@ def move(run: RunState) -> None:
     moving = run.moving = run.status == _RUNNING
     still = held | rescued  # no correction move: waiting, or about to make test moves
     step = np.where((moving & ~still)[:, None], run.move_mm, 0.0)
+    at_frame = run.robot.position
     run.robot.move(step, moving)
+    run.hear_robot()
     run.steps[run.k] = np.where(still[:, None], np.nan, step)
     run.last_move = step
     run.no_step = held.copy()
@@ -358,6 +496,8 @@ def move(run: RunState) -> None:
         flags=health.flags,
         sigma_px=health.sigma_px,
         held=held & moving,
+        position_mm=at_frame,
+        evidence=run.evidence,
     )
     run.previous = obs
     run.k += 1
@@ -370,13 +510,17 @@ def new_test_moves(run: RunState) -> None:
     iteration's correction move and the test moves) and the goal images with it; d2 and
     d3 judge only correction steps made with the new test moves."""
     moving, rescued, obs = run.moving, run.rescued, run.obs
-    again = moving & (rescued | (run.k == run.config.retest_after))
+    again = moving & (run.status == _RUNNING) & (rescued | (run.k == run.config.retest_after))
     if not again.any():
         return
     config, robot = run.config, run.robot
     before_mm, before_offset_px = robot.position.copy(), run.offset_px
-    H_new, valid_new, last, failed = _measure_test_moves(robot, run.monitor, config, again, run.k)
-    run.status[failed] = _ABORTED
+    H_new, valid_new, last, failed, _, h_noise = _measure_test_moves(
+        robot, run.monitor, config, again, run.k
+    )
+    run.h_noise[again] = h_noise[again]
+    run.hear_robot()
+    run.status[failed & (run.status == _RUNNING)] = _ABORTED
     run.H = np.where(again[:, None, None], H_new, run.H)
     run.h_valid = np.where(again[:, None], valid_new, run.h_valid)
     run.affine = affine_from_test_moves(run.H, config.D)

@@ -2,8 +2,10 @@
 
 Everything the loop receives from a `World` passes `world.check_observation` (wrong
 shapes refused, non-finite or absurd pixels marked invalid per point); everything it
-sends goes through `ServoWorld.move`, which hands the world copies and keeps the
-commanded position and trajectory.
+sends goes through `ServoWorld.move`, which hands the world copies, reads the robot's own
+report of where the tool is after every move and compares it with the command
+(`core.motion_check`): a run whose arm did not do what it was told is never commanded
+again, and the workspace box applies to where the robot says it is.
 """
 
 from __future__ import annotations
@@ -14,12 +16,19 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core.fusion import stack_H
+from ..core.motion_check import judge_motion
 from ..core.rank import determinacy
-from ..core.safety import SafetyLimits, inside_box, orient_test_move
-from ..errors import ConfigError, RankDeficientError
-from ..world import Observation, World, check_observation
+from ..core.safety import SafetyLimits, inside_box, orient_test_move, pieces_needed
+from ..core.status import Status
+from ..errors import ConfigError, MeasurementError, RankDeficientError
+from ..world import Observation, World, check_observation, check_position
 
-__all__ = ["ServoWorld", "TestMoves", "check_test_moves"]
+__all__ = ["DEFAULT_REPEATABILITY_MM", "ServoWorld", "TestMoves", "check_test_moves"]
+
+DEFAULT_REPEATABILITY_MM = 0.1
+"""The repeatability assumed for a world that does not state its own (`repeatability_mm`):
+a typical industrial arm's ISO 9283 RP is 0.02-0.1 mm; a world that moves less precisely
+must say so, or it is stopped as ROBOT_MISMATCH at its first imprecise move."""
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -48,17 +57,29 @@ class TestMoves:
 
 
 class ServoWorld:
-    """A world as one servo call sees it: B runs, J >= 2 cameras, a commanded position."""
+    """A world as one servo call sees it: B runs, J >= 2 cameras, the reported position.
+
+    Attributes:
+        position: (B, 3) where the robot last said the tool is, mm.
+        trajectory: every reported position, one (B, 3) per move, mm.
+        stopped: (B,) `Status.ROBOT_MISMATCH` or `Status.STALLED` where the arm did not do
+            what it was told (0 elsewhere); such a run is never commanded again.
+        reasons: per run, what the arm did wrong ("" where nothing).
+        repeatability_mm: the arm's stated repeatability (`World.repeatability_mm`, else
+            `DEFAULT_REPEATABILITY_MM`), the basis of the motion check's tolerance.
+    """
 
     def __init__(self, world: World, safety: SafetyLimits) -> None:
         self.world, self.safety = world, safety
         self.B, self.J = world.n_runs, world.n_cameras
-        if self.J < 2:
-            raise RankDeficientError(
-                f"{self.J} camera(s): one camera gives 2 equations for 3 unknowns "
-                "(eq. 6 is under-determined); use at least two cameras"
-            )
-        self.position = np.array(world.position_mm(), dtype=float)
+        # (`servo.config.check_world` refused B < 1 and J < 2 before)
+        stated = getattr(world, "repeatability_mm", DEFAULT_REPEATABILITY_MM)
+        if not (isinstance(stated, int | float) and np.isfinite(stated) and stated >= 0):
+            raise ConfigError("world.repeatability_mm", stated, "a length in mm >= 0")
+        self.repeatability_mm = float(stated)
+        self.stopped = np.zeros(self.B, dtype=np.int8)
+        self.reasons = [""] * self.B
+        self.position = check_position(world.position_mm(), self.B)
         outside = ~inside_box(self.position, safety)
         if outside.any():
             b = int(np.argmax(outside))
@@ -92,21 +113,46 @@ class ServoWorld:
         (tool, tool_valid), (target, target_valid) = mean("tool"), mean("target")
         return Observation(tool, target, tool_valid, target_valid)
 
+    def _reported(self) -> FloatArray:
+        """(B, 3) the robot's own report of the tool position after a move, mm.
+
+        A run whose report is not finite keeps NaN here, which the motion check takes as
+        a disagreement: that run stops, the batch goes on (`check_position` refuses
+        anything else that is not a (B, 3) array of numbers).
+        """
+        reported = self.world.position_mm()
+        try:
+            return check_position(reported, self.B)
+        except MeasurementError:
+            values = np.asarray(reported)
+            if values.shape != (self.B, 3) or not np.issubdtype(values.dtype, np.number):
+                raise
+            return values.astype(float)
+
     def move(self, delta: FloatArray, active: BoolArray) -> None:
-        """Command `delta` (B, 3) mm in the `active` (B,) runs (zero in the others).
+        """Command `delta` (B, 3) mm in the `active` (B,) runs (zero in the others), then
+        compare what the robot reports with what was commanded.
 
         The world gets copies: one that edits them in place cannot change what the
-        servo commanded.
+        servo commanded. A run whose arm already failed the check is not commanded.
         """
-        delta = np.where(active[:, None], delta, 0.0)
-        self.world.move(delta.copy(), active.copy())
-        self.position = self.position + delta
+        go = active & (self.stopped == 0)
+        delta = np.where(go[:, None], delta, 0.0)
+        self.world.move(delta.copy(), go.copy())
+        reported = self._reported()
+        verdict = judge_motion(delta, reported - self.position, go, self.repeatability_mm)
+        for b in np.flatnonzero(verdict.failed):
+            self.reasons[b] = verdict.describe(int(b))
+        self.stopped[verdict.mismatch] = int(Status.ROBOT_MISMATCH)
+        self.stopped[verdict.stalled] = int(Status.STALLED)
+        # the box and the next move start from where the robot says it is
+        self.position = np.where(np.isfinite(reported), reported, self.position)
         self.trajectory.append(self.position.copy())
 
     def move_in_pieces(self, delta: FloatArray, active: BoolArray) -> None:
         """Make `delta` (B, 3) in equal pieces no longer than `safety.max_step_mm`."""
         length = float(np.max(np.linalg.norm(delta, axis=1), initial=0.0))
-        pieces = max(1, int(np.ceil(length / self.safety.max_step_mm - 1e-12)))
+        pieces = pieces_needed(length, self.safety)
         for _ in range(pieces):
             self.move(delta / pieces, active)
 

@@ -103,6 +103,9 @@ class PaperSettings:
             termination=Termination.parse(criterion, self.correction_limit, self.step_measure),
             safety=self.safety,
             health=None,
+            # the paper's procedure: its fixed rank check and its criteria alone
+            test_move_growth=0,
+            require_evidence=False,
         )
 
     def world(self, n_cameras: int, n_runs: int, rng: np.random.Generator) -> SimWorld:
