@@ -87,9 +87,9 @@ def cases(draw: st.DrawFn) -> Case:
 
 @pytest.mark.xfail(
     strict=False,
-    reason="issue 9 not closed: on main 264aacd (no robot checks) 139 of the 200 CI rigs "
-    "break an invariant; merged with the lead's robot checks and convergence gate (813a4f7) "
-    "7 rigs still claim convergence 50-560 mm away (swapped cables, a frozen camera of two)",
+    reason="issue 9 not closed: without the robot checks (264aacd) 139 of the 200 CI rigs "
+    "break an invariant; with them (98f5553) 8 rigs still claim convergence 75-560 mm "
+    "away: swapped cables, frozen cameras among noisy ones",
 )
 @settings(settings.get_profile("eyefuse-fuzz"))
 @given(case=cases())
