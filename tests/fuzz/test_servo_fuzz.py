@@ -22,7 +22,6 @@ from __future__ import annotations
 import os
 
 import numpy as np
-import pytest
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
@@ -85,12 +84,6 @@ def cases(draw: st.DrawFn) -> Case:
     )
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="issue 9 not closed: without the robot checks (264aacd) 139 of the 200 CI rigs "
-    "break an invariant; with them (98f5553) 8 rigs still claim convergence 75-560 mm "
-    "away: swapped cables, frozen cameras among noisy ones",
-)
 @settings(settings.get_profile("eyefuse-fuzz"))
 @given(case=cases())
 def test_no_invariant_breaks_in_an_adversarial_world(case: Case) -> None:

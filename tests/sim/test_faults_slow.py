@@ -25,11 +25,7 @@ def two_healthy():
     return float(cell.residual_mm.mean())
 
 
-MONITOR_GAPS = {
-    "frozen": "a camera frozen mid-approach (frame 10) reports no target noise, so the "
-    "monitor trusts it most and catches it in ~5 % of runs: d_mean 1.8x the two healthy "
-    "cameras (issue 9, item 2)",
-}
+MONITOR_GAPS: dict[str, str] = {}
 """Failure modes the camera monitor does not yet handle within 10 %: known, reported."""
 
 

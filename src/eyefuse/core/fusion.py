@@ -164,25 +164,34 @@ def solve_normal(inverse: tuple[FloatArray, NDArray[np.bool_]], b: FloatArray) -
 
 
 def explained_error(
-    H: FloatArray, z: FloatArray, camera_weights: FloatArray, sigma_px: FloatArray
-) -> tuple[FloatArray, FloatArray]:
-    """How much of z a move can remove, and how much of that the pixel noise explains.
+    H: FloatArray,
+    z: FloatArray,
+    camera_weights: FloatArray,
+    sigma_px: FloatArray,
+    model_tolerance: float = 0.0,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """How much of z a move can remove, how much the cameras disagree, and what noise explains.
 
     The servo drives the least-squares ξ of z = H ξ (eq. 9) to zero; what is left of z
-    then is the cameras' disagreement, which no move removes. The part of z a move can
-    remove is H ξ, of weighted norm ‖W^½ H ξ‖ = √(bᵀ A⁻¹ b). For z made of pixel noise
-    alone (variance 2σ_j² per coordinate: tool and goal both noisy) its mean square is
-    tr(A⁻¹ Hᵀ W Σ W H), Σ = diag(2σ_j²).
+    then is the cameras' disagreement r = z - H ξ, which no move removes. The part of z a
+    move can remove is H ξ, of weighted norm ‖W^½ H ξ‖ = √(bᵀ A⁻¹ b). For z made of pixel
+    noise alone (variance 2σ_j² per coordinate: tool and goal both noisy) its mean square is
+    tr(A⁻¹ Hᵀ W Σ W H), Σ = diag(2σ_j²). Healthy cameras disagree only by their noise and
+    the parallel-projection model's error: per coordinate 2σ_j² plus (α |z_j|)² / 2 (α the
+    model tolerance, as the camera monitor's cross-check has it), of which the m - 3
+    directions H does not span keep the fraction (m - 3) / m.
 
     Args:
         H: (B, 2J, 3) the fusion matrix, px.
         z: (B, 2J) the image error, px (zero rows where a camera is unused).
-        camera_weights: (B, J) weights (0: unused).
+        camera_weights: (B, J) weights (0: unused; 1 for the rms figures to hold).
         sigma_px: (B, J) pixel noise σ_j per camera, px.
+        model_tolerance: α, the relative error of the parallel-projection model.
 
     Returns:
-        (B,) the removable part ‖W^½ H ξ‖ and (B,) its rms under noise alone (NaN both
-        where the weighted H does not determine ξ).
+        (B,) each: the removable part ‖W^½ H ξ‖, its rms under noise alone, the
+        disagreement ‖W^½ r‖, and its rms for healthy cameras (NaN all where the weighted
+        H does not determine ξ), px.
     """
     A, b = normal_equations(H, z, camera_weights)
     A_inv, singular = normal_inverse(A)
@@ -190,5 +199,14 @@ def explained_error(
     noise = row_weights(camera_weights**2 * 2.0 * sigma_px**2)
     M = np.swapaxes(H, 1, 2) @ (H * noise[..., None])
     floor = np.sqrt(np.maximum(np.einsum("bij,bji->b", A_inv, M), 0.0))
-    return np.where(singular, np.nan, explained), np.where(singular, np.nan, floor)
-
+    xi = np.einsum("bij,bj->bi", A_inv, b)
+    w = row_weights(camera_weights)
+    r = z - np.einsum("bij,bj->bi", H, xi)
+    disagreement = np.sqrt(np.sum(w * r**2, axis=1))
+    z_cam = np.sqrt(z[:, 0::2] ** 2 + z[:, 1::2] ** 2)  # (B, J) |z_j|
+    per_row = row_weights(camera_weights * (2.0 * sigma_px**2 + (model_tolerance * z_cam) ** 2 / 2))
+    rows = np.sum(w > 0, axis=1)
+    kept = np.maximum(rows - 3, 0) / np.maximum(rows, 1)
+    expected = np.sqrt(kept * np.sum(per_row, axis=1))
+    nan = np.where(singular, np.nan, 0.0)
+    return explained + nan, floor + nan, disagreement + nan, expected + nan

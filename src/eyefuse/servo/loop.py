@@ -410,22 +410,29 @@ def _evidence(run: RunState) -> BoolArray:
     shrunk as the correction moves predict — each removes the fraction s of it, so a run
     that arrived has removed nearly all of the first frame's: at least `_SHRINK` of it
     must be gone — or to within 3 standard deviations of what the measured pixel noise
-    alone would leave; and the cameras in use must determine ξ at all. An arm that barely
+    alone would leave; the cameras in use must not disagree by more than 3 standard
+    deviations of their noise and model error (a false equilibrium where H ξ = 0 but the
+    cameras see the tool in different places: a wrong H, swapped cables, a camera the
+    monitor could not single out); and they must determine ξ at all. An arm that barely
     moves, a gain too small for the criterion's step threshold, or a camera whose image
     froze leave the removable error where it was, and a step criterion would take the
     short steps for arrival. (The robot itself is checked after every move: a run whose
     arm disagreed has stopped.)
     """
-    removable, floor = _removable(run, run.cameras.weights)
-    return (removable <= _SHRINK * run.removable_first) | (removable <= 3.0 * floor)
+    removable, floor, disagreement, expected = _removable(run, run.cameras.weights)
+    shrunk = (removable <= _SHRINK * run.removable_first) | (removable <= 3.0 * floor)
+    return shrunk & (disagreement <= 3.0 * expected)
 
 
-def _removable(run: RunState, weights: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """(B,) the part of this frame's z a move can remove, px, and its noise-only rms."""
+def _removable(
+    run: RunState, weights: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """`fusion.explained_error` of this frame for the cameras with `weights` > 0, px."""
     in_use = weights > 0
     z = image_error(run.obs.tool_px, run.goal_px, in_use)
     sigma = np.nan_to_num(run.monitor.sigma_px, nan=0.0)
-    return explained_error(run.H, z, in_use.astype(float), sigma)
+    alpha = run.monitor.settings.model_tolerance
+    return explained_error(run.H, z, in_use.astype(float), sigma, alpha)
 
 
 def estimate(run: RunState) -> None:

@@ -45,6 +45,9 @@ MIN_DETERMINACY = 0.05
 """The monitor's floor for `min_determinacy` (`core.rank.determinacy`)."""
 
 
+_OWN_CHECKS = Check.TARGET_STEP | Check.TOOL_MOTION | Check.FROZEN
+"""The checks of a camera against its own frames and model (not against the others)."""
+
 class CameraMonitor:
     """Per-camera noise estimates, checks, isolation and re-admission for B runs.
 
@@ -80,6 +83,7 @@ class CameraMonitor:
         self._k = 0
         self.admitted = np.ones((B, J), dtype=bool)
         self.blind = np.zeros((B, J), dtype=bool)
+        self.frozen = np.zeros((B, J), dtype=bool)  # repeating its tool image since flagged
         self.streak = np.zeros((B, J), dtype=np.int64)
         self._calibrated = np.zeros(B, dtype=bool)
         self.reasons = np.zeros((B, J), dtype=np.int8)
@@ -238,7 +242,7 @@ class CameraMonitor:
         """Each camera against its own past frame, its own affine model and the best σ̂.
 
         Returns:
-            (B, J) `Check` bits (TARGET_STEP, TOOL_MOTION, NOISE) and (B, J) the cameras
+            (B, J) `Check` bits (TARGET_STEP, TOOL_MOTION, FROZEN, NOISE) and (B, J) the cameras
             still usable: valid, admitted, not blind and unflagged.
         """
         s = self.settings
@@ -250,6 +254,12 @@ class CameraMonitor:
         )  # fmt: skip
         flags |= np.where(t_target > chi2, Check.TARGET_STEP, 0).astype(np.int8)
         flags |= np.where(t_tool > chi2, Check.TOOL_MOTION, 0).astype(np.int8)
+        # the move should have shifted this camera's tool image by more than its noise
+        predicted = np.linalg.norm(np.einsum("bjik,bk->bji", ev.affine, ev.moved_mm), axis=-1)
+        repeated = np.all(ev.tool_px == ev.previous_tool_px, axis=-1)
+        # once caught, a camera stays frozen for as long as it repeats itself exactly
+        frozen = self.frozen = both & repeated & ((predicted > sigma) | self.frozen)
+        flags |= np.where(frozen, Check.FROZEN, 0).astype(np.int8)
         usable = ev.valid & admitted & (flags == 0)
         # a much noisier camera is dropped, even if the rest cannot do without it: its
         # test-move images are as bad, and a run left without a quorum holds, makes new
@@ -293,7 +303,7 @@ class CameraMonitor:
         # two cameras that disagree on a direction no third one sees look alike to the
         # cross-check; the one that also failed its own checks lately is the likelier
         # culprit, so its t counts (1 + 2 n) times, n = its recent self-check failures
-        own = (Check.TARGET_STEP | Check.TOOL_MOTION) & np.maximum(self.history, 0)
+        own = _OWN_CHECKS & np.maximum(self.history, 0)
         suspicion = 1.0 + 2.0 * np.sum(own != 0, axis=0)
         # quorum: a disagreement the rest cannot settle without this camera is no verdict
         # ... and only cameras of full weight (σ <= κ σ_ref) can outvote one
@@ -348,7 +358,7 @@ class CameraMonitor:
         # ... unless a camera the cross-check alone isolated, clean on its own checks
         # now, takes its place: the cross-check could not tell the two apart, the
         # self-checks can (the one failing them is the culprit)
-        failing_own = due & ~isolate & ((why & (Check.TARGET_STEP | Check.TOOL_MOTION)) != 0)
+        failing_own = due & ~isolate & ((why & _OWN_CHECKS) != 0)
         swap_in = (
             ~self.admitted & ~self.blind & (self.reasons == Check.CROSS_CHECK) & ev.valid
             & ((flags & ~Check.CROSS_CHECK) == 0)

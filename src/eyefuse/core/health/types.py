@@ -41,6 +41,11 @@ class Check(IntEnum):
     TEST_MOVES = 8
     NOISE = 16
     """Its σ̂ is more than `noise_ratio` times the best camera's in use."""
+    FROZEN = 32
+    """The arm moved (far enough to shift the tool's image by more than the camera's σ̂),
+    yet the camera reported the tool at exactly the same pixel again: a
+    camera with sensor noise never repeats a measurement to the last bit (a hung driver,
+    a frame buffer that is no longer refreshed)."""
 
 
 class Decision(IntEnum):
