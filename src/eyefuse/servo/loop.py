@@ -383,9 +383,11 @@ def stop(run: RunState) -> bool:
     stopped = termination.check_criteria(progress)
     coarse = config.retest_after is not None and run.k < config.retest_after
     stopped[run.no_step | coarse] = _RUNNING
-    run.evidence = _evidence(run)
     if config.require_evidence:
+        run.evidence = _evidence(run)
         stopped[np.isin(stopped, _CONVERGED) & ~run.evidence] = _RUNNING
+    else:  # the paper's criteria alone: not judged (and not paid for)
+        run.evidence = np.ones(run.status.shape, dtype=bool)
     stopped = termination.with_max_iterations(run.k, stopped)
     newly = (run.status == _RUNNING) & (stopped != _RUNNING)
     run.status[newly] = stopped[newly]

@@ -40,8 +40,9 @@ class IterationLog:
         position_mm: (K, B, 3) where the robot reported the tool when the frame was taken
             (after k correction moves and every test move before them), mm.
         evidence: (K, B) the frame was evidence that the goal is near (the image error a
-            move can remove had shrunk by 90 % or to within the noise); a convergence
-            criterion's claim stands only where it was.
+            move can remove had shrunk by 90 % or to within the noise, the cameras agreed);
+            a convergence criterion's claim stands only where it was (all True where
+            `ServoConfig.require_evidence` is off: not judged).
     """
 
     z: FloatArray
