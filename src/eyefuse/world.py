@@ -16,7 +16,14 @@ from numpy.typing import NDArray
 
 from .errors import MeasurementError
 
-__all__ = ["MAX_ABS_PX", "Observation", "World", "check_observation", "check_position"]
+__all__ = [
+    "MAX_ABS_PX",
+    "Observation",
+    "World",
+    "WorldWrapper",
+    "check_observation",
+    "check_position",
+]
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -183,3 +190,37 @@ class World(Protocol):
         Proprioception, not vision: the servo uses it only for the workspace safety box.
         """
         ...
+
+
+class WorldWrapper:
+    """A world that changes part of another's behaviour and hands the rest on (the way
+    Gymnasium's `Wrapper` does): a misbehaving arm, swapped camera cables, a watchdog.
+
+    Every `World` method and property goes to `world` unless a subclass overrides it;
+    other attributes (a simulator's `residual_mm`, `target`, ...) stay reachable too.
+    """
+
+    def __init__(self, world: World) -> None:
+        self.world = world
+
+    @property
+    def n_runs(self) -> int:
+        return self.world.n_runs
+
+    @property
+    def n_cameras(self) -> int:
+        return self.world.n_cameras
+
+    def observe(self) -> Observation:
+        return self.world.observe()
+
+    def move(self, delta_mm: FloatArray, active: BoolArray) -> None:
+        self.world.move(delta_mm, active)
+
+    def position_mm(self) -> FloatArray:
+        return self.world.position_mm()
+
+    def __getattr__(self, name: str) -> object:
+        if name == "world":  # not set yet (during unpickling): no recursion
+            raise AttributeError(name)
+        return getattr(self.world, name)

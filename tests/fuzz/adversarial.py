@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 import eyefuse
 from eyefuse.sim.faults import Fault, SwappedCameras
 from eyefuse.sim.robot_faults import MisbehavingRobot, RobotFault
-from eyefuse.world import Observation, World
+from eyefuse.world import World, WorldWrapper
 
 BOX = 500.0
 """Half-width of the workspace box every case runs in, mm (starts and targets lie within
@@ -43,7 +43,7 @@ KINDS = ("non-finite move", "step over limit", "out of box", "moved after mismat
 """Every kind of broken invariant, in the order the report counts them."""
 
 
-class Watchdog:
+class Watchdog(WorldWrapper):
     """The world the servo talks to: passes everything through and checks every move.
 
     Per move it records (in `broken`, kind -> number of runs) a move that is not finite,
@@ -61,27 +61,14 @@ class Watchdog:
     """
 
     def __init__(self, world: World, limits: eyefuse.SafetyLimits, repeatability_mm: float):
-        self.world, self.limits = world, limits
+        super().__init__(world)
+        self.limits = limits
         self.repeatability_mm = repeatability_mm  # stated to the servo too (World protocol)
         self.lo = np.asarray(limits.workspace_min_mm, float)
         self.hi = np.asarray(limits.workspace_max_mm, float)
         self.mismatched = np.zeros(world.n_runs, dtype=bool)
         self.broken: Counter[str] = Counter()
         self.moves = 0
-
-    @property
-    def n_runs(self) -> int:
-        return self.world.n_runs
-
-    @property
-    def n_cameras(self) -> int:
-        return self.world.n_cameras
-
-    def observe(self) -> Observation:
-        return self.world.observe()
-
-    def position_mm(self) -> NDArray[np.float64]:
-        return self.world.position_mm()
 
     def _count(self, kind: str, runs: NDArray[np.bool_]) -> None:
         if runs.any():
@@ -109,9 +96,6 @@ class Watchdog:
             off = np.abs(after - goal) > slack[:, None]
         self.mismatched |= active & finite & np.any(off, axis=1)
         self.moves += 1
-
-    def __getattr__(self, name: str) -> object:
-        return getattr(self.world, name)
 
 
 @dataclass(frozen=True)

@@ -340,8 +340,6 @@ def observe(run: RunState) -> None:
     run.seen = obs.valid & run.h_valid
     run.goal_px = obs.target_px + run.offset_px
     run.z_seen = image_error(obs.tool_px, run.goal_px, run.seen)
-    if run.k == 0:
-        run.removable_first = _removable(run, run.seen.astype(float))[0]
 
 
 def judge_cameras(run: RunState) -> None:
@@ -384,6 +382,8 @@ def stop(run: RunState) -> bool:
     coarse = config.retest_after is not None and run.k < config.retest_after
     stopped[run.no_step | coarse] = _RUNNING
     if config.require_evidence:
+        if run.k == 0:  # the first frame's, of the cameras the monitor let in
+            run.removable_first = _removable(run, run.cameras.weights)[0]
         run.evidence = _evidence(run)
         stopped[np.isin(stopped, _CONVERGED) & ~run.evidence] = _RUNNING
     else:  # the paper's criteria alone: not judged (and not paid for)

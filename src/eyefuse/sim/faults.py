@@ -37,7 +37,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import ConfigError
-from ..world import Observation, World
+from ..world import Observation, World, WorldWrapper
 from .camera import ParallelCamera, PinholeCamera
 
 __all__ = [
@@ -361,7 +361,7 @@ class RandomValidity(Fault):
         return replace(measurement, valid=rng.random(measurement.valid.shape) < self.probability)
 
 
-class SwappedCameras:
+class SwappedCameras(WorldWrapper):
     """`world` whose cameras `first` and `second` exchange their reports from frame
     `frame` on (counted over this wrapper's `observe` calls from 0): cables swapped
     behind the controller's back. Moves and positions pass through unchanged.
@@ -381,17 +381,10 @@ class SwappedCameras:
             raise ConfigError("swap.second", second, "a camera other than `first`")
         if not (isinstance(frame, int) and frame >= 0):
             raise ConfigError("swap.frame", frame, "a frame index >= 0")
-        self.world, self.frame, self.frames = world, frame, 0
+        super().__init__(world)
+        self.frame, self.frames = frame, 0
         self.order = np.arange(J)
         self.order[[first, second]] = second, first
-
-    @property
-    def n_runs(self) -> int:
-        return self.world.n_runs
-
-    @property
-    def n_cameras(self) -> int:
-        return self.world.n_cameras
 
     def observe(self) -> Observation:
         obs = self.world.observe()
@@ -403,16 +396,6 @@ class SwappedCameras:
         return Observation(
             obs.tool_px[:, o], obs.target_px[:, o], obs.tool_valid[:, o], obs.target_valid[:, o]
         )
-
-    def move(self, delta_mm: FloatArray, active: BoolArray) -> None:
-        self.world.move(delta_mm, active)
-
-    def position_mm(self) -> FloatArray:
-        return self.world.position_mm()
-
-    def __getattr__(self, name: str) -> object:
-        # evaluation helpers of the wrapped world (residual_mm, target, ...) stay reachable
-        return getattr(self.world, name)
 
 
 FAULTS: dict[str, Fault] = {

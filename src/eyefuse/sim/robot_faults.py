@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import ConfigError
-from ..world import Observation, World
+from ..world import World, WorldWrapper
 from .faults import _rotation as rotation_from_rotvec
 
 __all__ = [
@@ -155,7 +155,7 @@ class LostSteps(RobotFault):
         return np.where(kept[:, None], delta_mm, 0.0)
 
 
-class MisbehavingRobot:
+class MisbehavingRobot(WorldWrapper):
     """`world` with an arm that moves as `fault` says; cameras and encoders unchanged.
 
     Args:
@@ -165,19 +165,9 @@ class MisbehavingRobot:
     """
 
     def __init__(self, world: World, fault: RobotFault, rng: np.random.Generator) -> None:
-        self.world, self.fault, self.rng = world, fault, rng
+        super().__init__(world)
+        self.fault, self.rng = fault, rng
         self.moves = 0
-
-    @property
-    def n_runs(self) -> int:
-        return self.world.n_runs
-
-    @property
-    def n_cameras(self) -> int:
-        return self.world.n_cameras
-
-    def observe(self) -> Observation:
-        return self.world.observe()
 
     def move(self, delta_mm: FloatArray, active: BoolArray) -> None:
         delta = np.asarray(delta_mm, dtype=float)
@@ -185,10 +175,3 @@ class MisbehavingRobot:
             delta = self.fault.motion(delta, self.rng)
         self.moves += 1
         self.world.move(delta, active)
-
-    def position_mm(self) -> FloatArray:
-        return self.world.position_mm()
-
-    def __getattr__(self, name: str) -> object:
-        # evaluation helpers of the wrapped world (residual_mm, target, ...) stay reachable
-        return getattr(self.world, name)
