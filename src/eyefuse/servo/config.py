@@ -57,7 +57,7 @@ class ServoConfig:
             fixed threshold `safety.min_conditioning` on σ_min/σ_max of H instead.
         require_evidence: a criterion's claim of convergence stands only on a frame
             that is evidence for it: the image error a move can remove has shrunk by 90 %
-            since the first frame, or to within the measured noise (`servo.loop`). False:
+            since the first frame, or to within the measured noise (`servo.evidence`). False:
             the paper's criteria alone (Tables 1-2 reproduce them).
     """
 

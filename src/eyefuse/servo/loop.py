@@ -34,8 +34,7 @@ from numpy.typing import NDArray
 
 from ..core.affine import affine_from_test_moves, project_displacement
 from ..core.estimators.base import Estimate, Estimator, Frame
-from ..core.fusion import explained_error, image_error
-from ..core.h_quality import HQuality, Remedy, judge_h
+from ..core.fusion import image_error
 from ..core.health import CameraHealth, CameraMonitor, Evidence, HealthSettings
 from ..core.lastaxis import norm_last
 from ..core.rank import RankWatch
@@ -45,6 +44,8 @@ from ..core.termination import Progress
 from ..errors import RankDeficientError
 from ..world import Observation, World
 from .config import ServoConfig, check_world
+from .determinacy import measure_test_moves, min_score, rank_watch
+from .evidence import evidence, removable_error
 from .result import LogRecorder, ServoResult
 from .test_moves import ServoWorld, check_test_moves
 
@@ -58,6 +59,7 @@ BoolArray = NDArray[np.bool_]
 _RUNNING = int(Status.RUNNING)
 _ABORTED = int(Status.ABORTED)
 _UNDETERMINED = int(Status.UNDETERMINED)
+_CONVERGED = np.array([int(s) for s in Status if s.converged], dtype=np.int8)
 _DIVERGED = int(Status.DIVERGED)
 
 
@@ -185,79 +187,6 @@ class RunState:
         )
 
 
-def _measure_test_moves(
-    robot: ServoWorld, monitor: CameraMonitor, config: ServoConfig, runs: BoolArray, k: int
-) -> tuple[FloatArray, BoolArray, Observation, BoolArray, HQuality | None, FloatArray]:
-    """Make the test moves in `runs` (eq. 7) and calibrate the camera monitor on them;
-    where H is not good enough against the measured noise, make them again, longer.
-
-    Returns:
-        H (B, 2J, 3) px (per the configured test moves D), the cameras that saw them
-        (B, J), the last frame, (B,) the runs where a test move fitted the workspace box
-        neither way, the judgement of H (None with `test_move_growth` 0), and (B,) the
-        variance of H's entries in units of 2σ² (`ServoConfig.h_noise`, divided by f² where
-        H came from test moves f times as long).
-    """
-    t = robot.test_moves(config.D, runs, config.test_repeats, config.frames_per_pose)
-    monitor.calibrate(t.target_px, t.frame_valid, t.H, t.valid, runs, k)
-    H, valid, last = t.H, t.valid, t.last
-    h_noise = np.full(robot.B, config.h_noise)
-    if not config.test_move_growth:
-        return H, valid, last, runs & t.failed, None, h_noise
-    quality = judge_h(H, valid.astype(float), monitor.sigma_px, h_noise, config.D)
-    longest = float(np.linalg.norm(config.D, axis=0).max())
-    reach = config.safety.max_step_mm * config.safety.max_pieces / longest
-    for r in range(1, config.test_move_growth + 1):
-        redo = runs & (quality.remedy == Remedy.LONGER_MOVES) & (robot.stopped == 0)
-        factor = 2.0**r  # ε falls in proportion to the test moves' length
-        if not redo.any() or factor > reach:  # (no more pieces than `max_pieces`)
-            break
-        back_to = robot.position.copy()
-        longer = robot.test_moves(
-            config.D * factor, redo, config.test_repeats, config.frames_per_pose
-        )
-        robot.move_in_pieces(back_to - robot.position, redo)
-        fits = redo & ~longer.failed & (robot.stopped == 0)
-        monitor.calibrate(
-            longer.target_px, longer.frame_valid, longer.H / factor, longer.valid, fits, k
-        )
-        H = np.where(fits[:, None, None], longer.H / factor, H)
-        valid = np.where(fits[:, None], longer.valid, valid)
-        h_noise = np.where(fits, config.h_noise / factor**2, h_noise)
-        here = robot.observe()  # the tool is back where these test moves began
-        last = Observation(
-            np.where(redo[:, None, None], here.tool_px, last.tool_px),
-            np.where(redo[:, None, None], here.target_px, last.target_px),
-            np.where(redo[:, None], here.tool_valid, last.tool_valid),
-            np.where(redo[:, None], here.target_valid, last.target_valid),
-        )
-        quality = judge_h(H, valid.astype(float), monitor.sigma_px, h_noise, config.D)
-    return H, valid, last, runs & t.failed, quality, h_noise
-
-
-def _rank_watch(
-    H: FloatArray, config: ServoConfig, monitor: CameraMonitor, h_noise: FloatArray
-) -> RankWatch:
-    """Whether the cameras in use determine a move, per run: `determinacy` against the
-    fixed `safety.min_conditioning` (`test_move_growth` 0), else `core.h_quality`'s
-    judgement against the measured noise (1 determined, 0 not); `h_noise` (B,) is read
-    when a run is judged, so new test moves may update it in place."""
-    if not config.test_move_growth:
-        return RankWatch(H)
-
-    def determined(H: FloatArray, weights: FloatArray, runs: BoolArray) -> FloatArray:
-        sigma = monitor.sigma_px[runs]
-        quality = judge_h(H, weights, sigma, h_noise[runs], config.D)
-        return quality.determined.astype(float)
-
-    return RankWatch(H, determined)
-
-
-def _min_score(config: ServoConfig) -> float:
-    """The `_rank_watch` score below which a run's cameras do not determine a move."""
-    return 0.5 if config.test_move_growth else config.safety.min_conditioning
-
-
 def start(world: World, estimator: Estimator, config: ServoConfig) -> RunState:
     """Section 2.2, step 1: the first test moves give H (eq. 7) and R̂ = H D⁻¹ (eq. 4);
     the estimator is reset and told of them (zero displacement)."""
@@ -268,7 +197,7 @@ def start(world: World, estimator: Estimator, config: ServoConfig) -> RunState:
     monitor = CameraMonitor(health, B, J, D, config.h_noise, safety.min_conditioning)
     status = np.full(B, _RUNNING, dtype=np.int8)
     reasons = [""] * B
-    H, h_valid, last, failed, quality, h_noise = _measure_test_moves(
+    H, h_valid, last, failed, quality, h_noise = measure_test_moves(
         robot, monitor, config, np.ones(B, bool), 0
     )
     arm_ok = robot.stopped == 0
@@ -299,7 +228,7 @@ def start(world: World, estimator: Estimator, config: ServoConfig) -> RunState:
         config=config,
         monitor=monitor,
         divergence=DivergenceWatch(B, safety),
-        rank=_rank_watch(H, config, monitor, h_noise),
+        rank=rank_watch(H, config, monitor, h_noise),
         h_noise=h_noise,
         log=LogRecorder(K),
         status=status,
@@ -382,9 +311,13 @@ def stop(run: RunState) -> bool:
     coarse = config.retest_after is not None and run.k < config.retest_after
     stopped[run.no_step | coarse] = _RUNNING
     if config.require_evidence:
+        weights, obs = run.cameras.weights, run.obs
         if run.k == 0:  # the first frame's, of the cameras the monitor let in
-            run.removable_first = _removable(run, run.cameras.weights)[0]
-        run.evidence = _evidence(run)
+            first = removable_error(run.H, obs.tool_px, run.goal_px, weights, run.monitor)
+            run.removable_first = first[0]
+        run.evidence = evidence(
+            run.H, obs.tool_px, run.goal_px, weights, run.monitor, run.removable_first
+        )
         stopped[np.isin(stopped, _CONVERGED) & ~run.evidence] = _RUNNING
     else:  # the paper's criteria alone: not judged (and not paid for)
         run.evidence = np.ones(run.status.shape, dtype=bool)
@@ -396,53 +329,12 @@ def stop(run: RunState) -> bool:
     return bool(active.any())
 
 
-_SHRINK = 0.1
-"""A converged run has removed at least 90 % of the first frame's removable error (an
-approach from 375 mm that removed less has 38 mm or more left, in any geometry)."""
-_CONVERGED = np.array([int(s) for s in Status if s.converged], dtype=np.int8)
-
-
-def _evidence(run: RunState) -> BoolArray:
-    """(B,) whether this frame is evidence that the goal is near; a criterion's claim of
-    convergence stands only where it is (logged, so that criteria evaluated after the fact
-    on one trajectory, `experiments.paper.cells.stops_on_trajectory`, apply it too).
-
-    The part of z a move can remove (`fusion.explained_error`, the least-squares H ξ of
-    the cameras in use; the cameras' disagreement is what no move removes) must have
-    shrunk as the correction moves predict — each removes the fraction s of it, so a run
-    that arrived has removed nearly all of the first frame's: at least `_SHRINK` of it
-    must be gone — or to within 3 standard deviations of what the measured pixel noise
-    alone would leave; the cameras in use must not disagree by more than 3 standard
-    deviations of their noise and model error (a false equilibrium where H ξ = 0 but the
-    cameras see the tool in different places: a wrong H, swapped cables, a camera the
-    monitor could not single out); and they must determine ξ at all. An arm that barely
-    moves, a gain too small for the criterion's step threshold, or a camera whose image
-    froze leave the removable error where it was, and a step criterion would take the
-    short steps for arrival. (The robot itself is checked after every move: a run whose
-    arm disagreed has stopped.)
-    """
-    removable, floor, disagreement, expected = _removable(run, run.cameras.weights)
-    shrunk = (removable <= _SHRINK * run.removable_first) | (removable <= 3.0 * floor)
-    return shrunk & (disagreement <= 3.0 * expected)
-
-
-def _removable(
-    run: RunState, weights: FloatArray
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """`fusion.explained_error` of this frame for the cameras with `weights` > 0, px."""
-    in_use = weights > 0
-    z = image_error(run.obs.tool_px, run.goal_px, in_use)
-    sigma = np.nan_to_num(run.monitor.sigma_px, nan=0.0)
-    alpha = run.monitor.settings.model_tolerance
-    return explained_error(run.H, z, in_use.astype(float), sigma, alpha)
-
-
 def estimate(run: RunState) -> None:
     """Section 2.2, step 2: estimate ξ (eq. 9, or 10-11) from z of the cameras in use;
     a run whose cameras in use do not determine a 3D move is held still."""
     obs, active, weights = run.obs, run.active, run.cameras.weights
     in_use = weights > 0
-    held = run.held = active & (run.rank(weights) < _min_score(run.config))
+    held = run.held = active & (run.rank(weights) < min_score(run.config))
     run.holding_for = np.where(held, run.holding_for + 1, 0)
     # the cameras in use are the seen ones unless the monitor rejected some
     z = run.z_seen
@@ -524,7 +416,7 @@ def new_test_moves(run: RunState) -> None:
         return
     config, robot = run.config, run.robot
     before_mm, before_offset_px = robot.position.copy(), run.offset_px
-    H_new, valid_new, last, failed, _, h_noise = _measure_test_moves(
+    H_new, valid_new, last, failed, _, h_noise = measure_test_moves(
         robot, run.monitor, config, again, run.k
     )
     run.h_noise[again] = h_noise[again]
