@@ -18,7 +18,7 @@ from collections import Counter
 import numpy as np
 
 import eyefuse
-from eyefuse.sim import PinholeCamera, look_at
+from eyefuse.sim import pair_apart
 from eyefuse.sim import robot_faults as arm
 
 BOX = eyefuse.SafetyLimits(workspace_min_mm=(-500.0,) * 3, workspace_max_mm=(500.0,) * 3)
@@ -44,15 +44,6 @@ def robot_table(runs: int, seed: int) -> None:
         print(f"{name[:28]:28} {text[:44]:44} {outside:9.0f}mm {false:12d}")
 
 
-def _pair(angle_deg: float) -> list[PinholeCamera]:
-    cameras = []
-    for a in (0.0, angle_deg):
-        t = np.deg2rad(a)
-        centre = 2000.0 * np.array([np.sin(t), -np.cos(t), 0.6]) / np.linalg.norm([1.0, 0.6])
-        cameras.append(PinholeCamera(look_at(centre, np.zeros(3)), centre))
-    return cameras
-
-
 def geometry_table(runs: int, seed: int) -> None:
     print(f"\n{'axes apart':>10} {'config':>8} {'undetermined':>12} {'converged':>9} "
           f"{'median d':>9} {'claims > 50 mm':>14}")  # fmt: skip
@@ -63,7 +54,7 @@ def geometry_table(runs: int, seed: int) -> None:
         ):
             rng = np.random.default_rng(seed)
             scenario = eyefuse.sample_scenario(runs, rng)
-            sim = eyefuse.SimWorld(_pair(angle), scenario, np.sqrt(5), rng)
+            sim = eyefuse.SimWorld(pair_apart(angle), scenario, np.sqrt(5), rng)
             try:
                 result = eyefuse.servo(sim, eyefuse.KalmanFilter(), config)
             except eyefuse.RankDeficientError:

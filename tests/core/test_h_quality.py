@@ -3,7 +3,7 @@ import numpy as np
 import eyefuse
 from eyefuse.core.fusion import stack_H
 from eyefuse.core.h_quality import Remedy, judge_h
-from eyefuse.sim import PinholeCamera, look_at
+from eyefuse.sim import pair_apart
 
 
 def _H(cameras, D, rng, sigma, runs=200):
@@ -13,21 +13,12 @@ def _H(cameras, D, rng, sigma, runs=200):
     return stack_H(F)
 
 
-def _pair(angle_deg: float) -> list[PinholeCamera]:
-    out = []
-    for a in (0.0, angle_deg):
-        t = np.deg2rad(a)
-        c = 2000 * np.array([np.sin(t), -np.cos(t), 0.6]) / np.linalg.norm([1, 0.6])
-        out.append(PinholeCamera(look_at(c, np.zeros(3)), c))
-    return out
-
-
 def test_orthogonal_cameras_are_determined_and_one_optical_axis_is_not() -> None:
     rng = np.random.default_rng(3)
     D = 50.0 * np.eye(3)
     sigma = np.full((200, 2), 1.0)
-    good = judge_h(_H(_pair(90.0), D, rng, 1.0), np.ones((200, 2)), sigma, 1.0, D)
-    same = judge_h(_H(_pair(0.0), D, rng, 1.0), np.ones((200, 2)), sigma, 1.0, D)
+    good = judge_h(_H(pair_apart(90.0), D, rng, 1.0), np.ones((200, 2)), sigma, 1.0, D)
+    same = judge_h(_H(pair_apart(0.0), D, rng, 1.0), np.ones((200, 2)), sigma, 1.0, D)
     assert good.determined.mean() > 0.99
     assert same.determined.mean() < 0.02
     assert "longer or repeated test moves" in same.describe(int(np.argmin(same.determined)))
@@ -37,7 +28,7 @@ def test_longer_test_moves_lower_epsilon_in_proportion() -> None:
     rng = np.random.default_rng(4)
     sigma = np.full((200, 2), 2.0)
     eps = [
-        np.median(judge_h(_H(_pair(30.0), L * np.eye(3), rng, 2.0), np.ones((200, 2)), sigma,
+        np.median(judge_h(_H(pair_apart(30.0), L * np.eye(3), rng, 2.0), np.ones((200, 2)), sigma,
                           1.0, L * np.eye(3)).epsilon)
         for L in (50.0, 200.0)
     ]  # fmt: skip

@@ -4,16 +4,7 @@ import numpy as np
 import pytest
 
 import eyefuse
-from eyefuse.sim import PinholeCamera, Scenario, look_at
-
-
-def _pair(angle_deg: float) -> list[PinholeCamera]:
-    cameras = []
-    for a in (0.0, angle_deg):
-        t = np.deg2rad(a)
-        centre = 2000.0 * np.array([np.sin(t), -np.cos(t), 0.6]) / np.linalg.norm([1.0, 0.6])
-        cameras.append(PinholeCamera(look_at(centre, np.zeros(3)), centre))
-    return cameras
+from eyefuse.sim import Scenario, pair_apart
 
 
 def test_test_moves_of_a_nanometre_are_refused_saying_longer_moves_would_help():
@@ -34,9 +25,7 @@ def test_a_goal_outside_the_box_is_not_reported_as_reached_at_the_wall():
     # every target 120 mm beyond the box's lower z wall
     target = scenario.target.copy()
     target[:, 2] = box.workspace_min_mm[2] - 120.0
-    world = eyefuse.SimWorld(
-        eyefuse.paper_cameras(3), Scenario(scenario.start, target), 1.0, rng
-    )
+    world = eyefuse.SimWorld(eyefuse.paper_cameras(3), Scenario(scenario.start, target), 1.0, rng)
     result = eyefuse.servo(world, eyefuse.KalmanFilter(), eyefuse.ServoConfig(safety=box))
     assert not any(s.converged for s in result.statuses())
     assert np.all(result.trajectory_mm[..., 2] >= box.workspace_min_mm[2] - 1e-9)
@@ -44,12 +33,12 @@ def test_a_goal_outside_the_box_is_not_reported_as_reached_at_the_wall():
 
 def test_two_cameras_fifteen_degrees_apart_are_judged_by_their_noise_not_refused():
     rng = np.random.default_rng(3)
-    world = eyefuse.SimWorld(_pair(15.0), eyefuse.sample_scenario(200, rng), np.sqrt(5), rng)
+    world = eyefuse.SimWorld(pair_apart(15.0), eyefuse.sample_scenario(200, rng), np.sqrt(5), rng)
     result = eyefuse.servo(world, eyefuse.KalmanFilter(), eyefuse.ServoConfig())
     undetermined = sum(s == eyefuse.Status.UNDETERMINED for s in result.statuses())
     assert undetermined < 0.05 * 200  # the fixed threshold refused about 30 %
     rng = np.random.default_rng(3)
-    world = eyefuse.SimWorld(_pair(15.0), eyefuse.sample_scenario(200, rng), np.sqrt(5), rng)
+    world = eyefuse.SimWorld(pair_apart(15.0), eyefuse.sample_scenario(200, rng), np.sqrt(5), rng)
     paper = eyefuse.ServoConfig(test_move_growth=0, require_evidence=False)
     result = eyefuse.servo(world, eyefuse.KalmanFilter(), paper)
     assert sum(s == eyefuse.Status.UNDETERMINED for s in result.statuses()) > 0.2 * 200

@@ -17,7 +17,7 @@ from .faults import (
     SwappedCameras,
     WrongMatches,
 )
-from .placements import PLACEMENTS, paper6_cameras, paper_cameras, random_cameras
+from .placements import PLACEMENTS, pair_apart, paper6_cameras, paper_cameras, random_cameras
 from .scenario import Scenario, sample_scenario
 from .world import SimWorld
 
@@ -42,6 +42,7 @@ __all__ = [
     "SwappedCameras",
     "WrongMatches",
     "look_at",
+    "pair_apart",
     "paper6_cameras",
     "paper_cameras",
     "random_cameras",

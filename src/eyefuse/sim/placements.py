@@ -9,6 +9,9 @@ pair of them (directions (1, −1, 0)/√2, (0, −1, 1)/√2 and (1, 0, 1)/√2
 centre, same distance and lens).
 `random`: cameras at random directions on the upper hemisphere around the scene, about
 the same distance, no two optical axes closer than `min_angle_deg`.
+`pair_apart(angle_deg)` (not a registered placement: it takes an angle, not a count): two
+cameras at the same distance and elevation whose optical axes are `angle_deg` apart in
+azimuth, for studies of weak geometry (`docs/safety.md`).
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ from numpy.typing import NDArray
 from ..errors import ConfigError
 from .camera import PinholeCamera, look_at
 
-__all__ = ["PLACEMENTS", "paper6_cameras", "paper_cameras", "random_cameras"]
+__all__ = ["PLACEMENTS", "pair_apart", "paper6_cameras", "paper_cameras", "random_cameras"]
 
 FloatArray = NDArray[np.float64]
 
@@ -124,6 +127,24 @@ def random_cameras(
         position = centre + distance_mm * rng.uniform(0.9, 1.1) * d
         aim = centre + rng.uniform(-50, 50, size=3)
         cameras.append(PinholeCamera(look_at(position, aim), position, focal_mm, px_per_mm))
+    return cameras
+
+
+def pair_apart(
+    angle_deg: float, distance_mm: float = 2000.0, elevation_deg: float = 31.0
+) -> list[PinholeCamera]:
+    """Two cameras looking at the origin from `distance_mm`, `elevation_deg` up, whose
+    azimuths differ by `angle_deg` (0: both at the same place, on one optical axis)."""
+    if not (np.isfinite(angle_deg) and 0 <= angle_deg <= 180):
+        raise ConfigError("angle_deg", angle_deg, "an angle in [0, 180] degrees")
+    cameras = []
+    up = np.deg2rad(elevation_deg)
+    for azimuth in np.deg2rad([0.0, angle_deg]):
+        direction = np.array(
+            [np.sin(azimuth) * np.cos(up), -np.cos(azimuth) * np.cos(up), np.sin(up)]
+        )
+        centre = distance_mm * direction
+        cameras.append(PinholeCamera(look_at(centre, np.zeros(3)), centre))
     return cameras
 
 
