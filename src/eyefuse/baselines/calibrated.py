@@ -79,9 +79,22 @@ def triangulate(
         Aw = A * w[..., None, None]
         N = np.einsum("bjui,bjuk->bik", Aw, A) + _RIDGE * np.eye(3)
         g = np.einsum("bjui,bju->bi", Aw, uv - px)
-        X = X + np.linalg.solve(N, g[..., None])[..., 0]
+        X = X + _solve(N, g)
     _, A = rig.project(X)
     return X, np.einsum("bjui,bjuk->bik", A * w[..., None, None], A)
+
+
+def _solve(N: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """(B, 3) N⁻¹ g per run; zero where N or g is not finite, least squares where N is
+    singular (a camera with zero weight, a point behind one): never an exception."""
+    ok = np.all(np.isfinite(N), axis=(1, 2)) & np.all(np.isfinite(g), axis=1)
+    step = np.zeros(g.shape)
+    if ok.any():
+        try:
+            step[ok] = np.linalg.solve(N[ok], g[ok][..., None])[..., 0]
+        except np.linalg.LinAlgError:
+            step[ok] = (np.linalg.pinv(N[ok]) @ g[ok][..., None])[..., 0]
+    return step
 
 
 def _linear(rig: CameraRig, uv: np.ndarray, w: np.ndarray) -> np.ndarray:
