@@ -76,9 +76,15 @@ def servo(world: World, estimator: Estimator, config: ServoConfig | None = None)
 
     Raises:
         RankDeficientError: fewer than two cameras, or in no run do the test moves give
-            a fusion matrix H of rank 3 (for example two cameras with parallel axes).
-        MeasurementError: the world returned observations of the wrong shape.
-        ConfigError: the start lies outside the workspace box.
+            a fusion matrix H good enough to determine a 3D move (the message says what
+            would help: longer test moves, another camera, a wider baseline).
+        MeasurementError: the world returned observations of the wrong shape or kind, or
+            a start position that is not a finite (B, 3) array.
+        ConfigError: the world has no runs, or the start lies outside the workspace box.
+        ResourceError: the runs and iterations would not fit in the memory available.
+
+    A run whose arm does not move as commanded stops ROBOT_MISMATCH or STALLED (the
+    batch goes on); `docs/safety.md` lists every check.
     """
     with np.errstate(all="ignore"):  # garbage pixels are handled explicitly, not warned
         run = start(world, estimator, config or ServoConfig())
@@ -290,7 +296,9 @@ def judge_cameras(run: RunState) -> None:
 def stop(run: RunState) -> bool:
     """Section 3: the termination criteria d2, d3 on this frame (before it is estimated),
     then I_max, enforced here only. Only I_max ends a coarse phase before new test moves
-    (Section 4) or a run without a correction step since the previous frame.
+    (Section 4) or a run without a correction step since the previous frame, and a claim
+    of convergence stands only on a frame that is evidence for it (`servo.evidence`,
+    unless `require_evidence` is off).
 
     Returns:
         Whether any run is still running.
