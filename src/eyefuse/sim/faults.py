@@ -97,6 +97,11 @@ class Fault(ABC):  # noqa: B024 - both hooks have a harmless default; subclasses
         return None
 
 
+def _probability(value: float) -> None:
+    if not 0 <= value <= 1:  # (NaN fails too)
+        raise ConfigError("fault.probability", value, "a probability in [0, 1]")
+
+
 def _pixel_pair(key: str, value: tuple[float, float]) -> None:
     if len(value) != 2 or not np.all(np.isfinite(value)):
         raise ConfigError(key, value, "an image point (u, v) in px")
@@ -198,8 +203,7 @@ class IntermittentDropout(Fault):
     probability: float = 0.3
 
     def __post_init__(self) -> None:
-        if not 0 <= self.probability <= 1:
-            raise ConfigError("fault.probability", self.probability, "a probability in [0, 1]")
+        _probability(self.probability)
 
     def corrupt(
         self, measurement: CameraMeasurement, frame: int, rng: np.random.Generator
@@ -216,8 +220,7 @@ class WrongMatches(Fault):
     distance_px: tuple[float, float] = (50.0, 300.0)
 
     def __post_init__(self) -> None:
-        if not 0 <= self.probability <= 1:
-            raise ConfigError("fault.probability", self.probability, "a probability in [0, 1]")
+        _probability(self.probability)
         lo, hi = self.distance_px
         if not (np.isfinite(hi) and 0 <= lo <= hi):
             raise ConfigError(
@@ -331,8 +334,7 @@ class HugePixels(Fault):
     value_px: float = 65535.0
 
     def __post_init__(self) -> None:
-        if not 0 <= self.probability <= 1:
-            raise ConfigError("fault.probability", self.probability, "a probability in [0, 1]")
+        _probability(self.probability)
         if not np.isfinite(self.value_px):
             raise ConfigError("fault.value_px", self.value_px, "a finite pixel value")
 
@@ -352,8 +354,7 @@ class RandomValidity(Fault):
     probability: float = 0.5
 
     def __post_init__(self) -> None:
-        if not 0 <= self.probability <= 1:
-            raise ConfigError("fault.probability", self.probability, "a probability in [0, 1]")
+        _probability(self.probability)
 
     def corrupt(
         self, measurement: CameraMeasurement, frame: int, rng: np.random.Generator
