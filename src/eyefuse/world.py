@@ -67,6 +67,15 @@ class Observation:
     def n_cameras(self) -> int:
         return int(self.tool_px.shape[1])
 
+    def where(self, runs: BoolArray, other: Observation) -> Observation:
+        """This frame with the runs `runs` (B,) taken from `other` (the same B and J)."""
+        return Observation(
+            np.where(runs[:, None, None], other.tool_px, self.tool_px),
+            np.where(runs[:, None, None], other.target_px, self.target_px),
+            np.where(runs[:, None], other.tool_valid, self.tool_valid),
+            np.where(runs[:, None], other.target_valid, self.target_valid),
+        )
+
 
 def check_observation(obs: Observation, B: int, J: int) -> Observation:
     """Refuse malformed observations; mark non-finite or absurd pixels invalid (NaN).

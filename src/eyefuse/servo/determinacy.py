@@ -65,12 +65,7 @@ def measure_test_moves(
         valid = np.where(fits[:, None], longer.valid, valid)
         h_noise = np.where(fits, config.h_noise / factor**2, h_noise)
         here = robot.observe()  # the tool is back where these test moves began
-        last = Observation(
-            np.where(redo[:, None, None], here.tool_px, last.tool_px),
-            np.where(redo[:, None, None], here.target_px, last.target_px),
-            np.where(redo[:, None], here.tool_valid, last.tool_valid),
-            np.where(redo[:, None], here.target_valid, last.target_valid),
-        )
+        last = last.where(redo, here)
         quality = judge_h(H, valid.astype(float), monitor.sigma_px, h_noise, config.D)
     return H, valid, last, runs & t.failed, quality, h_noise
 

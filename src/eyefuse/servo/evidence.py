@@ -25,15 +25,15 @@ approach from 375 mm that removed less has 38 mm or more left, in any geometry).
 
 
 def evidence(
-    H: FloatArray,
-    tool_px: FloatArray,
-    goal_px: FloatArray,
-    weights: FloatArray,
-    monitor: CameraMonitor,
-    removable_first: FloatArray,
+    frame: tuple[FloatArray, FloatArray, FloatArray, FloatArray], removable_first: FloatArray
 ) -> BoolArray:
-    """(B,) whether this frame is evidence that the goal is near; a criterion's claim of
+    """(B,) whether a frame is evidence that the goal is near; a criterion's claim of
     convergence stands only where it is.
+
+    Args:
+        frame: `removable_error` of the frame (removable part, its noise-only rms, the
+            cameras' disagreement and its expected rms, px).
+        removable_first: (B,) the removable part of the first frame, px.
 
     The part of z a move can remove (`fusion.explained_error`, the least-squares H ξ of
     the cameras in use; the cameras' disagreement is what no move removes) must have
@@ -49,9 +49,7 @@ def evidence(
     short steps for arrival. (The robot itself is checked after every move: a run whose
     arm disagreed has stopped.)
     """
-    removable, floor, disagreement, expected = removable_error(
-        H, tool_px, goal_px, weights, monitor
-    )
+    removable, floor, disagreement, expected = frame
     shrunk = (removable <= SHRINK * removable_first) | (removable <= 3.0 * floor)
     return shrunk & (disagreement <= 3.0 * expected)
 

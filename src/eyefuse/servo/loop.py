@@ -320,12 +320,10 @@ def stop(run: RunState) -> bool:
     stopped[run.no_step | coarse] = _RUNNING
     if config.require_evidence:
         weights, obs = run.cameras.weights, run.obs
+        frame = removable_error(run.H, obs.tool_px, run.goal_px, weights, run.monitor)
         if run.k == 0:  # the first frame's, of the cameras the monitor let in
-            first = removable_error(run.H, obs.tool_px, run.goal_px, weights, run.monitor)
-            run.removable_first = first[0]
-        run.evidence = evidence(
-            run.H, obs.tool_px, run.goal_px, weights, run.monitor, run.removable_first
-        )
+            run.removable_first = frame[0]
+        run.evidence = evidence(frame, run.removable_first)
         stopped[np.isin(stopped, _CONVERGED) & ~run.evidence] = _RUNNING
     else:  # the paper's criteria alone: not judged (and not paid for)
         run.evidence = np.ones(run.status.shape, dtype=bool)
@@ -440,12 +438,7 @@ def new_test_moves(run: RunState) -> None:
     moved_mm = np.where(again[:, None], run.last_move + (robot.position - before_mm), 0.0)
     run.estimator.new_test_moves(run.H, config.D, moved_mm, run.offset_px - before_offset_px)
 
-    run.previous = Observation(
-        np.where(again[:, None, None], last.tool_px, obs.tool_px),
-        np.where(again[:, None, None], last.target_px, obs.target_px),
-        np.where(again[:, None], last.tool_valid, obs.tool_valid),
-        np.where(again[:, None], last.target_valid, obs.target_valid),
-    )
+    run.previous = obs.where(again, last)
     run.last_move = np.where(again[:, None], 0.0, run.last_move)
     run.holding_for[again] = 0
     run.no_step |= again
