@@ -55,6 +55,18 @@ def test_one_worker_runs_here_in_order():
     assert Pool(workers=4).map(square_late, [2]) == [(4, os.getpid(), None)]  # one task: here
 
 
+def test_one_worker_has_the_workers_environment(monkeypatch):
+    """One worker is one core: the tasks that run here see `env` as a worker would (where
+    this process's environment does not already say otherwise)."""
+    monkeypatch.setenv("EYEFUSE_POOL_TEST", "")  # recorded, so the test leaves it as it was
+    monkeypatch.delenv("EYEFUSE_POOL_TEST")
+    results = Pool(workers=1, env={"EYEFUSE_POOL_TEST": "here"}).map(square_late, [1, 2])
+    assert {r[2] for r in results} == {"here"}
+    monkeypatch.setenv("EYEFUSE_POOL_TEST", "the caller's")
+    results = Pool(workers=1, env={"EYEFUSE_POOL_TEST": "here"}).map(square_late, [1, 2])
+    assert {r[2] for r in results} == {"the caller's"}
+
+
 def test_a_task_that_raises_raises_its_error():
     with pytest.raises(ValueError, match="task 3 refused"):
         Pool(workers=2).map(fail_on_three, range(6))

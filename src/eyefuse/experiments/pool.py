@@ -5,7 +5,8 @@ results in the order of `tasks`, whichever order they finish in. An experiment w
 tasks each carry their own random seed (a `numpy.random.SeedSequence`) therefore gives the
 same output in this process, on N worker processes or on a Ray cluster.
 
-- one worker: the tasks run here, one after another;
+- one worker: the tasks run here, one after another, with `env` set here as in a worker
+  (so that one worker uses one core: `RENDERING` asks for one llvmpipe render thread);
 - N workers: N processes started with "spawn" (a fresh interpreter each: a process that
   renders owns its own EGL context, none is inherited from a fork);
 - `ray="auto"`: a local Ray with N CPUs (started here, on loopback, without dashboard or
@@ -130,6 +131,7 @@ class Pool:
         if self.ray is not None:
             finished = self._on_ray(fn, tasks)
         elif min(self.n_workers, len(tasks)) <= 1:
+            _set_env(self.env)
             finished = ((i, fn(task)) for i, task in enumerate(tasks))
         else:
             finished = self._on_processes(fn, tasks)
