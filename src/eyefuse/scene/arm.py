@@ -5,8 +5,12 @@ joint set-points. Inverse kinematics is damped least squares on the site Jacobia
 
     dq = J^T (J J^T + lambda^2 I)^-1 e,   e = (p* - p, rot(R* R^T)),
 
-iterated on a scratch `MjData` (kinematics only), clamped to the joint limits. The
-orientation of the tool is held fixed (the peg stays vertical).
+iterated on a scratch `MjData` (kinematics only), clamped to the joint limits, from the
+caller's guess (the previous waypoint's joints: a move stays on its branch). Where that
+ends in a local minimum, as it does from one fixed guess for many full poses, it starts
+again from the PUMA's closed-form solutions (`puma.wrist_ik`), nearest to the guess
+first. The tool's orientation is `Arm.orientation` (the peg vertical) unless a call
+asks for another.
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import EyefuseError
+from .puma import PUMA560, DHTable, wrist_ik
 
 __all__ = ["Q_SEED", "Arm", "GuardedMoveResult", "IKError"]
 
@@ -65,6 +70,8 @@ class Arm:
         data: its data.
         waypoint_m: spacing of IK waypoints along a Cartesian move, m.
         speed_m_s: set-point speed along a move, m/s (simulated time).
+        table: the DH table `model` was built from (`mjcf.build_mjcf`), for the
+            closed-form seeds of the inverse kinematics.
     """
 
     def __init__(
@@ -74,6 +81,7 @@ class Arm:
         data: Any,
         waypoint_m: float = 0.01,
         speed_m_s: float = 0.5,
+        table: DHTable = PUMA560,
     ) -> None:
         self._mj = mujoco
         self.model, self.data = model, data
@@ -86,6 +94,8 @@ class Arm:
         self._lo = model.jnt_range[:, 0].copy()
         self._hi = model.jnt_range[:, 1].copy()
         self.waypoint_m, self.speed_m_s = waypoint_m, speed_m_s
+        self.table = table
+        self._flange_to_tool_m = model.site_pos[self._site].copy()  # in the flange's frame
         self.orientation: FloatArray = np.eye(3)
         self.interrupted: Callable[[], bool] = lambda: False
         """Asked between the physics steps of a move: True holds the arm where it is and
@@ -103,27 +113,66 @@ class Arm:
         return self._scratch
 
     def ik(
-        self, target_m: FloatArray, q0: FloatArray, tol_m: float = 1e-7, max_iter: int = 200
+        self,
+        target_m: FloatArray,
+        q0: FloatArray,
+        tol_m: float = 1e-7,
+        max_iter: int = 200,
+        orientation: FloatArray | None = None,
     ) -> FloatArray:
-        """Joint angles that put the tool point at `target_m` with `self.orientation`.
+        """Joint angles that put the tool point at `target_m` with the tool's orientation.
 
         Args:
             target_m: (3,) world position, m.
-            q0: (6,) starting guess, rad.
+            q0: (6,) starting guess, rad (the solution stays near it where it can).
             tol_m: stop when the 6D error norm (m and rad) falls below this.
-            max_iter: iteration limit.
+            max_iter: iteration limit of each damped-least-squares solve.
+            orientation: (3, 3) tool orientation in the world frame (columns: the tool
+                point site's axes); None: `self.orientation`.
 
         Returns:
             (6,) joint angles within the limits, rad.
 
         Raises:
-            IKError: the pose was not reached.
+            IKError: the pose was not reached, from the guess nor from any closed-form
+                solution (out of reach or outside the joint limits).
         """
+        R = self.orientation if orientation is None else np.asarray(orientation, dtype=float)
+        q, err = self._damped_least_squares(target_m, R, np.asarray(q0, float), tol_m, max_iter)
+        if q is not None:
+            return q
+        for seed in self._closed_form(target_m, R, np.asarray(q0, float)):
+            q, _ = self._damped_least_squares(target_m, R, seed, tol_m, max_iter)
+            if q is not None:
+                return q
+        raise IKError(
+            f"the arm cannot reach {np.round(target_m * 1000, 1).tolist()} mm (DH frame 0) "
+            f"with the tool at that orientation (remaining error "
+            f"{np.linalg.norm(err[:3]) * 1000:.1f} mm, "
+            f"{np.rad2deg(np.linalg.norm(err[3:])):.1f} deg, and no closed-form solution "
+            "within the joint limits): keep the start, the hole and the workspace box "
+            "within the PUMA's reach",
+            float(np.linalg.norm(err[:3]) * 1000),
+        )
+
+    def _closed_form(self, target_m: FloatArray, R: FloatArray, q0: FloatArray) -> FloatArray:
+        """(K, 6) the closed-form solutions for the tool pose, nearest to `q0` first."""
+        flange = np.eye(4)
+        flange[:3, :3] = R
+        flange[:3, 3] = np.asarray(target_m, dtype=float) - R @ self._flange_to_tool_m
+        solutions = wrist_ik(self.table, flange)
+        return solutions[np.argsort(np.max(np.abs(solutions - q0), axis=1), kind="stable")]
+
+    def _damped_least_squares(
+        self, target_m: FloatArray, R: FloatArray, q0: FloatArray, tol_m: float, max_iter: int
+    ) -> tuple[FloatArray | None, FloatArray]:
+        """(q, None-or-error): the joints that reach the pose from `q0`, or None and the
+        6D error where the iteration stopped."""
         mj, m, d = self._mj, self.model, self._scratch
         q = np.array(q0, dtype=float)
         jac = np.zeros((6, m.nv))
         quat, quat_des, err, rot = np.zeros(4), np.zeros(4), np.zeros(6), np.zeros(3)
-        mj.mju_mat2Quat(quat_des, self.orientation.ravel())
+        mj.mju_mat2Quat(quat_des, np.ascontiguousarray(R).ravel())
         lam2 = 1e-4
         for _ in range(max_iter):
             d.qpos[:] = q
@@ -134,20 +183,14 @@ class Arm:
             mj.mju_subQuat(rot, quat_des, quat)  # in the current site frame
             err[3:] = d.site_xmat[self._site].reshape(3, 3) @ rot
             if np.linalg.norm(err) < tol_m:
-                return q
+                return q, err
             mj.mj_jacSite(m, d, jac[:3], jac[3:], self._site)
             dq = jac.T @ np.linalg.solve(jac @ jac.T + lam2 * np.eye(6), err)
             step = np.max(np.abs(dq))
             if step > 0.2:  # keep each step in the region where J is a good model
                 dq *= 0.2 / step
             q = np.clip(q + dq, self._lo, self._hi)
-        raise IKError(
-            f"the arm cannot reach {np.round(target_m * 1000, 1).tolist()} mm (DH frame 0) "
-            f"with the peg vertical (remaining error {np.linalg.norm(err[:3]) * 1000:.1f} mm, "
-            f"{np.rad2deg(np.linalg.norm(err[3:])):.1f} deg): keep the start, the hole and the "
-            "workspace box within the PUMA's reach",
-            float(np.linalg.norm(err[:3]) * 1000),
-        )
+        return None, err
 
     # --- servoing ---------------------------------------------------------------------
 
