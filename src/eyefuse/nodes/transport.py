@@ -12,6 +12,13 @@ refused unless the node is told `allow_remote` (`--allow-remote`), and may then 
 `Bus` wraps a session with typed publish/subscribe under the rig's key prefix
 `eyefuse/<rig>/`: it encodes and decodes `schema` messages, and drops (and counts, and
 logs once per key) everything that does not decode, so garbage never reaches a node's logic.
+
+Each message type has its own priority and congestion control (`QOS`): what controls
+the arm (halts first, then commands, heartbeats and the robot's state, then triggers and
+tracked points) blocks rather than being dropped when a link is congested, and goes ahead
+of the camera previews, which are dropped under congestion. Zenoh's default for every
+put is "drop": a burst of previews then also drops commands (tests/nodes/test_transport.py
+shows both).
 """
 
 from __future__ import annotations
@@ -43,6 +50,18 @@ log = logging.getLogger(__name__)
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 """The endpoint the rig's hub listens on unless told otherwise."""
+
+QOS: dict[str, tuple[str, str]] = {
+    "halt": ("REAL_TIME", "BLOCK"),
+    "command": ("INTERACTIVE_HIGH", "BLOCK"),
+    "heartbeat": ("INTERACTIVE_HIGH", "BLOCK"),
+    "robot_state": ("INTERACTIVE_HIGH", "BLOCK"),
+    "trigger": ("INTERACTIVE_LOW", "BLOCK"),
+    "points": ("INTERACTIVE_LOW", "BLOCK"),
+    "image": ("DATA_LOW", "DROP"),
+}
+"""Zenoh priority and congestion control (names in `zenoh.Priority`,
+`zenoh.CongestionControl`) by message tag; a type not listed gets Zenoh's defaults."""
 
 _ENDPOINT = re.compile(r"^(tcp|tls|udp|quic)/(\[[0-9a-fA-F:]+\]|[^:/\[\]]+):(\d{1,5})$")
 _RIG = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
@@ -225,15 +244,30 @@ class Bus:
             self.session.close()
 
     def publish(self, key: str, message: Message) -> None:
-        """Send `message` on `eyefuse/<rig>/<key>`."""
-        self.publish_bytes(key, encode(message))
+        """Send `message` on `eyefuse/<rig>/<key>`, with its type's `QOS` (the first
+        message on a key sets the key's)."""
+        self.publish_bytes(key, encode(message), QOS.get(str(type(message).__struct_config__.tag)))
 
-    def publish_bytes(self, key: str, data: bytes) -> None:
-        """Send raw bytes on `eyefuse/<rig>/<key>` (tests send garbage this way)."""
+    def publish_bytes(self, key: str, data: bytes, qos: tuple[str, str] | None = None) -> None:
+        """Send raw bytes on `eyefuse/<rig>/<key>` (tests send garbage this way).
+
+        Args:
+            key: the key below the rig's prefix.
+            data: the payload.
+            qos: (priority, congestion control) of the key's publisher if this is its first
+                message (None: Zenoh's defaults).
+        """
         with self._lock:
             publisher = self._publishers.get(key)
             if publisher is None:
-                publisher = self.session.declare_publisher(self.network.key(key))
+                options: dict[str, Any] = {}
+                if qos is not None:
+                    zenoh = import_zenoh()
+                    options = {
+                        "priority": getattr(zenoh.Priority, qos[0]),
+                        "congestion_control": getattr(zenoh.CongestionControl, qos[1]),
+                    }
+                publisher = self.session.declare_publisher(self.network.key(key), **options)
                 self._publishers[key] = publisher
         publisher.put(data)
         self.stats.sent[key] += 1
