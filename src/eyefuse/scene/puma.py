@@ -18,7 +18,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation
 
 __all__ = ["PUMA560", "DHTable", "dh_fk", "dh_link", "wrist_ik"]
 
@@ -137,6 +136,8 @@ def wrist_ik(table: DHTable, flange: FloatArray, tol: float = 1e-9) -> FloatArra
     Returns:
         (K, 6) joint angles, rad, K in 0..8 (0: out of reach or outside the limits).
     """
+    from scipy.spatial.transform import Rotation  # on use: scipy.spatial costs 0.3-0.5 s
+
     T = np.asarray(flange, dtype=float)
     p, R06 = T[:3, 3], T[:3, :3]
     a, d, alpha = table.a, table.d, table.alpha
@@ -194,6 +195,8 @@ def _wrist(table: DHTable, q123: FloatArray, R36: FloatArray) -> list[FloatArray
     """Joints 4-6 for R_3^6, from the ZYZ Euler angles of R_3^6 rotated into the wrist's
     convention: with alpha4 = -alpha5 = +-pi/2, Rx(alpha4) Rz(q5) Rx(alpha5) is a turn
     about -+y, so R_3^6 = Rz(q4) Ry(-+q5) Rz(q6)."""
+    from scipy.spatial.transform import Rotation
+
     sign = -np.sign(table.alpha[3])
     with warnings.catch_warnings():  # q5 = 0: q4 + q6 is what is determined; any split is one
         warnings.simplefilter("ignore", UserWarning)
