@@ -20,6 +20,7 @@ from eyefuse.nodes.record import Recorder, RecordingError, read_recording
 from eyefuse.nodes.schema import (
     SCHEMA_VERSION,
     Command,
+    Image,
     Points,
     RobotState,
     TrackedPoint,
@@ -90,10 +91,47 @@ def test_every_message_is_recorded_as_it_came_over_the_wire(tmp_path: Path) -> N
             for _, c, m in reader.iter_messages()
             if c.message_encoding == "json"
         ]
-    shown = [v for _, v in views if v["type"] == "points" and v["seq"] == 1]
+    shown = [v for _, v in views if v.get("type") == "points" and v["seq"] == 1]
     assert shown[0]["points"][1]["u"] is None and shown[0]["points"][0]["u"] == 1.1
     jsonschema = pytest.importorskip("jsonschema")
     for schema, view in views:  # every JSON view conforms to its channel's schema
+        jsonschema.validate(view, json.loads(schema.data))
+
+
+def test_foxglove_sees_the_previews_as_images_and_the_points_as_annotations(
+    tmp_path: Path,
+) -> None:
+    import base64
+
+    path = tmp_path / "run.mcap"
+    jpeg = bytes([0xFF, 0xD8, 0xFF, 0xE0]) + b"preview" + bytes([0xFF, 0xD9])
+    image = Image(camera="cam0", seq=3, capture_ns=2_500_000_123, jpeg=jpeg)
+    with loopback_rig() as (servo_bus, rig_bus):
+        with Recorder(servo_bus, path) as recorder:
+            for _ in range(100):  # until the link is up
+                rig_bus.publish("camera/cam0/points", _points(1))
+                if eventually(lambda: recorder.count > 0, 0.1):
+                    break
+            rig_bus.publish("camera/cam0/image", image)
+            assert eventually(lambda: recorder.count >= 2)
+    with path.open("rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None
+        views = {}
+        for schema, channel, message in reader.iter_messages():
+            if channel.message_encoding == "json":
+                views[channel.topic] = (schema, json.loads(message.data))
+    schema, shown = views["/camera/cam0/image"]
+    assert schema.name == "foxglove.CompressedImage"
+    assert base64.b64decode(shown["data"]) == jpeg and shown["format"] == "jpeg"
+    assert shown["timestamp"] == {"sec": 2, "nsec": 500_000_123}
+    schema, marks = views["/camera/cam0/annotations"]
+    assert schema.name == "foxglove.ImageAnnotations"
+    assert [t["text"] for t in marks["texts"]] == ["tool"]  # the target was not found
+    assert marks["circles"][0]["position"] == {"x": 1.1, "y": 1 / 3}
+    jsonschema = pytest.importorskip("jsonschema")
+    for schema, view in views.values():
         jsonschema.validate(view, json.loads(schema.data))
 
 
