@@ -8,10 +8,13 @@ worktree is made; the repository is only read). Default: `e23fa37 src`, main at 
 start of issue 13 against this checkout. Every repetition runs each tree once, in turn
 (interleaved, so that they share the machine's load), as the user would: a fresh
 interpreter, `python -m eyefuse.cli reproduce NAME --seed 1 --no-progress`, imports
-included. BLAS threads are pinned to 1 (and every run to one CPU with `--pin`: on a
-machine shared with other work, leave the choice of core to the scheduler). The best
-wall time and the best CPU time (user + system, of the child) of `--repeat` are kept,
-and each tree is compared with the first. Figures go in docs/benchmarks.md.
+included, after one untimed run of each tree that writes its bytecode caches (as an
+installed package has them; PYTHONDONTWRITEBYTECODE is unset for the runs, or every run
+would compile its ~180 modules, about 0.25 s). BLAS threads are pinned to 1 (and every
+run to one CPU with `--pin`: on a machine shared with other work, leave the choice of
+core to the scheduler). The best wall time and the best CPU time (user + system, of the
+child) of `--repeat` are kept, and each tree is compared with the first. Figures go in
+docs/benchmarks.md.
 """
 
 from __future__ import annotations
@@ -59,6 +62,7 @@ def source(tree: str, scratch: Path) -> tuple[str, Path]:
 def run_once(src: Path, name: str, out: Path, cpu: int | None) -> tuple[float, float]:
     """(wall s, CPU s) of one whole command."""
     env = dict(os.environ, PYTHONPATH=str(src), MUJOCO_GL="egl")
+    env.pop("PYTHONDONTWRITEBYTECODE", None)  # as installed: the bytecode cached, not compiled
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         env[var] = "1"
     command = [sys.executable, "-m", "eyefuse.cli", "reproduce", name, "--seed", "1"]
@@ -92,6 +96,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="eyefuse-versus-") as scratch:
         trees = [source(t, Path(scratch)) for t in args.trees]
         times: dict[str, list[tuple[float, float]]] = {label: [] for label, _ in trees}
+        for _, src in trees:  # untimed: writes each tree's bytecode caches
+            run_once(src, args.name, Path(scratch) / "warm-up", cpu)
         for _ in range(args.repeat):
             for label, src in trees:
                 out = Path(scratch) / "out" / label.replace("/", "_")
