@@ -60,6 +60,7 @@ def run_case(case: str, runs: int, seed: int, out: Path) -> Case:
     if "ray" in settings:
         command += ["--ray", settings["ray"]]
     env = {**os.environ, "MUJOCO_GL": "egl"}
+    env.pop("PYTHONDONTWRITEBYTECODE", None)  # as installed: bytecode cached, not compiled
     if "lp" in settings:
         env["LP_NUM_THREADS"] = settings["lp"]
     load = os.getloadavg()[0]
