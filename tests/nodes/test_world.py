@@ -73,6 +73,10 @@ def test_a_camera_that_stops_answering_is_invalid_and_the_run_finishes_with_the_
     assert stats["cam2"].missed == len(world.frames) - stats["cam2"].used > 5
     assert stats["cam0"].missed + stats["cam1"].missed <= 1  # (a loaded machine may miss one)
     assert not any(f.tool_valid[2] for f in world.frames[stats["cam2"].used :])
+    # waited for silent_after frames (one more where its last answer came after the frame
+    # before), then no longer: a dead camera costs 3-4 frame deadlines, not one a frame
+    assert 0 <= stats["cam2"].missed - stats["cam2"].silent - settings.silent_after <= 1
+    assert stats["cam0"].silent == stats["cam1"].silent == 0
     # the monitor gave it weight 0 from then on; the others carried the run
     assert result.log.weights[-1, 0, 2] == 0 and result.log.weights[-1, 0, :2].min() > 0
     assert result.camera_state[0, 2] != CameraState.IN_USE
@@ -139,6 +143,27 @@ def test_a_free_running_camera_gives_the_first_frame_captured_after_the_arm_sett
     assert c.stale >= 1 and c.used == 1
     used = world.frames[-1].used[1]
     assert used % 100 == 2  # the first one captured after the settle, not a later one
+
+
+def test_a_silent_camera_is_waited_for_again_as_soon_as_it_sends_anything() -> None:
+    key = new_key()
+    with scene_rig(key) as (bus, _robot, cams):
+        settings = NetworkSettings(frame_deadline_s=0.3, silent_after=2)
+        with NetworkWorld(bus, CAMERAS, key, settings=settings) as world:
+            world.wait_ready(20)
+            cams[1].answering = False  # cam1 dies
+            for _ in range(4):
+                assert not world.observe().valid[0, 1]
+            assert world.observe().valid[0, 0]
+            cams[1].answering = True  # back
+            for _ in range(20):  # its first answer (to a trigger) says it is there
+                if world.observe().valid[0, 1]:
+                    break
+            else:
+                pytest.fail("cam1 was not taken again")
+    c = world.stats.cameras["cam1"]
+    assert 0 <= c.missed - c.silent - settings.silent_after <= 1  # the frames waited for it
+    assert c.silent >= 2 and c.used == 1  # then not waited for, then taken again
 
 
 def test_a_restarted_camera_numbering_its_frames_anew_is_taken_again() -> None:

@@ -73,6 +73,16 @@ def _milliseconds(text: str) -> float:
     return value
 
 
+def _frames(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} is not allowed: an integer >= 1 (frames)")
+    return value
+
+
 def _seconds(text: str) -> float:
     try:
         value = float(text)
@@ -106,6 +116,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=_milliseconds,
         default=500.0,
         help="a camera's frame must arrive this long after the trigger (default 500)",
+    )
+    parser.add_argument(
+        "--silent-after",
+        type=_frames,
+        default=3,
+        metavar="FRAMES",
+        help="stop waiting for a camera that has sent nothing for this many frames, until it "
+        "sends again (default 3)",
     )
     parser.add_argument(
         "--command-timeout-ms",
@@ -295,6 +313,7 @@ def _on_rig(bus: Bus, args: argparse.Namespace, config: DemoConfig, signals: _Si
     settings = NetworkSettings(
         frame_deadline_s=args.frame_deadline_ms / 1000,
         command_timeout_s=args.command_timeout_ms / 1000,
+        silent_after=args.silent_after,
     )
     cameras = _camera_names(args, config.scene.n_cameras)
     servo_id = args.servo_id or new_servo_id()
@@ -396,6 +415,7 @@ def _metadata(
                 "frame_deadline_s": settings.frame_deadline_s,
                 "command_timeout_s": settings.command_timeout_s,
                 "guarded_timeout_s": settings.guarded_timeout_s,
+                "silent_after": settings.silent_after,
             }
         ),
     }

@@ -90,6 +90,10 @@ class NetworkSettings:
             well within it), s.
         heartbeat_s: the interval of the heartbeats, s; well below the robot's watchdog
             (200 ms by default).
+        silent_after: a camera that has sent nothing at all (not even a late or stale
+            frame) for this many frames in a row is *silent*: the servo stops waiting
+            for it, so a dead camera costs the frame deadline this many times, not on
+            every frame. It is waited for again as soon as anything of it arrives.
     """
 
     frame_deadline_s: float = 0.5
@@ -97,6 +101,7 @@ class NetworkSettings:
     guarded_timeout_s: float = 60.0
     command_deadline_s: float = 1.0
     heartbeat_s: float = 0.05
+    silent_after: int = 3
 
     def __post_init__(self) -> None:
         for name, high in (
@@ -109,6 +114,10 @@ class NetworkSettings:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and 0 < value <= high):
                 raise ConfigError(name, value, f"seconds in (0, {high:g}]")
+        if isinstance(self.silent_after, bool) or not (
+            isinstance(self.silent_after, int) and self.silent_after >= 1
+        ):
+            raise ConfigError("silent_after", self.silent_after, "an integer >= 1 (frames)")
 
 
 @dataclass
@@ -126,6 +135,8 @@ class CameraStats:
         unexpected: answers to a trigger this servo never sent.
         restarts: a new instance of the camera node appeared (`Points.instance`; its
             sequence numbers start again).
+        silent: frames for which the servo did not wait for it, because it had sent
+            nothing for `NetworkSettings.silent_after` frames (counted in `missed` too).
     """
 
     used: int = 0
@@ -137,6 +148,7 @@ class CameraStats:
     unused: int = 0
     unexpected: int = 0
     restarts: int = 0
+    silent: int = 0
 
     @property
     def dropped(self) -> int:
@@ -319,6 +331,8 @@ class _Camera:
     arrived_ns: int = 0  # when the candidate arrived (the clock)
     arrived_perf_ns: int = 0  # the same, `time.perf_counter_ns` (for `Latency`)
     seen: bool = False  # sent anything at all (for `wait_ready`)
+    quiet: int = 0  # frames in a row it sent nothing at all for (`silent_after`)
+    heard: bool = False  # sent something since the last frame
 
 
 class NetworkWorld:
@@ -443,9 +457,13 @@ class NetworkWorld:
             "servo/trigger", Trigger(seq=trigger, state_seq=state_seq, stamp_ns=self._clock())
         )
         deadline = time.monotonic() + self.settings.frame_deadline_s
+        silent_after = self.settings.silent_after
         with self._cond:
-            self._cond.wait_for(
-                lambda: all(c.candidate is not None for c in self._cams.values()),
+            self._cond.wait_for(  # for every camera that is not silent (or has come back)
+                lambda: all(
+                    c.candidate is not None or (c.quiet >= silent_after and not c.heard)
+                    for c in self._cams.values()
+                ),
                 timeout=max(0.0, deadline - time.monotonic()),
             )
             self._open = 0
@@ -453,6 +471,10 @@ class NetworkWorld:
             complete_ns = complete_perf = 0
             for cam in self._cams.values():
                 taken.append(cam.candidate)
+                cam.quiet = 0 if cam.heard else cam.quiet + 1
+                if cam.candidate is None and cam.quiet > silent_after:
+                    cam.stats.silent += 1
+                cam.heard = False
                 if cam.candidate is None:
                     cam.stats.missed += 1
                 else:
@@ -679,6 +701,9 @@ class NetworkWorld:
         arrived, arrived_perf = self._clock(), time.perf_counter_ns()
         with self._cond:
             cam.seen = True
+            if not cam.heard:
+                cam.heard = True
+                self._cond.notify_all()  # a silent camera is back: wait for it again
             if message.instance != cam.instance:  # (re)started: its numbers begin again
                 cam.stats.restarts += cam.instance is not None
                 cam.instance, cam.last_seq, cam.candidate = message.instance, -1, None
