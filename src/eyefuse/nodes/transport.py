@@ -56,8 +56,12 @@ QOS: dict[str, tuple[str, str]] = {
     "command": ("INTERACTIVE_HIGH", "BLOCK"),
     "heartbeat": ("INTERACTIVE_HIGH", "BLOCK"),
     "robot_state": ("INTERACTIVE_HIGH", "BLOCK"),
+    "operator": ("INTERACTIVE_HIGH", "BLOCK"),
     "trigger": ("INTERACTIVE_LOW", "BLOCK"),
     "points": ("INTERACTIVE_LOW", "BLOCK"),
+    "target_mark": ("INTERACTIVE_LOW", "BLOCK"),
+    "frame": ("DATA", "BLOCK"),
+    "servo_status": ("DATA", "DROP"),
     "image": ("DATA_LOW", "DROP"),
 }
 """Zenoh priority and congestion control (names in `zenoh.Priority`,
