@@ -12,6 +12,10 @@ first image that shows both in full (`vision.marks.MarkTracker`), or given with
 corrupt or of another size, gives invalid points, never a crash; SIGINT and SIGTERM stop
 the node, which closes the bus and releases the source.
 
+With `--operator-marks` (the operator's page, `eyefuse ui`) a triggered camera answers the
+servo's probes before the run with a preview image to click in, and cuts the target's
+template where the servo's `TargetMark` says the operator clicked (`nodes.operator`).
+
 A fault for the rig's fault tests: `--delay-ms MS` (from the `--delay-after`-th captured
 frame on) publishes every `Points` MS later than it would, with its true capture time (a
 camera behind a congested link or a slow driver).
@@ -41,6 +45,7 @@ from .._optional import import_cv2
 from ..errors import ConfigError
 from ..vision.marks import ManualMarks, Marks, MarkTracker
 from .cli import add_network_arguments, network_from_args, numbers
+from .operator import OperatorTarget
 from .schema import Image, Message, Points, RobotState, TrackedPoint, Trigger
 from .sources import SPECS, Capture, Source, SourceError, open_source
 from .transport import Bus
@@ -69,6 +74,8 @@ class CameraSettings:
         duration_s: stop after this many seconds (None: no limit).
         delay_s: a fault: publish every `Points` this much later, s (0: at once).
         delay_after: ... once this many frames were captured.
+        operator_marks: previews before the run, and the target where the operator
+            clicked (`TargetMark`).
     """
 
     name: str
@@ -79,6 +86,7 @@ class CameraSettings:
     duration_s: float | None = None
     delay_s: float = 0.0
     delay_after: int = 0
+    operator_marks: bool = False
 
     def __post_init__(self) -> None:
         if not _NAME.match(self.name):
@@ -216,6 +224,10 @@ class CameraNode:
         if source.triggered:
             bus.subscribe("servo/trigger", self.inbox.on_message)
             bus.subscribe("robot/state", self.inbox.on_message)
+        self.operator: OperatorTarget | None = None
+        if settings.operator_marks:
+            self.operator = OperatorTarget(settings.name)
+            bus.subscribe(f"camera/{settings.name}/mark", self.operator.on_message)
 
     def run(self, stop: threading.Event | None = None) -> int:
         """Capture and publish until `stop`, the limits, or the source's end.
@@ -268,7 +280,8 @@ class CameraNode:
         if trigger is None:
             return
         if trigger.probe:  # who is there: answer, capture nothing
-            self._send_points(time.time_ns(), trigger.seq, (), 0, 0)
+            seq = self._send_points(time.time_ns(), trigger.seq, (), 0, 0)
+            self._preview(seq)
             return
         state = self.inbox.wait_state(trigger.state_seq, self.settings.state_timeout_s)
         if state is None:
@@ -276,6 +289,8 @@ class CameraNode:
             problem += f"{self.settings.state_timeout_s:g} s"
             self._publish(Capture(time.time_ns(), problem=problem), trigger.seq)
             return
+        if self.operator is not None and self.tracker.frames == 0:
+            self.tracker = self.operator.tracker(self.tracker)
         if self.source.mark_first and self.tracker.frames == 0:
             first = self.source.capture(state)  # an image of its own, as SceneWorld marks
             if first is not None and first.image is not None:
@@ -283,6 +298,20 @@ class CameraNode:
         capture = self.source.capture(state)
         if capture is not None:
             self._publish(capture, trigger.seq)
+
+    def _preview(self, seq: int) -> None:
+        """With --operator-marks, before marking: an image to click in (a probe's answer
+        captures it, at the robot's latest state, at most at --image-rate)."""
+        state = self.inbox.state
+        if self.operator is None or self.tracker.frames or state is None or not self._image_due():
+            return
+        capture = self.source.capture(state)
+        jpeg = None if capture is None or capture.image is None else self._jpeg(capture.image)
+        if capture is not None and jpeg is not None:
+            image = Image(
+                camera=self.settings.name, seq=seq, capture_ns=capture.capture_ns, jpeg=jpeg
+            )
+            self.bus.publish(self._image_key, image)
 
     def _marks(self, capture: Capture) -> Marks:
         if capture.marks is not None:
@@ -447,6 +476,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     out.add_argument("--max-frames", type=int, metavar="N", help="stop after N frames")
     out.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    out.add_argument(
+        "--operator-marks",
+        action="store_true",
+        help="triggered: previews before the run; the target where the operator clicked",
+    )
     fault = parser.add_argument_group("faults (for the rig's fault tests)")
     fault.add_argument(
         "--delay-ms",
@@ -497,6 +531,7 @@ def run(args: argparse.Namespace, stop: threading.Event | None = None) -> int:
         args.duration,
         args.delay_ms / 1000.0,
         args.delay_after,
+        args.operator_marks,
     )
     manual = None
     if (args.mark_tool is None) != (args.mark_target is None):

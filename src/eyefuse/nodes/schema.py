@@ -25,6 +25,9 @@ PTP; `docs/nodes.md`). Positions are in the robot's task frame, mm, as in `World
 | `robot/heartbeat` | `Heartbeat` | servo → robot |
 | `robot/halt` | `Halt` | servo or operator → robot |
 | `robot/state` | `RobotState` | robot → servo, cameras, recorder |
+| `servo/status` | `ServoStatus` | servo → the operator's page (one per event) |
+| `operator/command` | `Operator` | the operator's page → servo (signed) |
+| `camera/<name>/mark` | `TargetMark` | servo → camera (the operator's click) |
 """
 
 from __future__ import annotations
@@ -47,9 +50,13 @@ __all__ = [
     "Heartbeat",
     "Image",
     "Message",
+    "Operator",
+    "OperatorMark",
     "Points",
     "RobotState",
     "SchemaError",
+    "ServoStatus",
+    "TargetMark",
     "TrackedPoint",
     "Trigger",
     "decode",
@@ -275,7 +282,114 @@ class Frame(_Message, frozen=True, tag="frame"):
     repeatability_mm: float = math.nan
 
 
-Message = Points | Image | Trigger | Command | Heartbeat | Halt | RobotState | Frame
+# --- the operator's page (`eyefuse.ui`): additions, so version 1 still ---------------------
+
+
+class ServoStatus(_Message, frozen=True, tag="servo_status"):
+    """What the servo is doing, for the operator's page (`nodes.operator.LiveStatus`).
+
+    Attributes:
+        servo: the servo's id.
+        seq: status sequence number, +1 per message.
+        stamp_ns: when it was sent.
+        phase: "waiting" (for the operator's start), "test_moves", "coarse" (before the
+            new test moves near the target), "fine", "inserting", "paused", "done".
+        iteration: correction iterations so far.
+        error_mm: (3,) the estimated remaining error d_e = m - g, mm (NaN: none yet).
+        sigma_mm: its uncertainty, sqrt(trace of its covariance), mm (NaN: the estimator
+            keeps none).
+        cameras: (J,) the camera names in the servo's order.
+        weights: (J,) each camera's weight in the last estimate (0: not used).
+        states: (J,) each camera's use in the last estimate: "in_use", "unseen" (no valid
+            points) or "weighed_out" (seen, weight 0: rejected, isolated or blind).
+        goal_px: (J, 2) the goal's image (target + the image of dc), px, NaN where unknown.
+        position_mm: (3,) where the robot reported the tool point, mm.
+        command_mm: (3,) the last commanded move, mm (NaN: none yet).
+        goal_mm: (3,) the configured goal (hole + dc), task frame, mm (NaN: not known).
+        message: a line for the operator ("" none), e.g. why the servo stopped.
+    """
+
+    servo: str
+    seq: int
+    stamp_ns: int
+    phase: Literal["waiting", "test_moves", "coarse", "fine", "inserting", "paused", "done"]
+    iteration: int = 0
+    error_mm: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+    sigma_mm: float = math.nan
+    cameras: tuple[str, ...] = ()
+    weights: tuple[float, ...] = ()
+    states: tuple[str, ...] = ()
+    goal_px: tuple[tuple[float, float], ...] = ()
+    position_mm: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+    command_mm: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+    goal_mm: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+    message: str = ""
+
+
+class OperatorMark(msgspec.Struct, frozen=True):
+    """The target as the operator clicked it in one camera's image.
+
+    Attributes:
+        camera: the camera's name.
+        u: column, px (right).
+        v: row, px (down).
+    """
+
+    camera: str
+    u: float
+    v: float
+
+
+class Operator(_Message, frozen=True, tag="operator"):
+    """An operator's action on the servo, from the operator's page (signed: the page holds
+    the rig key; stopping the arm is a `Halt` to the robot, not this).
+
+    Attributes:
+        action: "start" (with the marks), "pause" (after the move in progress) or "resume".
+        seq: sequence number of the sender.
+        stamp_ns: when it was sent.
+        marks: the target clicked per camera (cameras not named mark automatically).
+        signature: as in `Command`.
+    """
+
+    action: Literal["start", "pause", "resume"]
+    seq: int
+    stamp_ns: int
+    marks: tuple[OperatorMark, ...] = ()
+    signature: bytes = b""
+
+
+class TargetMark(_Message, frozen=True, tag="target_mark"):
+    """The servo tells a camera where the operator marked the target in its image.
+
+    A camera node started with `--operator-marks` takes it before it marks (its first
+    frame of the run): the target's template is cut at `px` instead of at the detected
+    annulus. A camera that has marked already ignores it.
+
+    Attributes:
+        camera: the camera's name.
+        px: (u, v) the target, px (column right, row down).
+        stamp_ns: when the servo sent it.
+    """
+
+    camera: str
+    px: tuple[float, float]
+    stamp_ns: int
+
+
+Message = (
+    Points
+    | Image
+    | Trigger
+    | Command
+    | Heartbeat
+    | Halt
+    | RobotState
+    | Frame
+    | ServoStatus
+    | Operator
+    | TargetMark
+)
 
 _encoder = msgspec.msgpack.Encoder()
 _decoder = msgspec.msgpack.Decoder(Message)
@@ -317,7 +431,7 @@ def decode(data: bytes | bytearray | memoryview) -> Message:
         raise SchemaError(f"malformed {header.type!r} message: {error}") from None
 
 
-Signed = Command | Heartbeat | Halt
+Signed = Command | Heartbeat | Halt | Operator
 
 
 def new_key() -> bytes:

@@ -9,6 +9,9 @@ from the robot's reported position and the configured hole (no ground truth), an
 network's counts (frames used, missed, late, stale, duplicate, refused) and the camera
 monitor's view of each camera (`health`: its decisions, its last state) are added.
 --record FILE.mcap records every message of the rig (`eyefuse replay FILE` re-runs it).
+The servo's status goes to `servo/status` for the operator's page (`eyefuse ui`; off with
+--no-status); with --operator it waits for the page's start, takes the target the operator
+clicked in each camera and holds while paused (`nodes.operator`).
 
 Exit status: 0 the goal was reached (the approach converged, and for peg-in-hole the peg
 went in); 1 the procedure ran but did not reach it (summary.json says how it ended and,
@@ -43,6 +46,7 @@ from .world import NetworkSettings, NetworkWorld, new_servo_id
 if TYPE_CHECKING:
     from ..scene.config import DemoConfig
     from ..scene.world import InsertionResult
+    from .operator import LiveStatus
 
 __all__ = ["RESULT", "TASKS", "add_arguments", "run", "run_task"]
 
@@ -120,6 +124,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="how long to wait for the robot and the cameras to appear (default 30)",
     )
     parser.add_argument("--servo-id", help="this servo's id in its commands (default random)")
+    page = parser.add_argument_group("the operator's page (eyefuse ui)")
+    page.add_argument(
+        "--operator",
+        action="store_true",
+        help="wait for the operator's start on the page (with the target clicked per camera)",
+    )
+    page.add_argument(
+        "--operator-wait-s",
+        type=float,
+        default=3600.0,
+        help="how long to wait for the operator's start (default 3600)",
+    )
+    page.add_argument(
+        "--no-status", action="store_true", help="publish no status for the operator's page"
+    )
     add_network_arguments(parser, hub=True)
 
 
@@ -156,19 +175,31 @@ def check_goal(config: DemoConfig) -> None:
         )
 
 
-def run_task(world: Any, config: DemoConfig, task: str) -> TaskResult:
+def run_task(
+    world: Any, config: DemoConfig, task: str, live: LiveStatus | None = None
+) -> TaskResult:
     """The procedure of `config` on a networked rig `world` (`NetworkWorld`, or a replay).
 
     Args:
         world: the rig (`guarded_move` for the insertion).
         config: the procedure and the hole.
         task: one of `TASKS`.
+        live: the operator page's status (None: none); its estimator wrapper hands every
+            call on, so the run is `approach`'s.
     """
+    from ..methods import make_estimator
     from ..scene.procedure import RobotInsertion, approach, insert
+    from ..servo import servo
+    from .operator import LiveEstimator
 
     rig = RobotInsertion(world, config.scene)
     t0 = time.perf_counter()
-    result = approach(rig, config.procedure)
+    if live is None:
+        result = approach(rig, config.procedure)
+    else:
+        proc = config.procedure
+        estimator = LiveEstimator(make_estimator(proc.estimator), live)
+        result = servo(rig, estimator, proc.servo_config())
     t1 = time.perf_counter()
     insertion = insert(rig, result) if task == "peg-in-hole" else None
     return TaskResult(result, insertion, {"servo": t1 - t0, "insertion": time.perf_counter() - t1})
@@ -307,8 +338,11 @@ def _on_rig(bus: Bus, args: argparse.Namespace, config: DemoConfig, signals: _Si
         world = NetworkWorld(bus, cameras, load_key(args.key_file), servo_id, settings)
         try:
             world.wait_ready(args.wait_s)
+            live, rig = _live(bus, args, config, world, cameras)
             setup_s = time.perf_counter() - t0
-            done = run_task(world, config, args.task)
+            done = run_task(rig, config, args.task, live)
+            if live is not None:
+                live.publish("done", world, message=_ending(done, world))
             if recorder is not None:
                 recorder.note(RESULT, _result_note(done, world))
         except Interrupted as stop:
@@ -329,6 +363,35 @@ def _on_rig(bus: Bus, args: argparse.Namespace, config: DemoConfig, signals: _Si
     network = world.stats.as_dict()
     network["refused_undecodable"] = dict(bus.stats.refused)
     return _Run(done, world, network, files, setup_s)
+
+
+def _live(
+    bus: Bus, args: argparse.Namespace, config: DemoConfig, world: NetworkWorld, cameras: list[str]
+) -> tuple[LiveStatus | None, Any]:
+    """The status for the operator's page and the world the procedure runs on; with
+    --operator, after the operator's start (the marks sent to the cameras)."""
+    from .operator import LiveStatus, OperatorChannel, OperatorWorld
+
+    if args.no_status and not args.operator:
+        return None, world
+    goal = np.asarray(config.scene.hole_mm) + np.asarray(config.procedure.goal_offset_mm)
+    live = LiveStatus(bus, world.servo_id, cameras, goal, enabled=not args.no_status)
+    channel = None
+    if args.operator:
+        channel = OperatorChannel(bus, load_key(args.key_file), cameras)
+        channel.wait_start(world, live, args.operator_wait_s)
+    return live, OperatorWorld(world, live, channel)
+
+
+def _ending(done: TaskResult, world: NetworkWorld) -> str:
+    """How the run ended, in a line for the operator."""
+    status = Status(int(done.result.status[0])).name
+    line = f"{status} after {int(done.result.iterations[0])} iterations"
+    if done.insertion is not None:
+        line += "; inserted" if done.insertion.inserted else "; NOT inserted"
+    if world.stop_reason:
+        line += f"; stopped: {world.stop_reason}"
+    return line
 
 
 def run(args: argparse.Namespace) -> int:

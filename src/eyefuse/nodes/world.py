@@ -509,6 +509,18 @@ class NetworkWorld:
 
     # --- readiness ---------------------------------------------------------------------
 
+    def probe(self) -> None:
+        """Ask every camera who is there: a probe `Trigger`, answered without capturing
+        (the operator's page waits this way for the start, `nodes.operator`)."""
+        with self._cond:
+            self._trigger_seq += 1
+            self._probes_upto = self._trigger_seq
+            probe, state_seq = self._trigger_seq, -1 if self._state is None else self._state.seq
+        self.bus.publish(
+            "servo/trigger",
+            Trigger(seq=probe, state_seq=state_seq, stamp_ns=self._clock(), probe=True),
+        )
+
     def wait_ready(self, timeout_s: float) -> None:
         """Wait until the robot has paired with this servo (its state says so: it has this
         servo's heartbeats, and takes its commands) and every camera has sent points.

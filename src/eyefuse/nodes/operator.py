@@ -1,0 +1,412 @@
+"""The servo node's side of the operator's page (`eyefuse.ui`): live status, start, pause.
+
+`LiveStatus` publishes a `ServoStatus` on `servo/status` at every event of the run: each
+test move, each correction iteration (the estimate d_e, its uncertainty, the cameras'
+weights and use, the goal's image), the insertion, a pause, the end. It sees the run
+through two thin wrappers and nothing else: `LiveEstimator` hands every `update` on to
+the procedure's estimator and keeps its frame and estimate; `OperatorWorld` hands every
+move on to the rig and publishes what it carries. Neither changes a number the servo
+computes (the wrappers return what they are given), so a run with the status on issues
+the same commands as one without (`tests/ui/test_operator.py`).
+
+`OperatorChannel` takes the operator's signed `Operator` actions on `operator/command`:
+with `--operator` the servo waits for "start" (probing the cameras meanwhile, so that
+camera nodes started with `--operator-marks` send preview images to click in), sends
+each camera the target the operator clicked (`TargetMark`), and holds before the next
+move while paused. Stopping the arm is not the servo's business: the page sends the
+robot node a signed `Halt` itself, and the servo stops at its next move when the robot
+says it halted (`nodes.world`).
+
+The camera use shown is what the estimate's weights and the frame's validity say
+("in_use", "unseen", "weighed_out"); the camera monitor's finer states (rejected,
+isolated, blind) are in summary.json's `health` after the run, since the servo loop
+hands them to no one during it.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections.abc import Sequence
+from typing import Any, Literal
+
+import numpy as np
+
+from ..core.estimators.base import Estimate, Estimator, Frame
+from ..errors import ConfigError, EyefuseError
+from ..vision.detect import detect_mark
+from ..vision.features import GREEN_MARK, ORANGE_MARK
+from ..vision.marks import ManualMarks, MarkTracker
+from ..vision.template import TrackerConfig
+from ..world import Observation, WorldWrapper
+from .schema import Message, Operator, OperatorMark, RobotState, ServoStatus, TargetMark, verify
+from .transport import Bus
+
+__all__ = ["LiveEstimator", "LiveStatus", "OperatorChannel", "OperatorWorld", "StartRefused"]
+
+log = logging.getLogger(__name__)
+
+Phase = Literal["waiting", "test_moves", "coarse", "fine", "inserting", "paused", "done"]
+_NAN3 = (math.nan, math.nan, math.nan)
+_MAX_AGE_NS = 30_000_000_000  # an operator action stamped longer ago than this is refused
+
+
+class StartRefused(EyefuseError):
+    """The operator did not start the run within the time allowed, or the robot halted."""
+
+
+def _triple(values: Any) -> tuple[float, float, float]:
+    a = np.asarray(values, dtype=float).reshape(-1)
+    return (float(a[0]), float(a[1]), float(a[2])) if a.size >= 3 else _NAN3
+
+
+class LiveStatus:
+    """Publishes the servo's `ServoStatus` on `servo/status` (from the servo's thread).
+
+    Args:
+        bus: the servo's bus.
+        servo_id: the servo's id.
+        cameras: the camera names in the servo's order.
+        goal_mm: (3,) the configured goal (hole + dc), mm.
+        enabled: publish (False: the wrappers only hand on, for the benchmark).
+    """
+
+    def __init__(
+        self,
+        bus: Bus,
+        servo_id: str,
+        cameras: Sequence[str],
+        goal_mm: Any = _NAN3,
+        enabled: bool = True,
+    ) -> None:
+        self.bus, self.servo_id, self.cameras = bus, servo_id, tuple(cameras)
+        self.goal_mm, self.enabled = _triple(goal_mm), enabled
+        self.seq = 0
+        self.iteration = 0
+        self.retests = -1  # sets of test moves the estimator was told of, less the first
+        self.frame: Frame | None = None  # the last estimate's, until its move is made
+        self.estimate: Estimate | None = None
+        self.observation: Observation | None = None
+        self.publish_ns = 0  # time spent publishing (the benchmark reads it)
+
+    def publish(
+        self, phase: Phase, world: Any = None, command_mm: Any = None, **extra: Any
+    ) -> None:
+        """Send one status: `phase`, with the last estimate's numbers where there is one."""
+        if not self.enabled:
+            return
+        t0 = time.perf_counter_ns()
+        self.seq += 1
+        fields: dict[str, Any] = {}
+        if self.frame is not None and self.estimate is not None:
+            fields |= self._estimate_fields(self.frame, self.estimate)
+        if world is not None:
+            fields["position_mm"] = _triple(world.position_mm())
+        if command_mm is not None:
+            fields["command_mm"] = _triple(command_mm)
+        message = ServoStatus(
+            servo=self.servo_id,
+            seq=self.seq,
+            stamp_ns=time.time_ns(),
+            phase=phase,
+            iteration=self.iteration,
+            cameras=self.cameras,
+            goal_mm=self.goal_mm,
+            **(fields | extra),
+        )
+        self.bus.publish("servo/status", message)
+        self.publish_ns += time.perf_counter_ns() - t0
+
+    def _estimate_fields(self, frame: Frame, est: Estimate) -> dict[str, Any]:
+        weights = np.asarray(frame.weights, dtype=float)[0]
+        seen = (
+            np.asarray(self.observation.valid)[0]
+            if self.observation is not None
+            else np.isfinite(frame.tool_px[0]).all(axis=-1)
+        )
+        states = tuple(
+            "in_use" if w > 0 else ("weighed_out" if ok else "unseen")
+            for w, ok in zip(weights, seen, strict=True)
+        )
+        sigma = math.nan
+        if est.covariance_mm2 is not None:
+            trace = float(np.trace(np.asarray(est.covariance_mm2)[0]))
+            sigma = math.sqrt(trace) if trace >= 0 else math.nan
+        goal = np.asarray(frame.goal_px, dtype=float)[0]
+        return {
+            "error_mm": _triple(np.asarray(est.error_mm)[0]),
+            "sigma_mm": sigma,
+            "weights": tuple(float(w) for w in weights),
+            "states": states,
+            "goal_px": tuple((float(u), float(v)) for u, v in goal),
+        }
+
+    @property
+    def phase(self) -> Phase:
+        """The approach's phase: coarse with the first test moves' H, fine after new ones."""
+        return "coarse" if self.retests <= 0 else "fine"
+
+
+class LiveEstimator(Estimator):
+    """The procedure's estimator, handing every call on; keeps the last frame and estimate
+    for `LiveStatus` (it returns the inner estimator's estimate unchanged).
+
+    Args:
+        inner: the estimator the procedure made.
+        live: the status to tell.
+    """
+
+    def __init__(self, inner: Estimator, live: LiveStatus) -> None:
+        self.inner, self.live = inner, live
+
+    def __getattr__(self, name: str) -> Any:
+        if name == "inner":
+            raise AttributeError(name)
+        return getattr(self.inner, name)
+
+    def reset(self, n_runs: int, n_cameras: int) -> None:
+        self.inner.reset(n_runs, n_cameras)
+        self.live.retests = -1
+
+    def new_test_moves(
+        self, H: Any, D: Any, moved_mm: Any, goal_shift_px: Any
+    ) -> None:
+        self.inner.new_test_moves(H, D, moved_mm, goal_shift_px)
+        self.live.retests += 1
+        self.live.frame = self.live.estimate = None
+
+    def update(self, frame: Frame) -> Estimate:
+        estimate = self.inner.update(frame)
+        self.live.frame, self.live.estimate = frame, estimate
+        return estimate
+
+
+class OperatorWorld(WorldWrapper):
+    """The rig as the servo sees it, publishing each move's status and holding while the
+    operator paused.
+
+    A move made right after an estimate is the iteration's correction (its status has the
+    estimate); any other is a test move. A pause holds before the next move, with the
+    heartbeats going on, until "resume" or until the robot reports it halted (the move is
+    then refused by the rig without being sent).
+
+    Args:
+        world: the rig (`NetworkWorld`; `guarded_move` for the insertion).
+        live: the status.
+        channel: the operator's actions (None: no pause).
+    """
+
+    def __init__(self, world: Any, live: LiveStatus, channel: OperatorChannel | None = None):
+        super().__init__(world)
+        self.live, self.channel = live, channel
+
+    def observe(self) -> Observation:
+        seen = self.world.observe()
+        self.live.observation = seen
+        return seen
+
+    def move(self, delta_mm: Any, active: Any) -> None:
+        self._hold()
+        live = self.live
+        if live.frame is not None:  # the correction after an estimate
+            live.iteration += 1
+            live.publish(live.phase, self.world, delta_mm)
+            live.frame = None
+        else:
+            live.publish("test_moves", self.world, delta_mm)
+        self.world.move(delta_mm, active)
+
+    def guarded_move(self, delta_mm: Any, force_n: float) -> Any:
+        self._hold()
+        self.live.publish("inserting", self.world, delta_mm)
+        world: Any = self.world
+        return world.guarded_move(delta_mm, force_n)
+
+    def _hold(self) -> None:
+        channel = self.channel
+        if channel is None or not channel.paused:
+            return
+        log.warning("paused by the operator")
+        while channel.wait_resumed(0.5) is False:
+            self.live.publish("paused", self.world)
+        log.info("resumed by the operator")
+
+
+class OperatorChannel:
+    """The operator's signed actions on `operator/command`, and the robot's halts.
+
+    Actions signed with another key, stamped more than 30 s ago or ahead, or with a seq
+    not above the sender's last are refused (logged, counted in `refused`).
+
+    Args:
+        bus: the servo's bus.
+        key: the rig key.
+        cameras: the servo's camera names (marks for others are refused).
+    """
+
+    def __init__(self, bus: Bus, key: bytes, cameras: Sequence[str]) -> None:
+        self.bus, self._key, self.cameras = bus, key, tuple(cameras)
+        self._cond = threading.Condition()
+        self._last_seq = -1
+        self.started: Operator | None = None
+        self.paused = False
+        self.halted = ""  # the robot's reason once it reported halted or a fault
+        self.refused: list[str] = []
+        bus.subscribe("operator/command", self._on_action)
+        bus.subscribe("robot/state", self._on_state)
+
+    def _on_action(self, key: str, message: Message) -> None:
+        why = self._refusal(message)
+        with self._cond:
+            if why:
+                self.refused.append(why)
+                log.warning("refused an operator action: %s", why)
+                return
+            assert isinstance(message, Operator)
+            self._last_seq = message.seq
+            if message.action == "start" and self.started is None:
+                self.started = message
+            elif message.action == "pause":
+                self.paused = True
+            elif message.action == "resume":
+                self.paused = False
+            self._cond.notify_all()
+
+    def _refusal(self, message: Message) -> str:
+        if not isinstance(message, Operator):
+            return f"a {type(message).__name__} on operator/command"
+        if not verify(message, self._key):
+            return f"an unsigned or badly signed {message.action!r}"
+        if abs(time.time_ns() - message.stamp_ns) > _MAX_AGE_NS:
+            return f"a {message.action!r} stamped {message.stamp_ns}, not within 30 s of now"
+        if message.seq <= self._last_seq:
+            return f"a {message.action!r} with seq {message.seq} <= {self._last_seq} (a replay?)"
+        for mark in message.marks:
+            if mark.camera not in self.cameras:
+                return f"a mark for camera {mark.camera!r}, not one of {list(self.cameras)}"
+            if not (math.isfinite(mark.u) and math.isfinite(mark.v)) or min(mark.u, mark.v) < 0:
+                return f"a mark ({mark.u}, {mark.v}) px: pixels must be finite and >= 0"
+        return ""
+
+    def _on_state(self, key: str, message: Message) -> None:
+        if isinstance(message, RobotState) and message.status in ("halted", "fault"):
+            with self._cond:
+                if not self.halted:
+                    self.halted = message.reason or message.status
+                self.paused = False  # nothing to hold for: the next move is refused
+                self._cond.notify_all()
+
+    def wait_resumed(self, timeout_s: float) -> bool:
+        """Whether the pause ended (resumed, or the robot halted) within `timeout_s`."""
+        with self._cond:
+            return self._cond.wait_for(lambda: not self.paused, timeout_s)
+
+    def wait_start(
+        self, world: Any, live: LiveStatus, timeout_s: float
+    ) -> tuple[OperatorMark, ...]:
+        """Wait for the operator's "start"; meanwhile probe the cameras every 0.5 s (their
+        previews) and publish "waiting". Then send each marked camera its `TargetMark`.
+
+        Returns:
+            The operator's marks.
+
+        Raises:
+            StartRefused: no start within `timeout_s`, or the robot halted meanwhile.
+        """
+        if not 0 < timeout_s <= 86_400:
+            raise ConfigError("--operator-wait-s", timeout_s, "seconds in (0, 86400]")
+        end = time.monotonic() + timeout_s
+        log.info("waiting for the operator's start (at most %.0f s)", timeout_s)
+        while True:
+            with self._cond:
+                started, halted = self.started, self.halted
+            if halted:
+                raise StartRefused(f"the robot halted before the start: {halted}")
+            if started is not None:
+                break
+            if time.monotonic() > end:
+                raise StartRefused(f"the operator did not start the run within {timeout_s:g} s")
+            world.probe()
+            live.publish("waiting", world)
+            with self._cond:
+                self._cond.wait(timeout=0.5)
+        for mark in started.marks:
+            self.bus.publish(
+                f"camera/{mark.camera}/mark",
+                TargetMark(camera=mark.camera, px=(mark.u, mark.v), stamp_ns=time.time_ns()),
+            )
+        log.info(
+            "started by the operator; target marked in %s",
+            ", ".join(m.camera for m in started.marks) or "no camera (automatic marking)",
+        )
+        return started.marks
+
+
+# --- the camera node's side ------------------------------------------------------------
+
+
+class OperatorTarget:
+    """A camera node's copy of where the operator clicked the target (its `TargetMark`),
+    taken on Zenoh's thread; `tracker` makes the marking use it (before the first frame).
+
+    Args:
+        camera: the camera's name (marks for another are ignored).
+    """
+
+    def __init__(self, camera: str) -> None:
+        self.camera = camera
+        self._lock = threading.Lock()
+        self.target_px: tuple[float, float] | None = None
+
+    def on_message(self, key: str, message: Message) -> None:
+        if isinstance(message, TargetMark) and message.camera == self.camera:
+            u, v = float(message.px[0]), float(message.px[1])
+            if math.isfinite(u) and math.isfinite(v) and min(u, v) >= 0:
+                with self._lock:
+                    self.target_px = (u, v)
+            else:
+                log.warning("camera %s: refused the target mark (%s, %s) px", self.camera, u, v)
+
+    def tracker(self, current: MarkTracker) -> MarkTracker:
+        """`current` if no click arrived or it has marked already; else a tracker that
+        marks the tool as `current` would and cuts the target at the click."""
+        with self._lock:
+            target = self.target_px
+        if target is None or current.frames:
+            return current
+        log.info("camera %s: the operator's target at (%.1f, %.1f) px", self.camera, *target)
+        return _ClickedTarget(current.tracking, current.manual, target)
+
+
+class _ClickedTarget(MarkTracker):
+    """`MarkTracker` whose target is the operator's click: the tool is marked as usual
+    (given with --mark-tool, or detected in full view), the target's template is cut at
+    the click, of the size of the target mark detected in the image (else `ManualMarks`'
+    default size)."""
+
+    def __init__(
+        self, tracking: TrackerConfig, manual: ManualMarks | None, target_px: tuple[float, float]
+    ) -> None:
+        super().__init__(tracking)  # automatic marking: `_detect`, overridden here
+        self.given, self.clicked_px = manual, target_px
+
+    def _detect(self, image: Any) -> Any:
+        default = ManualMarks((0.0, 0.0), (0.0, 0.0)).size_px
+        tool_found: tuple[Any, Any]
+        if self.given is not None:
+            side = self.given.size_px
+            tool_found = (np.array(self.given.tool_px, dtype=float), np.array([side, side]))
+        else:
+            tool = detect_mark(image, ORANGE_MARK)
+            if tool is None or tool.touches_border:
+                return "the tool mark is not (fully) in view"
+            tool_found = (tool.centre_px, tool.size_px)
+        h, w = image.shape[:2]
+        u, v = self.clicked_px
+        if not (u <= w - 1 and v <= h - 1):
+            return f"the operator's target ({u:g}, {v:g}) lies outside the {w}x{h} image"
+        target = detect_mark(image, GREEN_MARK)
+        size = target.size_px if target is not None else np.array([default, default])
+        return tool_found, (np.array([u, v], dtype=float), size)
