@@ -11,7 +11,7 @@ $(STAMP): pyproject.toml scripts/system-deps.sh
 	./scripts/system-deps.sh
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e '.[cli,scene,nodes,ur,cluster,dev]'
+	$(BIN)/python -m pip install -q -e '.[cli,scene,nodes,ur,cluster,ui,dev]'
 	touch $(STAMP)
 
 demo: $(STAMP)

@@ -4,6 +4,7 @@ eyefuse list                      the experiments, one line each
 eyefuse reproduce NAME [options]  run one experiment, print it beside the paper, write files
 eyefuse demo [options]            the main job (see `eyefuse demo --help`)
 eyefuse replay FILE [--method X]  re-run a recorded servo run offline (`eyefuse.nodes.replay`)
+eyefuse ui [options]              the operator's page beside a running rig (`eyefuse.ui`)
 """
 
 from __future__ import annotations
@@ -129,6 +130,15 @@ def _parser() -> argparse.ArgumentParser:
         "camera over Zenoh (docs/nodes.md); writes a recording for `eyefuse replay`",
     )
     demo.add_argument(
+        "--ui",
+        action="store_true",
+        help="the --nodes rig run from the operator's page: mark the target, start, watch, "
+        "STOP (docs/ui.md); the page's options below",
+    )
+    from .ui.server import add_page_arguments
+
+    add_page_arguments(demo)
+    demo.add_argument(
         "--method",
         choices=list(PROCEDURES),
         default=None,
@@ -141,6 +151,17 @@ def _parser() -> argparse.ArgumentParser:
     from .nodes.replay import add_arguments as add_replay_arguments
 
     add_node_parser(sub)
+    from .ui.server import __doc__ as ui_doc
+    from .ui.server import add_arguments as add_ui_arguments
+
+    add_ui_arguments(
+        sub.add_parser(
+            "ui",
+            help="the operator's page beside a running rig (docs/ui.md)",
+            description=ui_doc,
+            formatter_class=argparse.RawDescriptionHelpFormatter,
+        )
+    )
     add_replay_arguments(
         sub.add_parser(
             "replay",
@@ -206,6 +227,13 @@ def _demo(args: argparse.Namespace) -> int:
             raise ConfigError("--nodes", True, "not with --sim (the nodes run the MuJoCo scene)")
         print(run_sim_demo(out=args.out, seed=args.seed, method=args.method or "paper"))
         return 0
+    if args.ui:
+        from .ui.demo import UiDemo, run_ui_demo
+        from .ui.server import load_token
+
+        page = UiDemo(args.host, args.port, load_token(args.token_file), args.image_hz)
+        print(run_ui_demo(args.config, args.out, args.seed, args.method, page, on_ready=print))
+        return 0
     if args.nodes:
         from .experiments.demos import run_nodes_demo
 
@@ -236,6 +264,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             from .nodes.replay import run as run_replay
 
             return run_replay(args)
+        if args.command == "ui":
+            from .ui.server import run as run_ui
+
+            return run_ui(args)
         if args.command == "node":
             from .nodes.cli import run as run_node
 

@@ -90,6 +90,7 @@ class LiveStatus:
         self.estimate: Estimate | None = None
         self.observation: Observation | None = None
         self.publish_ns = 0  # time spent publishing (the benchmark reads it)
+        self._last: dict[str, Any] = {}  # the last estimate's fields, until the next
 
     def publish(
         self, phase: Phase, world: Any = None, command_mm: Any = None, **extra: Any
@@ -99,9 +100,9 @@ class LiveStatus:
             return
         t0 = time.perf_counter_ns()
         self.seq += 1
-        fields: dict[str, Any] = {}
-        if self.frame is not None and self.estimate is not None:
-            fields |= self._estimate_fields(self.frame, self.estimate)
+        if self.frame is not None and self.estimate is not None:  # a new estimate
+            self._last = self._estimate_fields(self.frame, self.estimate)
+        fields = dict(self._last)
         if world is not None:
             fields["position_mm"] = _triple(world.position_mm())
         if command_mm is not None:
@@ -170,9 +171,7 @@ class LiveEstimator(Estimator):
         self.inner.reset(n_runs, n_cameras)
         self.live.retests = -1
 
-    def new_test_moves(
-        self, H: Any, D: Any, moved_mm: Any, goal_shift_px: Any
-    ) -> None:
+    def new_test_moves(self, H: Any, D: Any, moved_mm: Any, goal_shift_px: Any) -> None:
         self.inner.new_test_moves(H, D, moved_mm, goal_shift_px)
         self.live.retests += 1
         self.live.frame = self.live.estimate = None
