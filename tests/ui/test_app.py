@@ -157,9 +157,7 @@ def test_requests_from_another_site_are_refused() -> None:
     assert reply.status_code == 403 and bus.sent == []
     with (
         pytest.raises(WebSocketDisconnect),
-        client.websocket_connect(
-            "/ws", headers={"origin": "http://evil.example"}
-        ) as ws,
+        client.websocket_connect("/ws", headers={"origin": "http://evil.example"}) as ws,
     ):
         ws.receive_text()
 

@@ -225,6 +225,7 @@ class CameraNode:
             bus.subscribe("servo/trigger", self.inbox.on_message)
             bus.subscribe("robot/state", self.inbox.on_message)
         self.operator: OperatorTarget | None = None
+        self._previewed: tuple[tuple[int, int], float] = ((-1, -1), -math.inf)  # state, when
         if settings.operator_marks:
             self.operator = OperatorTarget(settings.name)
             bus.subscribe(f"camera/{settings.name}/mark", self.operator.on_message)
@@ -301,10 +302,17 @@ class CameraNode:
 
     def _preview(self, seq: int) -> None:
         """With --operator-marks, before marking: an image to click in (a probe's answer
-        captures it, at the robot's latest state, at most at --image-rate)."""
+        captures it at the robot's latest state: when that state is new, else every 2 s;
+        at most at --image-rate)."""
         state = self.inbox.state
-        if self.operator is None or self.tracker.frames or state is None or not self._image_due():
+        if self.operator is None or self.tracker.frames or state is None:
             return
+        now = time.monotonic()
+        if (state.seq, state.stamp_ns) == self._previewed[0] and now - self._previewed[1] < 2.0:
+            return
+        if not self._image_due():
+            return
+        self._previewed = ((state.seq, state.stamp_ns), now)
         capture = self.source.capture(state)
         jpeg = None if capture is None or capture.image is None else self._jpeg(capture.image)
         if capture is not None and jpeg is not None:

@@ -6,7 +6,7 @@
 | `GET /api/info` | the rig's name, whether this client may act, the image rate |
 | `GET /api/state` | `RigView.snapshot()` once |
 | `GET /api/image/{camera}` | the camera's latest JPEG |
-| `WS /ws` | the snapshot each time it changes (at most every `push_s`) |
+| `WS /ws` | the snapshot each time it changes (at most every `push_s`); STOP from the page |
 | `POST /api/control` | `{"action": "stop"/"start"/"pause"/"resume", "marks": {cam: [u, v]}}` |
 | `POST /api/suggest` | `{"camera": name, "px": [u, v]}`: the other views' suggestions |
 
@@ -178,9 +178,12 @@ def make_app(
         await socket.accept()
         event = asyncio.Event()
         view.listen(asyncio.get_running_loop(), event)
+        receiving = asyncio.create_task(listen_for_stop(socket))
         sent = -1
         try:
             while True:
+                if receiving.done():  # the page closed the socket
+                    break
                 if view.version != sent:
                     sent = view.version
                     await socket.send_text(json.dumps(view.snapshot()))
@@ -194,7 +197,32 @@ def make_app(
         except (WebSocketDisconnect, RuntimeError):
             pass
         finally:
+            receiving.cancel()
             view.unlisten(event)
+
+    async def listen_for_stop(socket: WebSocket) -> None:
+        """STOP on the open socket: `{"action": "stop", "token": ...}` (the quickest way
+        from the page to the robot; everything else goes to /api/control)."""
+        try:
+            while True:
+                text = await socket.receive_text()
+                try:
+                    data = json.loads(text)
+                except ValueError:
+                    data = None
+                if not isinstance(data, dict) or data.get("action") != "stop":
+                    await socket.send_text(json.dumps({"type": "error", "error": "only stop"}))
+                    continue
+                given = data.get("token")
+                if not authorised({TOKEN_HEADER: given if isinstance(given, str) else ""}):
+                    reply = {"type": "error", "error": "view-only: STOP needs the page's token"}
+                elif not control.can_act:
+                    reply = {"type": "error", "error": str(NoKey())}
+                else:
+                    reply = {"type": "stopped", "sent_ns": control.stop()}
+                await socket.send_text(json.dumps(reply))
+        except (WebSocketDisconnect, RuntimeError):
+            return
 
     return Starlette(
         routes=[

@@ -44,6 +44,10 @@ class UiDemo:
         image_hz: images per camera per second.
         operator_wait_s: how long the servo waits for START.
         linger_s: how long the page stays up after the servo ended (None: until Ctrl-C).
+        frame_deadline_ms: the servo's --frame-deadline-ms: longer than `demo --nodes`'
+            500 ms, since the page and the browser share the machine with the rig (a
+            camera whose frame misses it is invalid for that frame; the first test move's
+            frame missed in two cameras leaves H undetermined).
     """
 
     host: str = "127.0.0.1"
@@ -52,6 +56,7 @@ class UiDemo:
     image_hz: float = 5.0
     operator_wait_s: float = 3600.0
     linger_s: float | None = None
+    frame_deadline_ms: float = 2000.0
 
 
 def _wait_listening(endpoint: str, timeout_s: float) -> None:
@@ -110,6 +115,7 @@ def ui_rig(
     n_cameras = load_demo_config(config).scene.n_cameras
     key = new_key()
     servo_args: tuple[str, ...] = ("--operator", "--operator-wait-s", str(page.operator_wait_s))
+    servo_args += ("--frame-deadline-ms", str(page.frame_deadline_ms))
     servo_args += ("--record", str(out / "rig.mcap"), *(("--method", method) if method else ()))
     rig = SimulatedRig(
         n_cameras=n_cameras,

@@ -283,6 +283,9 @@ function refresh() {
     const conf = h.confirmed_ns;
     box.classList.toggle("confirmed", !!conf);
     box.dataset.confirmedNs = conf || "";
+    if (conf && ui.stopClickMs && !ui.confirmShownMs) {
+      ui.confirmShownMs = performance.timeOrigin + performance.now();
+    }
     const fromClick = conf && ui.stopClickMs ? (conf / 1e6 - ui.stopClickMs).toFixed(1) : null;
     const fromSend = conf ? ((conf - h.sent_ns) / 1e6).toFixed(1) : null;
     box.textContent = conf
@@ -295,6 +298,11 @@ function refresh() {
 // --- the actions ---------------------------------------------------------------------------
 $("stop").addEventListener("click", async (ev) => {
   ui.stopClickMs = performance.timeOrigin + ev.timeStamp;
+  ui.confirmShownMs = null;
+  if (ui.ws && ui.ws.readyState === WebSocket.OPEN) {  // the open socket: no new request
+    ui.ws.send(JSON.stringify({ action: "stop", token: ui.token }));
+    return;
+  }
   const data = await post("/api/control", { action: "stop" });
   if (data.ok) ui.stopSentNs = data.sent_ns;
   refresh();
@@ -325,7 +333,13 @@ async function loadInfo() {
 function connect() {
   const ws = new WebSocket(`${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/ws`);
   ws.onopen = () => { $("link").textContent = "live"; $("link").className = "ok"; };
-  ws.onmessage = (ev) => { ui.state = JSON.parse(ev.data); refresh(); };
+  ui.ws = ws;
+  ws.onmessage = (ev) => {
+    const data = JSON.parse(ev.data);
+    if (data.type === "stopped") { ui.stopSentNs = data.sent_ns; return; }
+    if (data.type === "error") { notice(data.error, true); return; }
+    ui.state = data; refresh();
+  };
   ws.onclose = () => {
     $("link").textContent = "disconnected — retrying"; $("link").className = "bad";
     setTimeout(connect, 1000);

@@ -1,0 +1,177 @@
+"""The servo's side of the page: its status changes nothing, its actions are checked, the
+operator's click becomes the camera's target."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+import eyefuse
+from eyefuse.methods import make_estimator
+from eyefuse.nodes.operator import (
+    LiveEstimator,
+    LiveStatus,
+    OperatorChannel,
+    OperatorTarget,
+    OperatorWorld,
+    StartRefused,
+)
+from eyefuse.nodes.schema import (
+    Operator,
+    OperatorMark,
+    RobotState,
+    ServoStatus,
+    TargetMark,
+    new_key,
+    sign,
+)
+from eyefuse.servo import ServoConfig, servo
+from eyefuse.vision.marks import MarkTracker
+
+from .fake_bus import FakeBus
+
+CAMERAS = ("cam0", "cam1", "cam2")
+
+
+def _world(seed: int) -> eyefuse.SimWorld:
+    rng = np.random.default_rng(seed)
+    return eyefuse.SimWorld(eyefuse.paper_cameras(3), eyefuse.sample_scenario(1, rng), 1.0, rng)
+
+
+@pytest.mark.parametrize("estimator", ["kalman", "km-rls"])
+def test_the_status_wrappers_change_no_command(estimator: str) -> None:
+    config = ServoConfig(retest_after=5)
+    plain = servo(_world(4), make_estimator(estimator), config)
+    bus = FakeBus()
+    live = LiveStatus(bus, "s", CAMERAS, (0.0, 0.0, 0.0))
+    watched = servo(
+        OperatorWorld(_world(4), live), LiveEstimator(make_estimator(estimator), live), config
+    )
+    np.testing.assert_array_equal(plain.trajectory_mm, watched.trajectory_mm)
+    np.testing.assert_array_equal(plain.status, watched.status)
+    statuses = [m for _, m in bus.sent if isinstance(m, ServoStatus)]
+    phases = [s.phase for s in statuses]
+    iterations = int(plain.iterations[0])
+    assert phases.count("test_moves") == 6  # three, and three more after retest_after
+    corrections = [s for s in statuses if s.phase in ("coarse", "fine")]
+    assert len(corrections) == iterations and corrections[-1].iteration == iterations
+    assert {s.phase for s in corrections} == {"coarse", "fine"}
+    assert [s.seq for s in statuses] == list(range(1, len(statuses) + 1))
+    # each correction's status holds the estimate whose move it announces
+    log = plain.log
+    first = corrections[0]
+    assert np.isfinite(first.error_mm).all() and len(first.weights) == 3
+    np.testing.assert_allclose(first.command_mm, log.move_mm[0, 0])
+
+
+def test_operator_actions_are_checked_before_they_count() -> None:
+    key = new_key()
+    bus = FakeBus()
+    channel = OperatorChannel(bus, key, CAMERAS)
+    now = time.time_ns()
+
+    def action(seq: int, what: str = "pause", stamp: int | None = None, marks=()) -> Operator:
+        stamp = now if stamp is None else stamp
+        return Operator(action=what, seq=seq, stamp_ns=stamp, marks=marks)
+
+    bus.deliver("operator/command", action(1))  # unsigned
+    bus.deliver("operator/command", sign(action(2), new_key()))  # another key
+    bus.deliver("operator/command", sign(action(3, stamp=now - 60 * 10**9), key))  # old
+    bad_mark = (OperatorMark("cam9", 1.0, 1.0),)
+    bus.deliver("operator/command", sign(action(4, "start", marks=bad_mark), key))
+    assert not channel.paused and channel.started is None and len(channel.refused) == 4
+    assert "cam9" in channel.refused[-1]
+    bus.deliver("operator/command", sign(action(10), key))
+    assert channel.paused
+    bus.deliver("operator/command", sign(action(10, "resume"), key))  # a replay of seq 10
+    assert channel.paused and "replay" in channel.refused[-1]
+    bus.deliver("operator/command", sign(action(11, "resume"), key))
+    assert not channel.paused
+
+
+class _Probed:
+    def __init__(self) -> None:
+        self.probes = 0
+
+    def probe(self) -> None:
+        self.probes += 1
+
+    def position_mm(self) -> np.ndarray:
+        return np.zeros((1, 3))
+
+
+def test_the_start_sends_each_camera_its_clicked_target() -> None:
+    key = new_key()
+    bus = FakeBus()
+    channel = OperatorChannel(bus, key, CAMERAS)
+    live = LiveStatus(bus, "s", CAMERAS)
+    marks = (OperatorMark("cam0", 10.0, 20.0), OperatorMark("cam2", 30.5, 40.0))
+    start = Operator(action="start", seq=1, stamp_ns=time.time_ns(), marks=marks)
+    bus.deliver("operator/command", sign(start, key))
+    world = _Probed()
+    assert channel.wait_start(world, live, 5.0) == marks
+    sent = {k: m for k, m in bus.sent if isinstance(m, TargetMark)}
+    assert set(sent) == {"camera/cam0/mark", "camera/cam2/mark"}
+    assert sent["camera/cam2/mark"].px == (30.5, 40.0)
+
+
+def test_waiting_for_the_start_probes_the_cameras_and_ends_when_the_robot_halts() -> None:
+    bus = FakeBus()
+    channel = OperatorChannel(bus, new_key(), CAMERAS)
+    live = LiveStatus(bus, "s", CAMERAS)
+    world = _Probed()
+    with pytest.raises(StartRefused, match=r"within 0\.6 s"):
+        channel.wait_start(world, live, 0.6)
+    assert world.probes >= 2
+    assert {m.phase for _, m in bus.sent if isinstance(m, ServoStatus)} == {"waiting"}
+    halted = RobotState(
+        seq=3, stamp_ns=1, settled_ns=0, position_mm=(0.0, 0.0, 0.0), status="halted",
+        reason="halt from 'operator': STOP",
+    )  # fmt: skip
+    bus.deliver("robot/state", halted)
+    with pytest.raises(StartRefused, match="STOP"):
+        channel.wait_start(world, live, 5.0)
+
+
+def _scene_image() -> np.ndarray:
+    """A grey image with an orange tool disc and a green target annulus."""
+    cv2 = pytest.importorskip("cv2")
+    image = np.full((240, 320, 3), 90, np.uint8)
+    cv2.circle(image, (100, 80), 8, (255, 120, 0), -1)  # orange (RGB)
+    cv2.circle(image, (220, 160), 12, (0, 200, 0), -1)
+    cv2.circle(image, (220, 160), 4, (20, 20, 20), -1)
+    return image
+
+
+def test_the_clicked_target_is_where_the_camera_tracks_the_target() -> None:
+    image = _scene_image()
+    auto = MarkTracker()
+    assert auto.mark(image) is None, auto.problem
+    operator = OperatorTarget("cam0")
+    operator.on_message("camera/cam0/mark", TargetMark(camera="cam1", px=(1.0, 1.0), stamp_ns=0))
+    assert operator.tracker(auto) is auto  # a mark for another camera is not taken
+    clicked = (224.0, 157.0)  # beside the annulus' centre: the click, not the detection, counts
+    operator.on_message("camera/cam0/mark", TargetMark(camera="cam0", px=clicked, stamp_ns=0))
+    assert operator.tracker(auto) is auto  # it marked already: too late
+    fresh = operator.tracker(MarkTracker())
+    assert fresh.mark(image) is None, fresh.problem
+    assert fresh.target is not None and auto.target is not None
+    np.testing.assert_allclose(fresh.target.position_px, clicked)
+    assert np.linalg.norm(auto.target.position_px - clicked) > 3
+    np.testing.assert_allclose(fresh.tool.position_px, auto.tool.position_px)
+    marks = fresh.track(image)
+    assert marks.target_valid
+    np.testing.assert_allclose(marks.target_px, clicked, atol=0.5)
+
+
+def test_a_click_outside_the_image_is_refused_not_tracked() -> None:
+    image = _scene_image()
+    operator = OperatorTarget("cam0")
+    operator.on_message("camera/cam0/mark", TargetMark(camera="cam0", px=(900.0, 5.0), stamp_ns=0))
+    tracker = operator.tracker(MarkTracker())
+    assert "outside" in (tracker.mark(image) or "")
+    assert not tracker.marked
+    operator.on_message("camera/cam0/mark", TargetMark(camera="cam0", px=(-1.0, 5.0), stamp_ns=0))
+    assert operator.target_px == (900.0, 5.0)  # the negative one was refused

@@ -1,0 +1,232 @@
+"""The operator's page in a real browser (headless Debian Chromium) against the simulated rig.
+
+Each test starts the rig of `eyefuse demo --ui` (servo, MuJoCo robot, three rendering
+camera nodes as processes, the page in this process), drives the page as an operator
+would, and leaves no process behind. Set EYEFUSE_UI_SCREENSHOTS=DIR to keep the
+screenshots (docs/ui.png was made so).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+pytest.importorskip("starlette")
+pytest.importorskip("uvicorn")
+pytest.importorskip("playwright")
+pytest.importorskip("mujoco")
+pytest.importorskip("cv2")
+
+from eyefuse.nodes.schema import Message, RobotState
+from eyefuse.nodes.transport import Bus, Network
+from eyefuse.ui.demo import RunningRig, UiDemo, ui_rig
+from eyefuse.vision.detect import detect_mark
+from eyefuse.vision.features import GREEN_MARK
+
+from .browser import chromium, screenshot_rgb
+
+PAGE = UiDemo(port=0, image_hz=5.0, operator_wait_s=120.0)
+
+
+def _keep(path: Path) -> None:
+    """Copy a screenshot to $EYEFUSE_UI_SCREENSHOTS, if set."""
+    keep = os.environ.get("EYEFUSE_UI_SCREENSHOTS")
+    if keep:
+        Path(keep).mkdir(parents=True, exist_ok=True)
+        shutil.copy(path, Path(keep) / path.name)
+
+
+def _until(what: str, predicate: Any, timeout_s: float, poll_s: float = 0.05) -> Any:
+    end = time.monotonic() + timeout_s
+    while True:
+        value = predicate()
+        if value:
+            return value
+        if time.monotonic() > end:
+            raise AssertionError(f"{what}: not within {timeout_s:g} s")
+        time.sleep(poll_s)
+
+
+def _open(page: Any, running: RunningRig) -> None:
+    """Open the page and wait until every camera's tile shows an image."""
+    page.goto(running.server.url)
+    for name in running.rig.camera_names:
+        page.wait_for_selector(f".tile[data-camera='{name}'][data-loaded-seq]")
+    assert page.inner_text("#rig-name") == running.rig.rig
+    assert running.rig.endpoint in page.inner_text("#rig-endpoints")
+    assert page.inner_text("#rights") == "control enabled"
+
+
+def _target_px(running: RunningRig, camera: str) -> tuple[float, float]:
+    """Where the green target annulus is in the camera's latest image, px: where an
+    operator looking at the tile would click."""
+    import cv2
+
+    got = running.view.image(camera)
+    assert got is not None
+    bgr = cv2.imdecode(np.frombuffer(got[1], np.uint8), cv2.IMREAD_COLOR)
+    blob = detect_mark(np.ascontiguousarray(bgr[..., ::-1]), GREEN_MARK)
+    assert blob is not None, f"no target annulus in {camera}'s image"
+    return float(blob.centre_px[0]), float(blob.centre_px[1])
+
+
+def _click_target(page: Any, running: RunningRig, camera: str) -> tuple[float, float]:
+    """Click the target in the camera's tile; returns the pixel the page marked."""
+    u, v = _target_px(running, camera)
+    frame = page.query_selector(f".tile[data-camera='{camera}'] .frame")
+    box = frame.bounding_box()
+    size = page.evaluate(f"window.eyefuse.tiles['{camera}'].size")
+    frame.click(position={"x": u / size[0] * box["width"], "y": v / size[1] * box["height"]})
+    marked = page.evaluate(f"window.eyefuse.marks['{camera}']")
+    css_px = size[0] / box["width"]  # image px per CSS px: mouse events come in whole CSS px
+    assert marked is not None and np.hypot(marked[0] - u, marked[1] - v) < 1.5 * css_px
+    return float(marked[0]), float(marked[1])
+
+
+def _phase(page: Any) -> str:
+    return str(page.get_attribute("#phase", "data-phase") or "")
+
+
+def _pids_gone(pids: list[int]) -> bool:
+    return all(not Path(f"/proc/{pid}").exists() for pid in pids)
+
+
+def test_the_operator_marks_the_target_starts_and_the_peg_goes_in(tmp_path: Path) -> None:
+    with ui_rig(out_dir=tmp_path / "rig", page=PAGE) as running, chromium(tmp_path / "p") as page:
+        pids = list(running.launcher.pids())
+        _open(page, running)
+        tiles = page.query_selector_all(".tile .frame")
+        assert len(tiles) == 3
+        for tile in tiles:  # rendered views, not blank tiles
+            pixels = screenshot_rgb(tile).astype(float)
+            assert pixels.std() > 15, "a blank camera tile"
+            assert (pixels.max(axis=2) - pixels.min(axis=2)).mean() > 3, "no colour in a tile"
+        assert _phase(page) == "waiting"
+        clicks = {name: _click_target(page, running, name) for name in running.rig.camera_names}
+        page.screenshot(path=str(tmp_path / "ui-start.png"))
+        _keep(tmp_path / "ui-start.png")
+        page.click("#start")
+        _until("the servo starts", lambda: _phase(page) not in ("", "waiting"), 20)
+        _until("the run ends", lambda: _phase(page) == "done", 180, 0.2)
+        code = running.launcher.wait("servo", 60)
+        time.sleep(0.5)  # the last snapshot reaches the page
+        page.screenshot(path=str(tmp_path / "ui-end.png"))
+        _keep(tmp_path / "ui-end.png")
+        summary = json.loads((running.out / "summary.json").read_text())
+        assert code == 0, summary
+        assert summary["inserted"] is True and summary["status"] in ("IMAGE_STEP", "CART_STEP")
+        # the cameras tracked the target the operator clicked
+        snap = running.view.snapshot()
+        for cam in snap["cameras"]:
+            target = cam["points"]["target"]
+            u, v = clicks[cam["name"]]
+            assert target["valid"] and np.hypot(target["u"] - u, target["v"] - v) < 1.5
+        assert len(snap["history"]) == summary["iterations"]
+        assert page.inner_text("#message").startswith(summary["status"])
+    assert _until("every node ended", lambda: _pids_gone(pids), 10)
+
+
+class _RobotWatch:
+    """The robot's states as a separate subscriber sees them (not the page's view)."""
+
+    def __init__(self, bus: Bus) -> None:
+        self.lock = threading.Lock()
+        self.states: list[tuple[int, RobotState]] = []
+        self.commands: list[int] = []
+        self.command_seen = threading.Event()
+        bus.subscribe("robot/state", self._state)
+        bus.subscribe("robot/command", self._command)
+
+    def _state(self, key: str, message: Message) -> None:
+        if isinstance(message, RobotState):
+            with self.lock:
+                self.states.append((time.time_ns(), message))
+
+    def _command(self, key: str, message: Message) -> None:
+        with self.lock:
+            self.commands.append(time.time_ns())
+        self.command_seen.set()
+
+    def first_halted(self) -> tuple[int, RobotState] | None:
+        with self.lock:
+            return next(((t, s) for t, s in self.states if s.status == "halted"), None)
+
+
+def test_stop_mid_motion_halts_the_robot_within_100_ms(tmp_path: Path) -> None:
+    with ui_rig(out_dir=tmp_path / "rig", page=PAGE) as running, chromium(tmp_path / "p") as page:
+        pids = list(running.launcher.pids())
+        network = Network(running.rig.rig, connect=(running.rig.endpoint,))
+        with Bus(network) as bus:
+            watch = _RobotWatch(bus)
+            _open(page, running)
+            page.click("#start")  # no marks: the cameras mark the target themselves
+            _until("two iterations", lambda: int(page.inner_text("#iteration") or 0) >= 2, 120)
+            watch.command_seen.clear()
+            assert watch.command_seen.wait(10), "no move after the second iteration"
+            page.click("#stop")  # as soon as a move was commanded: the arm is moving
+            click_ms = page.evaluate("window.eyefuse.stopClickMs")
+            confirmed = _until(
+                "the page shows the robot's confirmation",
+                lambda: page.get_attribute("#halt", "data-confirmed-ns"),
+                5,
+                0.01,
+            )
+            halted_at, halted = _until("a halted state", watch.first_halted, 5, 0.01)
+            assert abs(int(confirmed) - halted.stamp_ns) < 1000  # a JS number: ~0.3 µs steps
+            robot_ms = halted.stamp_ns / 1e6 - click_ms  # click -> the robot halted
+            arrived_ms = halted_at / 1e6 - click_ms  # click -> its confirmation here
+            sent_ns = running.view.snapshot()["halt"]["sent_ns"]
+            numbers = {
+                "click_to_halt_sent_ms": sent_ns / 1e6 - click_ms,
+                "halt_sent_to_robot_halted_ms": (halted.stamp_ns - sent_ns) / 1e6,
+                "click_to_robot_halted_ms": robot_ms,
+                "click_to_confirmation_received_ms": arrived_ms,
+                "click_to_page_showing_it_ms": page.evaluate("window.eyefuse.confirmShownMs")
+                - click_ms,
+                "interrupted_a_move": "during command" in halted.reason,
+                "halt_reason": halted.reason,
+            }
+            (tmp_path / "stop.json").write_text(json.dumps(numbers, indent=1))
+            print("STOP:", json.dumps(numbers))
+            assert 0 <= robot_ms < 100, numbers
+            assert arrived_ms < 100, numbers
+            assert "operator" in halted.reason
+            assert "ROBOT HALTED" in page.inner_text("#halt")
+            # no move executes after the halt: the servo stops, its commands are refused
+            code = running.launcher.wait("servo", 30)
+            time.sleep(0.5)
+            with watch.lock:
+                after = [s for t, s in watch.states if s.stamp_ns > halted.stamp_ns]
+            assert code == 1
+            assert all(s.status != "ready" for s in after), [(s.status, s.reason) for s in after]
+            moved = [np.subtract(s.position_mm, halted.position_mm) for s in after]
+            assert all(np.linalg.norm(d) < 1e-6 for d in moved)
+            summary = json.loads((running.out / "summary.json").read_text())
+            assert "halted" in summary["stop_reason"] and "operator" in summary["stop_reason"]
+            assert running.view.snapshot()["halt"]["moves_after"] == 0
+    assert _until("every node ended", lambda: _pids_gone(pids), 10)
+
+
+def test_a_camera_that_disappears_says_so_on_its_tile(tmp_path: Path) -> None:
+    with ui_rig(out_dir=tmp_path / "rig", page=PAGE) as running, chromium(tmp_path / "p") as page:
+        pids = list(running.launcher.pids())
+        _open(page, running)
+        running.launcher.kill("cam2")
+        tile = ".tile[data-camera='cam2']"
+        _until("cam2 shown lost", lambda: page.get_attribute(tile, "data-presence") == "lost", 10)
+        assert "CAMERA LOST" in page.inner_text(f"{tile} .gone")
+        for other in ("cam0", "cam1"):
+            assert page.get_attribute(f".tile[data-camera='{other}']", "data-presence") == "live"
+        page.screenshot(path=str(tmp_path / "ui-camera-lost.png"))
+        _keep(tmp_path / "ui-camera-lost.png")
+        page.click("#stop")  # leave the arm halted
+        _until("halted", lambda: page.get_attribute("#halt", "data-confirmed-ns"), 5)
+    assert _until("every node ended", lambda: _pids_gone(pids), 10)
