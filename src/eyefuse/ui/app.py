@@ -214,6 +214,7 @@ def make_app(
                     await socket.send_text(json.dumps({"type": "error", "error": "only stop"}))
                     continue
                 given = data.get("token")
+                reply: dict[str, Any]
                 if not authorised({TOKEN_HEADER: given if isinstance(given, str) else ""}):
                     reply = {"type": "error", "error": "view-only: STOP needs the page's token"}
                 elif not control.can_act:
