@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import pytest
@@ -257,3 +258,26 @@ def test_serving_outside_loopback_needs_a_token(tmp_path, monkeypatch) -> None:
     assert load_token(good) == TOKEN
     monkeypatch.setenv("EYEFUSE_UI_TOKEN", TOKEN)
     assert load_token(None) == TOKEN
+
+
+def test_stop_on_the_websocket_needs_the_token_too() -> None:
+    bus, _, client = page(token=TOKEN)
+    with client.websocket_connect("/ws", headers={"origin": "http://testserver"}) as ws:
+        ws.receive_json()  # the first snapshot
+        ws.send_text(json.dumps({"action": "stop"}))
+        reply = _reply(ws)
+        assert reply["type"] == "error" and "token" in reply["error"] and bus.sent == []
+        ws.send_text(json.dumps({"action": "start"}))
+        assert _reply(ws)["type"] == "error" and bus.sent == []  # only STOP goes this way
+        ws.send_text(json.dumps({"action": "stop", "token": TOKEN}))
+        reply = _reply(ws)
+    assert reply["type"] == "stopped"
+    ((topic, halt),) = bus.sent
+    assert topic == "robot/halt" and halt.stamp_ns == reply["sent_ns"]
+
+
+def _reply(ws) -> dict:
+    """The next message that is not a snapshot."""
+    while "type" not in (message := ws.receive_json()):
+        pass
+    return message

@@ -13,6 +13,7 @@ import os
 import shutil
 import threading
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -25,7 +26,7 @@ pytest.importorskip("playwright")
 pytest.importorskip("mujoco")
 pytest.importorskip("cv2")
 
-from eyefuse.nodes.schema import Message, RobotState
+from eyefuse.nodes.schema import Command, Message, RobotState
 from eyefuse.nodes.transport import Bus, Network
 from eyefuse.ui.demo import RunningRig, UiDemo, ui_rig
 from eyefuse.vision.detect import detect_mark
@@ -34,6 +35,9 @@ from eyefuse.vision.features import GREEN_MARK
 from .browser import chromium, screenshot_rgb
 
 PAGE = UiDemo(port=0, image_hz=5.0, operator_wait_s=120.0)
+SLOW = replace(PAGE, robot_pace=4.0)
+"""The arm at a quarter of its speed: a 100 mm move takes 0.8 s, so that a click on a busy
+machine (Playwright's round trips take up to 0.2 s there) lands while the arm moves."""
 
 
 def _keep(path: Path) -> None:
@@ -137,11 +141,12 @@ def test_the_operator_marks_the_target_starts_and_the_peg_goes_in(tmp_path: Path
 class _RobotWatch:
     """The robot's states as a separate subscriber sees them (not the page's view)."""
 
-    def __init__(self, bus: Bus) -> None:
+    def __init__(self, bus: Bus, long_mm: float) -> None:
         self.lock = threading.Lock()
         self.states: list[tuple[int, RobotState]] = []
-        self.commands: list[int] = []
-        self.command_seen = threading.Event()
+        self.commands: list[Command] = []
+        self.long_mm = long_mm
+        self.long_move = threading.Event()  # a correction move of at least `long_mm`
         bus.subscribe("robot/state", self._state)
         bus.subscribe("robot/command", self._command)
 
@@ -151,9 +156,12 @@ class _RobotWatch:
                 self.states.append((time.time_ns(), message))
 
     def _command(self, key: str, message: Message) -> None:
+        if not isinstance(message, Command):
+            return
         with self.lock:
-            self.commands.append(time.time_ns())
-        self.command_seen.set()
+            self.commands.append(message)
+        if message.seq > 3 and np.linalg.norm(message.delta_mm) >= self.long_mm:
+            self.long_move.set()  # after the test moves (commands 1-3)
 
     def first_halted(self) -> tuple[int, RobotState] | None:
         with self.lock:
@@ -161,17 +169,17 @@ class _RobotWatch:
 
 
 def test_stop_mid_motion_halts_the_robot_within_100_ms(tmp_path: Path) -> None:
-    with ui_rig(out_dir=tmp_path / "rig", page=PAGE) as running, chromium(tmp_path / "p") as page:
+    with ui_rig(out_dir=tmp_path / "rig", page=SLOW) as running, chromium(tmp_path / "p") as page:
         pids = list(running.launcher.pids())
         network = Network(running.rig.rig, connect=(running.rig.endpoint,))
         with Bus(network) as bus:
-            watch = _RobotWatch(bus)
+            watch = _RobotWatch(bus, long_mm=80.0)  # 0.64 s at a quarter of 0.5 m/s
             _open(page, running)
             page.click("#start")  # no marks: the cameras mark the target themselves
-            _until("two iterations", lambda: int(page.inner_text("#iteration") or 0) >= 2, 120)
-            watch.command_seen.clear()
-            assert watch.command_seen.wait(10), "no move after the second iteration"
-            page.click("#stop")  # as soon as a move was commanded: the arm is moving
+            assert watch.long_move.wait(60), "no correction move of 80 mm or more"
+            # the arm is on its way (its moves take real time here); a real mouse click,
+            # without Playwright's waiting for the button to be still (it is, and enabled)
+            page.locator("#stop").click(force=True)
             click_ms = page.evaluate("window.eyefuse.stopClickMs")
             confirmed = _until(
                 "the page shows the robot's confirmation",
@@ -199,6 +207,7 @@ def test_stop_mid_motion_halts_the_robot_within_100_ms(tmp_path: Path) -> None:
             assert 0 <= robot_ms < 100, numbers
             assert arrived_ms < 100, numbers
             assert "operator" in halted.reason
+            assert "during command" in halted.reason, "the halt did not come mid-motion"
             assert "ROBOT HALTED" in page.inner_text("#halt")
             # no move executes after the halt: the servo stops, its commands are refused
             code = running.launcher.wait("servo", 30)

@@ -14,6 +14,7 @@ only these few lines, and a run of the demo must not depend on a daemon.
 from __future__ import annotations
 
 import ctypes
+import functools
 import logging
 import os
 import signal
@@ -47,16 +48,22 @@ class NodeSpec:
         name: a short unique name (its log is NAME.log).
         args: the arguments after `eyefuse`, e.g. ("node", "camera", "--name", "cam0").
         essential: the rig cannot go on without it (its early exit stops the rig).
+        nice: added to its scheduling niceness (> 0: it yields the CPU to the others; the
+            simulated rig's rendering cameras do, so that a halt never waits behind them).
     """
 
     name: str
     args: tuple[str, ...]
     essential: bool = True
+    nice: int = 0
 
 
-def _die_with_parent() -> None:  # pragma: no cover - runs in the child
-    """In the child before exec: SIGTERM when the launcher dies; a process group of its own."""
+def _die_with_parent(nice: int = 0) -> None:  # pragma: no cover - runs in the child
+    """In the child before exec: SIGTERM when the launcher dies; a process group of its own;
+    `nice` added to its niceness."""
     os.setpgrp()
+    if nice > 0:
+        os.nice(nice)
     try:
         libc = ctypes.CDLL(None, use_errno=True)
         libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
@@ -113,7 +120,7 @@ class Launcher:
             stdout=log_file,
             stderr=subprocess.STDOUT,
             env=self._env,
-            preexec_fn=_die_with_parent,
+            preexec_fn=functools.partial(_die_with_parent, spec.nice),
         )
         self.nodes[spec.name] = _Running(spec, process, log_file)
         log.info("started %s (pid %d): %s", spec.name, process.pid, " ".join(spec.args))

@@ -15,7 +15,7 @@ import socket
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from types import FrameType
 
@@ -30,7 +30,12 @@ from .control import Control
 from .server import PageServer, check_binding
 from .view import RigView
 
-__all__ = ["RunningRig", "UiDemo", "run_ui_demo", "ui_rig"]
+__all__ = ["CAMERA_NICE", "RunningRig", "UiDemo", "run_ui_demo", "ui_rig"]
+
+CAMERA_NICE = 10
+"""The simulated camera nodes' added niceness: on one machine their rendering (Mesa's
+llvmpipe, every core) would otherwise delay the robot node's and the page's handling
+of a STOP by tens of ms on a busy machine (on a real rig they are other machines)."""
 
 
 @dataclass(frozen=True)
@@ -48,6 +53,8 @@ class UiDemo:
             500 ms, since the page and the browser share the machine with the rig (a
             camera whose frame misses it is invalid for that frame; the first test move's
             frame missed in two cameras leaves H undetermined).
+        robot_pace: the simulated arm's moves take this many times their simulated time
+            (1: real time, as the operator would see a real arm move; `--scene-pace`).
     """
 
     host: str = "127.0.0.1"
@@ -57,6 +64,7 @@ class UiDemo:
     operator_wait_s: float = 3600.0
     linger_s: float | None = None
     frame_deadline_ms: float = 2000.0
+    robot_pace: float = 1.0
 
 
 def _wait_listening(endpoint: str, timeout_s: float) -> None:
@@ -124,6 +132,7 @@ def ui_rig(
         endpoint=free_endpoint(),
         servo_args=servo_args,
         camera_args=("--operator-marks", "--image-rate", str(page.image_hz)),
+        robot_args=("--scene-pace", str(page.robot_pace)),  # the operator watches it move
     )
     with Launcher(out / "logs", key=key) as launcher:
         launcher.start(rig.servo(out))
@@ -134,8 +143,9 @@ def ui_rig(
             settings = PageSettings(token=page.token, endpoints=(rig.endpoint,))
             server = PageServer(make_app(view, control, settings), page.host, page.port).start()
             try:
-                for spec in [rig.robot(), *(rig.camera(j) for j in range(n_cameras))]:
-                    launcher.start(spec)
+                launcher.start(rig.robot())
+                for j in range(n_cameras):  # rendering yields the CPU to the robot's halt
+                    launcher.start(replace(rig.camera(j), nice=CAMERA_NICE))
                 yield RunningRig(rig, launcher, server, view, control, out)
             finally:
                 server.stop()

@@ -6,20 +6,24 @@ so a camera node that renders the scene at the joints this driver reports
 (`RobotState.joints`, the whole `qpos`) sees what `SceneWorld` would. A move is
 `Arm.move_by` (a straight set-point path, then settling); a guarded move is
 `Arm.guarded_move` along the delta's direction for at most its length. Speeds are in
-simulated time; a move takes as much wall time as the physics needs. A halt is checked
-between physics steps (`Arm.interrupted`): the arm holds where it is.
+simulated time; a move takes as much wall time as the physics needs, or, with
+`--scene-pace K` (the operator's page: a person watches and may press STOP), K times as
+long as it takes in simulated time (paced between physics steps; K = 1: real time). A
+halt is checked between physics steps (`Arm.interrupted`): the arm holds where it is.
 """
 
 from __future__ import annotations
 
 import argparse
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ..._optional import import_mujoco
+from ...errors import ConfigError
 from ...scene.arm import Q_SEED, Arm, IKError
 from ...scene.config import DemoConfig, SceneConfig, load_demo_config
 from ...scene.frames import R_TASK, task_to_world, world_to_task
@@ -67,12 +71,17 @@ class SceneDriver:
     Args:
         config: the scene (its arm, hole and start; the cameras are not rendered here).
         guarded_speed_mm_s: the set-point speed of a guarded move, mm/s.
+        pace: wall seconds per simulated second during moves (0: unpaced).
     """
 
     name = "scene"
     repeatability_mm = DEFAULT_REPEATABILITY_MM
 
-    def __init__(self, config: SceneConfig, guarded_speed_mm_s: float = 20.0) -> None:
+    def __init__(
+        self, config: SceneConfig, guarded_speed_mm_s: float = 20.0, pace: float = 0.0
+    ) -> None:
+        if not (0.0 <= pace <= 100.0):
+            raise ConfigError("--scene-pace", pace, "wall seconds per simulated second in [0, 100]")
         mj = import_mujoco()
         self.config = config
         self.model = mj.MjModel.from_xml_string(build_mjcf(config))
@@ -84,7 +93,21 @@ class SceneDriver:
         self.arm.settle()
         self.guarded_speed_mm_s = guarded_speed_mm_s
         self._halted = threading.Event()
-        self.arm.interrupted = self._halted.is_set
+        self.pace = float(pace)
+        self._paced_from = (0.0, 0.0)  # (simulated, wall) time the move started
+        self.arm.interrupted = self._interrupted if pace > 0 else self._halted.is_set
+
+    def _interrupted(self) -> bool:
+        """Between two physics steps: wait until the wall clock has caught up with the
+        simulation (a halt ends the wait at once); whether to stop."""
+        sim0, wall0 = self._paced_from
+        ahead = self.pace * (float(self.data.time) - sim0) - (time.monotonic() - wall0)
+        if ahead > 0:
+            self._halted.wait(ahead)
+        return self._halted.is_set()
+
+    def _pace(self) -> None:
+        self._paced_from = (float(self.data.time), time.monotonic())
 
     def position_mm(self) -> FloatArray:
         return world_to_task(self.arm.tool_point_m(), self.config.task_origin_mm)
@@ -93,6 +116,7 @@ class SceneDriver:
         delta = as_delta(delta_mm)
         if self._halted.is_set():
             return
+        self._pace()
         try:
             self.arm.move_by(R_TASK @ delta / 1000.0)
         except IKError as error:
@@ -105,6 +129,7 @@ class SceneDriver:
             raise DriverError("a guarded move needs a direction: the delta is 0 mm long")
         if self._halted.is_set():
             return float(self.arm.contact_force_n())
+        self._pace()
         try:
             result = self.arm.guarded_move(
                 R_TASK @ (delta / length),
@@ -141,6 +166,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="TOML",
         help="the demo's TOML file (its [scene]; default: the defaults of examples/scene.toml)",
     )
+    group.add_argument(
+        "--scene-pace",
+        type=float,
+        default=0.0,
+        metavar="K",
+        help="a move takes K times its simulated time on the wall clock (1: real time; "
+        "default 0: as fast as it computes)",
+    )
 
 
 def from_args(args: argparse.Namespace) -> SceneDriver:
@@ -149,4 +182,4 @@ def from_args(args: argparse.Namespace) -> SceneDriver:
     Raises:
         ConfigError: the config file is unreadable or holds a bad value.
     """
-    return SceneDriver(load_demo_config(args.config).scene)
+    return SceneDriver(load_demo_config(args.config).scene, pace=args.scene_pace)
