@@ -333,6 +333,7 @@ def _on_rig(bus: Bus, args: argparse.Namespace, config: DemoConfig, signals: _Si
     if args.record is not None:
         recorder = Recorder(bus, args.record, _metadata(config, args, cameras, servo_id, settings))
     files: list[str] = []
+    live: LiveStatus | None = None
     reason = "the servo finished"
     try:
         world = NetworkWorld(bus, cameras, load_key(args.key_file), servo_id, settings)
@@ -362,6 +363,8 @@ def _on_rig(bus: Bus, args: argparse.Namespace, config: DemoConfig, signals: _Si
             files.append(str(recorder.close()))
     network = world.stats.as_dict()
     network["refused_undecodable"] = dict(bus.stats.refused)
+    if live is not None:  # the operator page's status: how many, and their cost here
+        network["status"] = {"messages": live.seq, "publish_us": live.publish_ns / 1000}
     return _Run(done, world, network, files, setup_s)
 
 

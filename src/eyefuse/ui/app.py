@@ -63,7 +63,7 @@ class PageSettings:
     """
 
     token: str | None = None
-    push_s: float = 0.05
+    push_s: float = 0.1
     endpoints: tuple[str, ...] = ()
 
 

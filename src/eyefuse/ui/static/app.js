@@ -161,7 +161,8 @@ function updateTile(cam) {
   t.el.dataset.presence = cam.presence;
   t.el.classList.toggle("lost", cam.presence === "lost");
   t.el.classList.toggle("marked", !!ui.marks[cam.name]);
-  t.presence.textContent = cam.presence;
+  t.presence.textContent = { live: "live", lost: "LOST", quiet: "idle", waiting: "waiting" }[cam.presence] || cam.presence;
+  t.presence.title = cam.presence === "quiet" ? "no camera sends: the servo asks for no frames" : "";
   t.presence.className = "presence " + (cam.presence === "live" ? "ok" : cam.presence === "lost" ? "bad" : "");
   t.use.textContent = cam.state ? cam.state.replace("_", " ") : "";
   t.use.className = "use state-" + (cam.state || "none");

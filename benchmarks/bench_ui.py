@@ -1,0 +1,218 @@
+"""What the operator page's live view costs the servo loop.
+
+    python benchmarks/bench_ui.py [--runs 3] [--json FILE] [--no-browser]
+
+The simulated rig of `eyefuse demo --nodes` (servo, the MuJoCo robot unpaced, three
+rendering camera nodes; OS processes on loopback) runs the same seed `--runs` times in
+each of two configurations, alternating:
+
+  without   the servo publishes no status (--no-status); the cameras send a JPEG a
+            second (`demo --nodes`' default); no page.
+  with      the servo publishes its status at every event; the cameras send 5 JPEG a
+            second; the page's server runs in this process (RigView, uvicorn) and, unless
+            --no-browser, headless Chromium shows the page over the WebSocket.
+
+Both start with `--operator` and are started by a signed START from this process once
+ready (the browser has loaded the page), so both run the same procedure on the same
+images: the same commands, the same number of frames. The servo's iteration time is its
+approach's wall time per frame (seconds.servo / frames in summary.json); the direct cost
+is the time the servo spends publishing its status (summary.json's `network.status`,
+measured around each publication in the servo's process). Prints per configuration the median over the runs, and the relative
+difference; `--json` writes every run.
+
+The camera nodes, the robot, the page's process and the browser share this machine's
+cores, so the figure includes what they take from the servo; on a real rig the cameras
+are other machines. A loaded machine (other jobs) widens the spread: the load average is
+printed with the figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import tempfile
+import time
+from contextlib import ExitStack
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from eyefuse.nodes.launch import Launcher
+from eyefuse.nodes.rig import SimulatedRig, free_endpoint
+from eyefuse.nodes.schema import new_key
+from eyefuse.nodes.transport import Bus, Network
+from eyefuse.ui.app import PageSettings, make_app
+from eyefuse.ui.control import Control
+from eyefuse.ui.demo import _wait_listening
+from eyefuse.ui.server import PageServer
+from eyefuse.ui.view import RigView
+
+CHROMIUM = "/usr/bin/chromium"
+ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+
+
+def _run(with_page: bool, browser: bool, seed: int, work: Path) -> dict[str, Any]:
+    """One run of the rig; the servo's figures from its summary.json."""
+    out = work / f"{'with' if with_page else 'without'}-{time.monotonic_ns()}"
+    servo_args = ("--operator", "--operator-wait-s", "120", "--frame-deadline-ms", "2000")
+    if not with_page:
+        servo_args += ("--no-status",)
+    rig = SimulatedRig(
+        seed=seed,
+        endpoint=free_endpoint(),
+        servo_args=servo_args,
+        camera_args=("--image-rate", "5" if with_page else "1"),
+    )
+    key = new_key()
+    with ExitStack() as stack:
+        launcher = stack.enter_context(Launcher(out / "logs", key=key))
+        launcher.start(rig.servo(out))
+        _wait_listening(rig.endpoint, 60)
+        bus = stack.enter_context(Bus(Network(rig.rig, connect=(rig.endpoint,))))
+        view = RigView(bus, rig.camera_names)
+        control = Control(bus, key, view)
+        if with_page:
+            app = make_app(view, control, PageSettings(endpoints=(rig.endpoint,)))
+            server = PageServer(app, port=0).start()
+            stack.callback(server.stop)
+        launcher.start(rig.robot())
+        for j in range(rig.n_cameras):
+            launcher.start(rig.camera(j))
+        end = time.monotonic() + 60
+        while (view.snapshot()["servo"] or {}).get("phase") != "waiting" and with_page:
+            if time.monotonic() > end:
+                raise RuntimeError("the servo did not come up")
+            time.sleep(0.1)
+        if with_page and browser:
+            page = _browser(stack, work)
+            page.goto(server.url)
+            page.wait_for_selector(".tile")
+        if not with_page:  # no status: wait for the servo's log line instead
+            log = out / "logs" / "servo.log"
+            while "waiting for the operator" not in log.read_text(errors="replace"):
+                if time.monotonic() > end:
+                    raise RuntimeError("the servo did not come up")
+                time.sleep(0.1)
+        control.act("start")
+        code = launcher.wait("servo", 300)
+    summary = json.loads((out / "summary.json").read_text())
+    latency = summary["network"]["latency"]
+    frames = int(summary["frames"])
+    status = summary["network"].get("status", {})
+    return {
+        "with_page": with_page,
+        "exit": code,
+        "status": summary["status"],
+        "iterations": summary["iterations"],
+        "frames": frames,
+        "servo_s": summary["seconds"]["servo"],
+        "per_frame_ms": 1000 * summary["seconds"]["servo"] / frames,
+        "observed_to_move_us": latency["observed_to_move"].get("median"),
+        "status_messages": status.get("messages", 0),
+        "status_publish_us_per_frame": status.get("publish_us", 0.0) / frames,
+        "frame_to_command_us": latency["frame_to_command"].get("median"),
+        "trigger_to_frame_us": latency["trigger_to_frame"].get("median"),
+        "command_to_answer_us": latency["command_to_answer"].get("median"),
+    }
+
+
+def _browser(stack: ExitStack, work: Path) -> Any:
+    from playwright.sync_api import sync_playwright
+
+    playwright = stack.enter_context(sync_playwright())
+    profile = tempfile.mkdtemp(dir=work)
+    context = playwright.chromium.launch_persistent_context(
+        profile, executable_path=CHROMIUM, headless=True, args=ARGS
+    )
+    stack.callback(context.close)
+    return context.new_page()
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--runs", type=int, default=3, help="runs per configuration (3)")
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--no-browser", action="store_true", help="the page's server only")
+    parser.add_argument("--json", type=Path, help="write every run here")
+    args = parser.parse_args()
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    load0 = os.getloadavg()
+    runs: list[dict[str, Any]] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(args.runs):
+            for with_page in (False, True):
+                run = _run(with_page, not args.no_browser, args.seed, Path(tmp))
+                runs.append(run)
+                print(
+                    f"run {i + 1} {'with   ' if with_page else 'without'}: {run['status']} "
+                    f"{run['frames']} frames, {run['per_frame_ms']:.1f} ms a frame, servo "
+                    f"compute {run['observed_to_move_us']:.0f} µs",
+                    flush=True,
+                )
+    load1 = os.getloadavg()
+    table: dict[str, dict[str, float]] = {}
+    for name, flag in (("without", False), ("with", True)):
+        chosen = [r for r in runs if r["with_page"] is flag]
+        table[name] = {
+            key: float(np.median([r[key] for r in chosen]))
+            for key in (
+                "per_frame_ms",
+                "observed_to_move_us",
+                "frame_to_command_us",
+                "status_publish_us_per_frame",
+            )
+        }
+    same = len({(r["status"], r["frames"], r["iterations"]) for r in runs}) == 1
+    rel = table["with"]["per_frame_ms"] / table["without"]["per_frame_ms"] - 1
+    direct = table["with"]["status_publish_us_per_frame"] / (1000 * table["with"]["per_frame_ms"])
+    print(f"\nmedians over {args.runs} runs each (the same run every time: {same})")
+    for name, row in table.items():
+        print(
+            f"  {name:7}  {row['per_frame_ms']:7.1f} ms a frame   servo compute "
+            f"{row['observed_to_move_us']:6.0f} µs   frame to command "
+            f"{row['frame_to_command_us']:6.0f} µs"
+        )
+    print(f"  the live view's cost: {100 * rel:+.1f} % of the iteration time in all")
+    print(
+        f"  the status's publication in the servo: {table['with']['status_publish_us_per_frame']:.0f}"
+        f" µs a frame, {100 * direct:.3f} % of its iteration time"
+    )
+    print(f"  load average before {load0[0]:.2f}, after {load1[0]:.2f} ({os.cpu_count()} cores)")
+    if args.json:
+        args.json.write_text(
+            json.dumps(
+                {
+                    "runs": runs,
+                    "medians": table,
+                    "relative_cost": rel,
+                    "direct_cost": direct,
+                    "same_run": same,
+                    "browser": not args.no_browser,
+                    "load_average": [load0, load1],
+                    "machine": {
+                        "cpus": os.cpu_count(),
+                        "python": sys.version.split()[0],
+                        "platform": platform.platform(),
+                    },
+                },
+                indent=1,
+            )
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
