@@ -17,8 +17,8 @@ ready (the browser has loaded the page), so both run the same procedure on the s
 images: the same commands, the same number of frames. The servo's iteration time is its
 approach's wall time per frame (seconds.servo / frames in summary.json); the direct cost
 is the time the servo spends publishing its status (summary.json's `network.status`,
-measured around each publication in the servo's process). Prints per configuration the median over the runs, and the relative
-difference; `--json` writes every run.
+measured around each publication in the servo's process). Prints per configuration the
+median over the runs, and the relative difference; `--json` writes every run.
 
 The camera nodes, the robot, the page's process and the browser share this machine's
 cores, so the figure includes what they take from the servo; on a real rig the cameras
@@ -186,9 +186,10 @@ def main() -> int:
             f"{row['frame_to_command_us']:6.0f} µs"
         )
     print(f"  the live view's cost: {100 * rel:+.1f} % of the iteration time in all")
+    publish = table["with"]["status_publish_us_per_frame"]
     print(
-        f"  the status's publication in the servo: {table['with']['status_publish_us_per_frame']:.0f}"
-        f" µs a frame, {100 * direct:.3f} % of its iteration time"
+        f"  the status's publication in the servo: {publish:.0f} µs a frame, "
+        f"{100 * direct:.3f} % of its iteration time"
     )
     print(f"  load average before {load0[0]:.2f}, after {load1[0]:.2f} ({os.cpu_count()} cores)")
     if args.json:
