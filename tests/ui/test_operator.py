@@ -3,6 +3,7 @@ operator's click becomes the camera's target."""
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -113,8 +114,15 @@ def test_the_start_sends_each_camera_its_clicked_target() -> None:
     world = _Probed()
     assert channel.wait_start(world, live, 5.0) == marks
     sent = {k: m for k, m in bus.sent if isinstance(m, TargetMark)}
-    assert set(sent) == {"camera/cam0/mark", "camera/cam2/mark"}
+    assert set(sent) == {f"camera/{c}/mark" for c in CAMERAS}
     assert sent["camera/cam2/mark"].px == (30.5, 40.0)
+    assert all(map(math.isnan, sent["camera/cam1/mark"].px))  # not clicked: automatic
+    automatic = OperatorTarget("cam1")
+    assert not automatic.decided
+    automatic.on_message("camera/cam1/mark", sent["camera/cam1/mark"])
+    assert automatic.decided and automatic.target_px is None
+    tracker = MarkTracker()
+    assert automatic.tracker(tracker) is tracker
 
 
 def test_waiting_for_the_start_probes_the_cameras_and_ends_when_the_robot_halts() -> None:

@@ -12,9 +12,11 @@ first image that shows both in full (`vision.marks.MarkTracker`), or given with
 corrupt or of another size, gives invalid points, never a crash; SIGINT and SIGTERM stop
 the node, which closes the bus and releases the source.
 
-With `--operator-marks` (the operator's page, `eyefuse ui`) a triggered camera answers the
-servo's probes before the run with a preview image to click in, and cuts the target's
-template where the servo's `TargetMark` says the operator clicked (`nodes.operator`).
+With `--operator-marks` (the operator's page, `eyefuse ui`) the camera cuts the target's
+template where the servo's `TargetMark` says the operator clicked (`nodes.operator`): a
+triggered camera answers the servo's probes before the run with a preview image to click
+in; a free-running one sends its images as always and marks nothing until the mark (or
+the word to mark automatically) comes with the operator's start.
 
 A fault for the rig's fault tests: `--delay-ms MS` (from the `--delay-after`-th captured
 frame on) publishes every `Points` MS later than it would, with its true capture time (a
@@ -322,6 +324,11 @@ class CameraNode:
             self.bus.publish(self._image_key, image)
 
     def _marks(self, capture: Capture) -> Marks:
+        if self.operator is not None and self.tracker.frames == 0 and capture.image is not None:
+            if not (self.source.triggered or self.operator.decided):  # free-running: wait
+                self._report("waiting for the operator's start (the target's mark)")
+                return Marks.invalid()
+            self.tracker = self.operator.tracker(self.tracker)
         if capture.marks is not None:
             self._report(None)
             return capture.marks
@@ -487,7 +494,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     out.add_argument(
         "--operator-marks",
         action="store_true",
-        help="triggered: previews before the run; the target where the operator clicked",
+        help="the target where the operator clicked (triggered: previews before the run; "
+        "free-running: no marking before the operator's start)",
     )
     fault = parser.add_argument_group("faults (for the rig's fault tests)")
     fault.add_argument(

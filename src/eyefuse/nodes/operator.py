@@ -306,7 +306,8 @@ class OperatorChannel:
         self, world: Any, live: LiveStatus, timeout_s: float
     ) -> tuple[OperatorMark, ...]:
         """Wait for the operator's "start"; meanwhile probe the cameras every 0.5 s (their
-        previews) and publish "waiting". Then send each marked camera its `TargetMark`.
+        previews) and publish "waiting". Then send every camera its `TargetMark` (NaN
+        where the operator clicked none: that camera marks the target automatically).
 
         Returns:
             The operator's marks.
@@ -331,10 +332,11 @@ class OperatorChannel:
             live.publish("waiting", world)
             with self._cond:
                 self._cond.wait(timeout=0.5)
-        for mark in started.marks:
+        clicked = {m.camera: (m.u, m.v) for m in started.marks}
+        for name in self.cameras:  # NaN: mark automatically (a free-running camera waits)
+            px = clicked.get(name, (math.nan, math.nan))
             self.bus.publish(
-                f"camera/{mark.camera}/mark",
-                TargetMark(camera=mark.camera, px=(mark.u, mark.v), stamp_ns=time.time_ns()),
+                f"camera/{name}/mark", TargetMark(camera=name, px=px, stamp_ns=time.time_ns())
             )
         log.info(
             "started by the operator; target marked in %s",
@@ -358,15 +360,20 @@ class OperatorTarget:
         self.camera = camera
         self._lock = threading.Lock()
         self.target_px: tuple[float, float] | None = None
+        self.decided = False  # a `TargetMark` arrived: clicked, or NaN (automatic)
 
     def on_message(self, key: str, message: Message) -> None:
-        if isinstance(message, TargetMark) and message.camera == self.camera:
-            u, v = float(message.px[0]), float(message.px[1])
-            if math.isfinite(u) and math.isfinite(v) and min(u, v) >= 0:
-                with self._lock:
-                    self.target_px = (u, v)
-            else:
-                log.warning("camera %s: refused the target mark (%s, %s) px", self.camera, u, v)
+        if not isinstance(message, TargetMark) or message.camera != self.camera:
+            return
+        u, v = float(message.px[0]), float(message.px[1])
+        if math.isfinite(u) and math.isfinite(v) and min(u, v) >= 0:
+            with self._lock:
+                self.target_px, self.decided = (u, v), True
+        elif math.isnan(u) and math.isnan(v):
+            with self._lock:
+                self.decided = True  # no click here: automatic marking
+        else:
+            log.warning("camera %s: refused the target mark (%s, %s) px", self.camera, u, v)
 
     def tracker(self, current: MarkTracker) -> MarkTracker:
         """`current` if no click arrived or it has marked already; else a tracker that

@@ -125,7 +125,9 @@ function cross(g, x, y, r, colour, width = 2) {
 function draw(t) {
   const cam = camera(t.name);
   const c = t.canvas, g = c.getContext("2d");
-  c.width = c.clientWidth; c.height = c.clientHeight;
+  if (c.width !== c.clientWidth || c.height !== c.clientHeight) {
+    c.width = c.clientWidth; c.height = c.clientHeight;
+  }
   g.clearRect(0, 0, c.width, c.height);
   const size = imageSize(t, cam);
   if (!size) return;
@@ -156,12 +158,27 @@ function draw(t) {
   }
 }
 
+function setText(el, text) {
+  if (el.textContent !== text) el.textContent = text;
+}
+
 function updateTile(cam) {
   const t = tile(cam.name);
+  // redraw only what changed: a tile's text and overlay cost the browser's CPU, which a
+  // simulated rig shares with the servo (bench_ui.py)
+  if (cam.image_seq >= 0 && cam.image_seq !== t.seq && !t.loading) {
+    t.seq = cam.image_seq; t.loading = true; t.loadingSeq = cam.image_seq;
+    t.img.src = `/api/image/${encodeURIComponent(cam.name)}?seq=${cam.image_seq}`;
+  }
+  const { silent_s, ...shown } = cam;
+  const lostFor = cam.presence === "lost" ? Math.round(silent_s) : 0;
+  const sig = JSON.stringify([shown, lostFor, ui.marks[cam.name] || null, ui.suggestions[cam.name] || null]);
+  if (sig === t.sig) return;
+  t.sig = sig;
   t.el.dataset.presence = cam.presence;
   t.el.classList.toggle("lost", cam.presence === "lost");
   t.el.classList.toggle("marked", !!ui.marks[cam.name]);
-  t.presence.textContent = { live: "live", lost: "LOST", quiet: "idle", waiting: "waiting" }[cam.presence] || cam.presence;
+  setText(t.presence, { live: "live", lost: "LOST", quiet: "idle", waiting: "waiting" }[cam.presence] || cam.presence);
   t.presence.title = cam.presence === "quiet" ? "no camera sends: the servo asks for no frames" : "";
   t.presence.className = "presence " + (cam.presence === "live" ? "ok" : cam.presence === "lost" ? "bad" : "");
   t.use.textContent = cam.state ? cam.state.replace("_", " ") : "";
@@ -169,22 +186,21 @@ function updateTile(cam) {
   t.weight.textContent = cam.weight === null ? "" : `w ${fmt(cam.weight, 3)}`;
   const lost = cam.presence === "lost";
   t.gone.classList.toggle("hidden", !lost);
-  if (lost) t.gone.textContent = `CAMERA LOST\nnothing for ${fmt(cam.silent_s, 1)} s`;
+  if (lost) t.gone.textContent = `CAMERA LOST\nnothing for ${fmt(cam.silent_s, 0)} s`;
   const p = cam.points || {};
   const px = (q) => (q && q.valid ? `(${fmt(q.u, 1)}, ${fmt(q.v, 1)})` : "not seen");
   const m = ui.marks[cam.name];
   t.foot.innerHTML = `tool ${px(p.tool)} · target ${px(p.target)}` +
     (cam.goal_px && cam.goal_px[0] !== null ? ` · goal (${fmt(cam.goal_px[0], 1)}, ${fmt(cam.goal_px[1], 1)})` : "") +
     (m ? `<br>marked target (${fmt(m[0], 1)}, ${fmt(m[1], 1)})` : "");
-  if (cam.image_seq >= 0 && cam.image_seq !== t.seq && !t.loading) {
-    t.seq = cam.image_seq; t.loading = true; t.loadingSeq = cam.image_seq;
-    t.img.src = `/api/image/${encodeURIComponent(cam.name)}?seq=${cam.image_seq}`;
-  }
   draw(t);
 }
 
 // --- the servo panel, the plot and the path ----------------------------------------------
 function plot(history) {
+  const sig = history.length + ":" + JSON.stringify(history[history.length - 1] || null);
+  if (sig === plot.sig) return;
+  plot.sig = sig;
   const c = $("plot"), g = c.getContext("2d");
   g.clearRect(0, 0, c.width, c.height);
   const pts = history.filter((h) => h.error_mm !== null && h.error_mm > 0);
@@ -215,6 +231,9 @@ function plot(history) {
 }
 
 function path(state) {
+  const sig = `${state.robot.positions.length}:${state.history.length}:${state.servo ? state.servo.phase : ""}`;
+  if (sig === path.sig) return;
+  path.sig = sig;
   const c = $("path"), g = c.getContext("2d");
   g.clearRect(0, 0, c.width, c.height);
   const reported = state.robot.positions.filter((p) => p[0] !== null);
@@ -248,9 +267,9 @@ function refresh() {
   $("rig-name").textContent = st.rig;
   st.cameras.forEach(updateTile);
   const s = st.servo;
-  $("phase").textContent = s ? s.phase.replace("_", " ") : "no servo yet";
+  setText($("phase"), s ? s.phase.replace("_", " ") : "no servo yet");
   $("phase").dataset.phase = s ? s.phase : "";
-  $("iteration").textContent = s ? s.iteration : "–";
+  setText($("iteration"), s ? String(s.iteration) : "–");
   $("error").textContent = s && s.error_norm_mm !== null
     ? `${fmt(s.error_norm_mm)} mm` + (s.sigma_mm !== null ? ` ± ${fmt(s.sigma_mm)} mm` : " (no covariance)") : "–";
   $("error-vec").textContent = s ? vec(s.error_mm, 2) : "–";
