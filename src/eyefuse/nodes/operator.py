@@ -29,6 +29,7 @@ import logging
 import math
 import threading
 import time
+from collections import deque
 from collections.abc import Sequence
 from typing import Any, Literal
 
@@ -63,7 +64,13 @@ def _triple(values: Any) -> tuple[float, float, float]:
 
 
 class LiveStatus:
-    """Publishes the servo's `ServoStatus` on `servo/status` (from the servo's thread).
+    """Publishes the servo's `ServoStatus` on `servo/status`.
+
+    Once `start`ed, `publish` only builds the message and queues it; a thread of its own
+    sends what is queued every `interval_s`, in order, so that the servo's thread never
+    waits on the transport for the page (on a busy machine a publication that wakes the
+    transport's threads can cost the caller milliseconds: `benchmarks/bench_ui.py`).
+    `close` sends what is left and stops the thread. Not started, `publish` sends at once.
 
     Args:
         bus: the servo's bus.
@@ -71,6 +78,7 @@ class LiveStatus:
         cameras: the camera names in the servo's order.
         goal_mm: (3,) the configured goal (hole + dc), mm.
         enabled: publish (False: the wrappers only hand on, for the benchmark).
+        interval_s: how often the thread sends what is queued, s.
     """
 
     def __init__(
@@ -80,6 +88,7 @@ class LiveStatus:
         cameras: Sequence[str],
         goal_mm: Any = _NAN3,
         enabled: bool = True,
+        interval_s: float = 0.05,
     ) -> None:
         self.bus, self.servo_id, self.cameras = bus, servo_id, tuple(cameras)
         self.goal_mm, self.enabled = _triple(goal_mm), enabled
@@ -89,8 +98,40 @@ class LiveStatus:
         self.frame: Frame | None = None  # the last estimate's, until its move is made
         self.estimate: Estimate | None = None
         self.observation: Observation | None = None
-        self.publish_ns = 0  # time spent publishing (the benchmark reads it)
+        self.publish_ns = 0  # the servo thread's time in `publish` (the benchmark reads it)
         self._last: dict[str, Any] = {}  # the last estimate's fields, until the next
+        self.interval_s = interval_s
+        self._outbox: deque[ServoStatus] = deque()
+        self._stop = threading.Event()
+        self._sender: threading.Thread | None = None
+
+    def start(self) -> LiveStatus:
+        """Send from a thread of its own from now on."""
+        if self._sender is None and self.enabled:
+            self._sender = threading.Thread(target=self._send, name="status", daemon=True)
+            self._sender.start()
+        return self
+
+    def close(self) -> None:
+        """Send what is queued; stop the thread."""
+        if self._sender is not None:
+            self._stop.set()
+            self._sender.join(timeout=5.0)
+            self._sender = None
+        self._drain()
+
+    def _send(self) -> None:
+        while not self._stop.wait(self.interval_s):
+            self._drain()
+
+    def _drain(self) -> None:
+        while self._outbox:
+            message = self._outbox.popleft()
+            try:
+                self.bus.publish("servo/status", message)
+            except Exception:  # the session closing: the page misses the last status
+                log.debug("status not sent", exc_info=True)
+                return
 
     def publish(
         self, phase: Phase, world: Any = None, command_mm: Any = None, **extra: Any
@@ -117,7 +158,10 @@ class LiveStatus:
             goal_mm=self.goal_mm,
             **(fields | extra),
         )
-        self.bus.publish("servo/status", message)
+        if self._sender is not None:
+            self._outbox.append(message)
+        else:
+            self.bus.publish("servo/status", message)
         self.publish_ns += time.perf_counter_ns() - t0
 
     def _estimate_fields(self, frame: Frame, est: Estimate) -> dict[str, Any]:

@@ -356,6 +356,8 @@ def _on_rig(bus: Bus, args: argparse.Namespace, config: DemoConfig, signals: _Si
             raise
         finally:
             signals.quiet = True
+            if live is not None:
+                live.close()
             world.close(reason)
     finally:
         signals.quiet = True
@@ -378,11 +380,15 @@ def _live(
     if args.no_status and not args.operator:
         return None, world
     goal = np.asarray(config.scene.hole_mm) + np.asarray(config.procedure.goal_offset_mm)
-    live = LiveStatus(bus, world.servo_id, cameras, goal, enabled=not args.no_status)
+    live = LiveStatus(bus, world.servo_id, cameras, goal, enabled=not args.no_status).start()
     channel = None
     if args.operator:
         channel = OperatorChannel(bus, load_key(args.key_file), cameras)
-        channel.wait_start(world, live, args.operator_wait_s)
+        try:
+            channel.wait_start(world, live, args.operator_wait_s)
+        except BaseException:
+            live.close()
+            raise
     return live, OperatorWorld(world, live, channel)
 
 
