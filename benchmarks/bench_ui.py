@@ -64,6 +64,40 @@ ARGS = [
 ]
 
 
+def _cpu_s(pids: list[int]) -> float:
+    """User + system CPU seconds the processes `pids` have used so far (Linux /proc)."""
+    tick = os.sysconf("SC_CLK_TCK")
+    total = 0
+    for pid in pids:
+        try:
+            fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        total += int(fields[11]) + int(fields[12])  # utime, stime
+    return total / tick
+
+
+def _browser_pids(profile: str) -> list[int]:
+    """The Chromium processes of the profile `profile` (its command lines name it; the
+    renderers are the browser process's children)."""
+    browsers = []
+    for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
+        try:
+            if profile in cmdline.read_bytes().decode(errors="replace"):
+                browsers.append(int(cmdline.parent.name))
+        except OSError:
+            continue
+    children = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            ppid = int(stat.read_text().rsplit(")", 1)[1].split()[1])
+        except (OSError, ValueError, IndexError):
+            continue
+        if ppid in browsers:
+            children.append(int(stat.parent.name))
+    return sorted(set(browsers + children))
+
+
 def _run(with_page: bool, browser: bool, seed: int, work: Path) -> dict[str, Any]:
     """One run of the rig; the servo's figures from its summary.json."""
     out = work / f"{'with' if with_page else 'without'}-{time.monotonic_ns()}"
@@ -96,18 +130,24 @@ def _run(with_page: bool, browser: bool, seed: int, work: Path) -> dict[str, Any
             if time.monotonic() > end:
                 raise RuntimeError("the servo did not come up")
             time.sleep(0.1)
+        browser_pids: list[int] = []
         if with_page and browser:
-            page = _browser(stack, work)
+            page, profile = _browser(stack, work)
             page.goto(server.url)
             page.wait_for_selector(".tile")
+            browser_pids = _browser_pids(profile)
         if not with_page:  # no status: wait for the servo's log line instead
             log = out / "logs" / "servo.log"
             while "waiting for the operator" not in log.read_text(errors="replace"):
                 if time.monotonic() > end:
                     raise RuntimeError("the servo did not come up")
                 time.sleep(0.1)
+        page_cpu0, browser_cpu0, wall0 = time.process_time(), _cpu_s(browser_pids), time.monotonic()
         control.act("start")
         code = launcher.wait("servo", 300)
+        wall = time.monotonic() - wall0
+        page_cpu = (time.process_time() - page_cpu0) if with_page else 0.0
+        browser_cpu = _cpu_s(browser_pids) - browser_cpu0
     summary = json.loads((out / "summary.json").read_text())
     latency = summary["network"]["latency"]
     frames = int(summary["frames"])
@@ -119,6 +159,9 @@ def _run(with_page: bool, browser: bool, seed: int, work: Path) -> dict[str, Any
         "iterations": summary["iterations"],
         "frames": frames,
         "servo_s": summary["seconds"]["servo"],
+        "servo_cpu_ms_per_frame": 1000 * summary["seconds"]["servo_cpu"] / frames,
+        "page_cpu_share": page_cpu / wall,  # the page's process: CPU s per wall s
+        "browser_cpu_share": browser_cpu / wall,
         "per_frame_ms": 1000 * summary["seconds"]["servo"] / frames,
         "observed_to_move_us": latency["observed_to_move"].get("median"),
         "status_messages": status.get("messages", 0),
@@ -138,7 +181,7 @@ def _browser(stack: ExitStack, work: Path) -> Any:
         profile, executable_path=CHROMIUM, headless=True, args=ARGS
     )
     stack.callback(context.close)
-    return context.new_page()
+    return context.new_page(), profile
 
 
 def main() -> int:
@@ -170,6 +213,9 @@ def main() -> int:
             key: float(np.median([r[key] for r in chosen]))
             for key in (
                 "per_frame_ms",
+                "servo_cpu_ms_per_frame",
+                "page_cpu_share",
+                "browser_cpu_share",
                 "observed_to_move_us",
                 "frame_to_command_us",
                 "status_publish_us_per_frame",
@@ -185,6 +231,16 @@ def main() -> int:
             f"{row['observed_to_move_us']:6.0f} µs   frame to command "
             f"{row['frame_to_command_us']:6.0f} µs"
         )
+    cpu = table["with"]["servo_cpu_ms_per_frame"] / table["without"]["servo_cpu_ms_per_frame"] - 1
+    print(
+        f"  the servo process's CPU a frame: {table['without']['servo_cpu_ms_per_frame']:.2f} ms "
+        f"without, {table['with']['servo_cpu_ms_per_frame']:.2f} ms with ({100 * cpu:+.1f} %)"
+    )
+    print(
+        f"  CPU the page takes while the servo runs: its process "
+        f"{100 * table['with']['page_cpu_share']:.0f} % of a core, the browser "
+        f"{100 * table['with']['browser_cpu_share']:.0f} %"
+    )
     print(f"  the live view's cost: {100 * rel:+.1f} % of the iteration time in all")
     publish = table["with"]["status_publish_us_per_frame"]
     print(
@@ -199,6 +255,7 @@ def main() -> int:
                     "runs": runs,
                     "medians": table,
                     "relative_cost": rel,
+                    "servo_cpu_relative": cpu,
                     "direct_cost": direct,
                     "same_run": same,
                     "browser": not args.no_browser,

@@ -193,16 +193,17 @@ def run_task(
     from .operator import LiveEstimator
 
     rig = RobotInsertion(world, config.scene)
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     if live is None:
         result = approach(rig, config.procedure)
     else:
         proc = config.procedure
         estimator = LiveEstimator(make_estimator(proc.estimator), live)
         result = servo(rig, estimator, proc.servo_config())
-    t1 = time.perf_counter()
+    t1, cpu1 = time.perf_counter(), time.process_time()
     insertion = insert(rig, result) if task == "peg-in-hole" else None
-    return TaskResult(result, insertion, {"servo": t1 - t0, "insertion": time.perf_counter() - t1})
+    seconds = {"servo": t1 - t0, "insertion": time.perf_counter() - t1}
+    return TaskResult(result, insertion, seconds | {"servo_cpu": cpu1 - cpu0})
 
 
 def summary(config: DemoConfig, task: str, done: TaskResult, frames: list[Any]) -> dict[str, Any]:
