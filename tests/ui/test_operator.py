@@ -15,10 +15,10 @@ from eyefuse.nodes.operator import (
     LiveEstimator,
     LiveStatus,
     OperatorChannel,
-    OperatorTarget,
     OperatorWorld,
     StartRefused,
 )
+from eyefuse.nodes.operator_target import OperatorTarget
 from eyefuse.nodes.schema import (
     Operator,
     OperatorMark,
@@ -183,3 +183,52 @@ def test_a_click_outside_the_image_is_refused_not_tracked() -> None:
     assert not tracker.marked
     operator.on_message("camera/cam0/mark", TargetMark(camera="cam0", px=(-1.0, 5.0), stamp_ns=0))
     assert operator.target_px == (900.0, 5.0)  # the negative one was refused
+
+
+class _Arm:
+    """A world that records its moves."""
+
+    n_runs, n_cameras = 1, 3
+
+    def __init__(self) -> None:
+        self.moves: list[np.ndarray] = []
+
+    def move(self, delta_mm: np.ndarray, active: np.ndarray) -> None:
+        self.moves.append(np.asarray(delta_mm))
+
+    def position_mm(self) -> np.ndarray:
+        return np.zeros((1, 3))
+
+
+def test_pause_holds_the_next_move_until_resume_or_the_robot_halts() -> None:
+    import threading
+
+    key = new_key()
+    bus = FakeBus()
+    channel = OperatorChannel(bus, key, CAMERAS)
+    live = LiveStatus(bus, "s", CAMERAS)
+    arm = _Arm()
+    world = OperatorWorld(arm, live, channel)
+    stamp = time.time_ns()
+    bus.deliver("operator/command", sign(Operator(action="pause", seq=1, stamp_ns=stamp), key))
+    mover = threading.Thread(target=world.move, args=(np.ones((1, 3)), np.ones(1, bool)))
+    mover.start()
+    mover.join(timeout=1.2)
+    assert mover.is_alive() and arm.moves == []  # held
+    assert any(isinstance(m, ServoStatus) and m.phase == "paused" for _, m in bus.sent)
+    bus.deliver("operator/command", sign(Operator(action="resume", seq=2, stamp_ns=stamp), key))
+    mover.join(timeout=5)
+    assert not mover.is_alive() and len(arm.moves) == 1
+    # paused again, then the robot halts (the operator's STOP): the hold ends, the move is
+    # handed to the rig, which refuses to send it (`NetworkWorld` after a halted state)
+    bus.deliver("operator/command", sign(Operator(action="pause", seq=3, stamp_ns=stamp), key))
+    mover = threading.Thread(target=world.move, args=(np.ones((1, 3)), np.ones(1, bool)))
+    mover.start()
+    mover.join(timeout=0.6)
+    assert mover.is_alive()
+    halted = RobotState(
+        seq=9, stamp_ns=1, settled_ns=0, position_mm=(0.0, 0.0, 0.0), status="halted"
+    )
+    bus.deliver("robot/state", halted)
+    mover.join(timeout=5)
+    assert not mover.is_alive() and channel.halted

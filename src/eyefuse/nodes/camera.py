@@ -47,7 +47,7 @@ from .._optional import import_cv2
 from ..errors import ConfigError
 from ..vision.marks import ManualMarks, Marks, MarkTracker
 from .cli import add_network_arguments, network_from_args, numbers
-from .operator import OperatorTarget
+from .operator_target import OperatorTarget
 from .schema import Image, Message, Points, RobotState, TrackedPoint, Trigger
 from .sources import SPECS, Capture, Source, SourceError, open_source
 from .transport import Bus

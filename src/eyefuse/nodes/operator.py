@@ -37,10 +37,6 @@ import numpy as np
 
 from ..core.estimators.base import Estimate, Estimator, Frame
 from ..errors import ConfigError, EyefuseError
-from ..vision.detect import detect_mark
-from ..vision.features import GREEN_MARK, ORANGE_MARK
-from ..vision.marks import ManualMarks, MarkTracker
-from ..vision.template import TrackerConfig
 from ..world import Observation, WorldWrapper
 from .schema import Message, Operator, OperatorMark, RobotState, ServoStatus, TargetMark, verify
 from .transport import Bus
@@ -387,76 +383,3 @@ class OperatorChannel:
             ", ".join(m.camera for m in started.marks) or "no camera (automatic marking)",
         )
         return started.marks
-
-
-# --- the camera node's side ------------------------------------------------------------
-
-
-class OperatorTarget:
-    """A camera node's copy of where the operator clicked the target (its `TargetMark`),
-    taken on Zenoh's thread; `tracker` makes the marking use it (before the first frame).
-
-    Args:
-        camera: the camera's name (marks for another are ignored).
-    """
-
-    def __init__(self, camera: str) -> None:
-        self.camera = camera
-        self._lock = threading.Lock()
-        self.target_px: tuple[float, float] | None = None
-        self.decided = False  # a `TargetMark` arrived: clicked, or NaN (automatic)
-
-    def on_message(self, key: str, message: Message) -> None:
-        if not isinstance(message, TargetMark) or message.camera != self.camera:
-            return
-        u, v = float(message.px[0]), float(message.px[1])
-        if math.isfinite(u) and math.isfinite(v) and min(u, v) >= 0:
-            with self._lock:
-                self.target_px, self.decided = (u, v), True
-        elif math.isnan(u) and math.isnan(v):
-            with self._lock:
-                self.decided = True  # no click here: automatic marking
-        else:
-            log.warning("camera %s: refused the target mark (%s, %s) px", self.camera, u, v)
-
-    def tracker(self, current: MarkTracker) -> MarkTracker:
-        """`current` if no click arrived or it has marked already; else a tracker that
-        marks the tool as `current` would and cuts the target at the click."""
-        with self._lock:
-            target = self.target_px
-        if target is None or current.frames:
-            return current
-        log.info("camera %s: the operator's target at (%.1f, %.1f) px", self.camera, *target)
-        return _ClickedTarget(current.tracking, current.manual, target)
-
-
-class _ClickedTarget(MarkTracker):
-    """`MarkTracker` whose target is the operator's click: the tool is marked as usual
-    (given with --mark-tool, or detected in full view), the target's template is cut at
-    the click, of the size of the target mark detected in the image (else `ManualMarks`'
-    default size)."""
-
-    def __init__(
-        self, tracking: TrackerConfig, manual: ManualMarks | None, target_px: tuple[float, float]
-    ) -> None:
-        super().__init__(tracking)  # automatic marking: `_detect`, overridden here
-        self.given, self.clicked_px = manual, target_px
-
-    def _detect(self, image: Any) -> Any:
-        default = ManualMarks((0.0, 0.0), (0.0, 0.0)).size_px
-        tool_found: tuple[Any, Any]
-        if self.given is not None:
-            side = self.given.size_px
-            tool_found = (np.array(self.given.tool_px, dtype=float), np.array([side, side]))
-        else:
-            tool = detect_mark(image, ORANGE_MARK)
-            if tool is None or tool.touches_border:
-                return "the tool mark is not (fully) in view"
-            tool_found = (tool.centre_px, tool.size_px)
-        h, w = image.shape[:2]
-        u, v = self.clicked_px
-        if not (u <= w - 1 and v <= h - 1):
-            return f"the operator's target ({u:g}, {v:g}) lies outside the {w}x{h} image"
-        target = detect_mark(image, GREEN_MARK)
-        size = target.size_px if target is not None else np.array([default, default])
-        return tool_found, (np.array([u, v], dtype=float), size)
