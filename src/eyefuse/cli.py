@@ -225,6 +225,8 @@ def _demo(args: argparse.Namespace) -> int:
             )
         if args.nodes:
             raise ConfigError("--nodes", True, "not with --sim (the nodes run the MuJoCo scene)")
+        if args.ui:
+            raise ConfigError("--ui", True, "not with --sim (the page shows the MuJoCo rig)")
         print(run_sim_demo(out=args.out, seed=args.seed, method=args.method or "paper"))
         return 0
     if args.ui:
@@ -232,7 +234,7 @@ def _demo(args: argparse.Namespace) -> int:
         from .ui.server import load_token
 
         page = UiDemo(args.host, args.port, load_token(args.token_file), args.image_hz)
-        print(run_ui_demo(args.config, args.out, args.seed, args.method, page, on_ready=print))
+        run_ui_demo(args.config, args.out, args.seed, args.method, page, on_ready=print)
         return 0
     if args.nodes:
         from .experiments.demos import run_nodes_demo

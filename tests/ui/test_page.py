@@ -127,7 +127,11 @@ def test_the_operator_marks_the_target_starts_and_the_peg_goes_in(tmp_path: Path
         summary = json.loads((running.out / "summary.json").read_text())
         assert code == 0, summary
         assert summary["inserted"] is True and summary["status"] in ("IMAGE_STEP", "CART_STEP")
-        # the cameras tracked the target the operator clicked
+        # the cameras tracked the target the operator clicked (each says it took the click;
+        # automatic marking would find nearly the same centre)
+        for name in running.rig.camera_names:
+            log = (running.out / "logs" / f"{name}.log").read_text()
+            assert "the operator's target at" in log, name
         snap = running.view.snapshot()
         for cam in snap["cameras"]:
             target = cam["points"]["target"]

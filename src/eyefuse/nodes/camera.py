@@ -13,7 +13,7 @@ corrupt or of another size, gives invalid points, never a crash; SIGINT and SIGT
 the node, which closes the bus and releases the source.
 
 With `--operator-marks` (the operator's page, `eyefuse ui`) the camera cuts the target's
-template where the servo's `TargetMark` says the operator clicked (`nodes.operator`): a
+template where the servo's `TargetMark` says the operator clicked (`nodes.operator_target`): a
 triggered camera answers the servo's probes before the run with a preview image to click
 in; a free-running one sends its images as always and marks nothing until the mark (or
 the word to mark automatically) comes with the operator's start.
