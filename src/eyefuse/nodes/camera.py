@@ -293,6 +293,13 @@ class CameraNode:
             self._publish(Capture(time.time_ns(), problem=problem), trigger.seq)
             return
         if self.operator is not None and self.tracker.frames == 0:
+            if not self.operator.wait(self.settings.state_timeout_s):
+                log.warning(
+                    "camera %s: no target mark came with the start within %g s (is the "
+                    "servo started with --operator?): marking automatically",
+                    self.settings.name,
+                    self.settings.state_timeout_s,
+                )
             self.tracker = self.operator.tracker(self.tracker)
         if self.source.mark_first and self.tracker.frames == 0:
             first = self.source.capture(state)  # an image of its own, as SceneWorld marks
@@ -494,8 +501,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     out.add_argument(
         "--operator-marks",
         action="store_true",
-        help="the target where the operator clicked (triggered: previews before the run; "
-        "free-running: no marking before the operator's start)",
+        help="the target where the operator clicked, with a servo started with --operator "
+        "(triggered: previews before the run; free-running: no marking before the start)",
     )
     fault = parser.add_argument_group("faults (for the rig's fault tests)")
     fault.add_argument(

@@ -41,7 +41,17 @@ class OperatorTarget:
         self.camera = camera
         self._lock = threading.Lock()
         self.target_px: tuple[float, float] | None = None
-        self.decided = False  # a `TargetMark` arrived: clicked, or NaN (automatic)
+        self._decided = threading.Event()  # a `TargetMark` arrived: clicked, or NaN
+
+    @property
+    def decided(self) -> bool:
+        """Whether the operator's start has said where the target is (or: automatic)."""
+        return self._decided.is_set()
+
+    def wait(self, timeout_s: float) -> bool:
+        """Wait up to `timeout_s` for the mark; whether it came. (The servo sends it before
+        its first trigger, but Zenoh may hand the two to the node on different threads.)"""
+        return self._decided.wait(timeout_s)
 
     def on_message(self, key: str, message: Message) -> None:
         if not isinstance(message, TargetMark) or message.camera != self.camera:
@@ -49,10 +59,10 @@ class OperatorTarget:
         u, v = float(message.px[0]), float(message.px[1])
         if math.isfinite(u) and math.isfinite(v) and min(u, v) >= 0:
             with self._lock:
-                self.target_px, self.decided = (u, v), True
+                self.target_px = (u, v)
+            self._decided.set()
         elif math.isnan(u) and math.isnan(v):
-            with self._lock:
-                self.decided = True  # no click here: automatic marking
+            self._decided.set()  # no click here: automatic marking
         else:
             log.warning("camera %s: refused the target mark (%s, %s) px", self.camera, u, v)
 
