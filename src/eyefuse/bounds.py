@@ -28,6 +28,20 @@ offset o (m_k = o + c_k) and the target g are unknown; they share no frame noise
 
 A_j(x) = ∂π_j/∂x (2×3, px/mm), the true local Jacobian.
 
+Orientation (issue 11), calibrated cameras: the tool carries K points at known offsets r_k
+(tool frame), the target K points s_k (target frame); each frame sees point k of a mark
+at x + R r_k. The unknowns are each mark's pose perturbation (δx, δω) (base frame; the
+known moves carry the tool's from frame to frame unchanged: rotations about the tool
+point and translations commute with a base-frame perturbation of the start pose). A
+point's image has the gradient A_j(x_k) [I, −[R r_k]×] (2×6), so
+
+    I_tool = (1/σ²) Σ_frames Σ_j Σ_k Gᵀ G,   Cov(δω̂_tool) ⪰ [I_tool⁻¹]_ωω,
+
+the target likewise over its frames, and the relative rotation δω_tool − δω_target
+(the orientation error, to first order) has Cov ⪰ the sum of the two (they share no
+frame noise). Knowing the cameras and the marks' layouts only adds information, so the
+bound holds for any unbiased estimator that does not know them.
+
 A covariance bound C becomes a bound on the mean distance through the Gaussian it
 implies: E‖x‖ for x ~ N(0, C) (`mean_distance`).
 """
@@ -37,7 +51,14 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["affine_bound", "calibrated_bound", "mean_distance", "nominal_offsets"]
+__all__ = [
+    "affine_bound",
+    "calibrated_bound",
+    "mean_distance",
+    "nominal_offsets",
+    "pose_information",
+    "orientation_bound",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -162,3 +183,56 @@ def mean_distance(cov: FloatArray, step: float = 0.5) -> FloatArray:
     log_mgf = -0.5 * np.log1p(2.0 * lam[..., None, :] * t[:, None]).sum(axis=-1)
     integrand = -np.expm1(log_mgf) * np.exp(-u / 2)
     return np.asarray(integrand.sum(axis=-1) * step / (2.0 * np.sqrt(np.pi)), dtype=float)
+
+
+def _skew(v: FloatArray) -> FloatArray:
+    """(..., 3) -> (..., 3, 3) the cross-product matrices [v]×."""
+    out = np.zeros((*v.shape, 3))
+    out[..., 0, 1], out[..., 0, 2] = -v[..., 2], v[..., 1]
+    out[..., 1, 0], out[..., 1, 2] = v[..., 2], -v[..., 0]
+    out[..., 2, 0], out[..., 2, 1] = -v[..., 1], v[..., 0]
+    return out
+
+
+def pose_information(jacobians: FloatArray, levers_mm: FloatArray) -> FloatArray:
+    """Fisher information of one frame about a mark's pose (δx mm, δω rad), per σ² = 1.
+
+    Args:
+        jacobians: (..., J, K, 2, 3) true image Jacobians at the K points, px/mm.
+        levers_mm: (..., K, 3) the points relative to the mark's origin, base frame, mm.
+
+    Returns:
+        (..., 6, 6) Σ_j Σ_k Gᵀ G with G = A_jk [I, −[l_k]×], px² per unit.
+    """
+    lever = -_skew(levers_mm)  # (..., K, 3, 3)
+    eye = np.broadcast_to(np.eye(3), lever.shape)
+    basis = np.concatenate([eye, lever], axis=-1)  # (..., K, 3, 6)
+    G = np.einsum("...jkui,...kil->...jkul", jacobians, basis)
+    return np.asarray(np.einsum("...jkui,...jkul->...il", G, G), dtype=float)
+
+
+def orientation_bound(
+    tool_information: FloatArray,
+    target_information: FloatArray,
+    target_frames: FloatArray,
+    noise_px: float,
+) -> FloatArray:
+    """Calibrated-camera CRB on the orientation error (module docstring), degrees².
+
+    Args:
+        tool_information: (B, T + K, 6, 6) `pose_information` of the tool in each tool
+            frame (the T test-move frames first).
+        target_information: (B, 6, 6) `pose_information` of the target in one frame.
+        target_frames: (K',) frame counts n_t to evaluate at; the tool's information of
+            the first T + n_t frames is used (as `calibrated_bound`).
+        noise_px: σ, px.
+
+    Returns:
+        (B, K', 3, 3) the bound on the covariance of the rotation error vector, deg².
+    """
+    n_targets = np.asarray(target_frames, dtype=int)
+    T = tool_information.shape[1] - int(n_targets.max())
+    info_tool = np.cumsum(tool_information, axis=1)[:, T + n_targets - 1]
+    info_target = n_targets[None, :, None, None] * target_information[:, None]
+    cov = np.linalg.inv(info_tool)[..., 3:, 3:] + np.linalg.inv(info_target)[..., 3:, 3:]
+    return np.asarray(cov * noise_px**2 * np.rad2deg(1.0) ** 2, dtype=float)

@@ -19,6 +19,8 @@ from .errors import MeasurementError
 __all__ = [
     "MAX_ABS_PX",
     "Observation",
+    "PointsObservation",
+    "PoseWorld",
     "World",
     "WorldWrapper",
     "check_observation",
@@ -75,6 +77,23 @@ class Observation:
             np.where(runs[:, None], other.tool_valid, self.tool_valid),
             np.where(runs[:, None], other.target_valid, self.target_valid),
         )
+
+
+@dataclass(frozen=True)
+class PointsObservation:
+    """One frame of K track points on the tool and K on the target, every camera and run.
+
+    Attributes:
+        tool_px: (B, J, K, 2) image of tool point k in camera j, px.
+        target_px: (B, J, K, 2) image of target point k, px.
+        tool_valid: (B, J, K) whether camera j saw tool point k (each point its own).
+        target_valid: (B, J, K) the same for the target points.
+    """
+
+    tool_px: FloatArray
+    target_px: FloatArray
+    tool_valid: BoolArray
+    target_valid: BoolArray
 
 
 def check_observation(obs: Observation, B: int, J: int) -> Observation:
@@ -198,6 +217,32 @@ class World(Protocol):
 
         Proprioception, not vision: the servo uses it only for the workspace safety box.
         """
+        ...
+
+
+
+@runtime_checkable
+class PoseWorld(World, Protocol):
+    """A world whose tool carries K track points and turns (issue 11): the `World`
+    methods move and show point 0 (the tool point); these add the other points and
+    rotations."""
+
+    @property
+    def n_points(self) -> int:
+        """K, the track points of each mark (point 0 is the tool/target point)."""
+        ...
+
+    def observe_points(self) -> PointsObservation:
+        """Take one frame of every track point from every camera."""
+        ...
+
+    def rotate(self, rotvec_deg: FloatArray, active: BoolArray) -> None:
+        """Turn the tool about the tool point by `rotvec_deg` (B, 3), a rotation vector in
+        the tool's own frame, degrees; only `active` (B,) runs turn."""
+        ...
+
+    def orientation(self) -> FloatArray:
+        """(B, 3, 3) the tool's orientation (tool to base) as the robot reports it."""
         ...
 
 

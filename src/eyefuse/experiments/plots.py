@@ -19,6 +19,7 @@ __all__ = [
     "end_distribution_figure",
     "faults_figure",
     "fig4_figure",
+    "orientation_figure",
     "residual_figure",
     "save_figure",
     "table3_figure",
@@ -234,4 +235,49 @@ def residual_figure(curves: dict[int, dict[str, Any]], path: Path) -> Path:
         ax.set_title(f"paper placement, J = {J}, σ = 5 px")
         ax.grid(alpha=0.3, which="both")
     axes[0][0].legend(fontsize=8)
+    return save_figure(fig, path)
+
+
+def orientation_figure(
+    curves: dict[int, dict[str, Any]], faults: Sequence[dict[str, Any]], path: Path
+) -> Path:
+    """The orientation study: per camera count, each method's mean true orientation error
+    after n turns with the calibrated bound at the checkpoints; then the error after 50
+    turns with one of three cameras failing, per failure mode.
+
+    Args:
+        curves: J -> {"methods": {name: (K + 1,) deg}, "bound": {n: deg}}.
+        faults: the fault rows (mode, method, angle_mean_deg).
+        path: the PNG to write.
+    """
+    plt = pyplot()
+    panels = len(curves) + (1 if faults else 0)
+    fig, axes = plt.subplots(1, panels, figsize=(5.2 * panels, 4.4), squeeze=False)
+    for ax, (J, c) in zip(axes[0], sorted(curves.items()), strict=False):
+        for name, y in c["methods"].items():
+            n = np.arange(len(y))
+            ax.plot(n[1:], y[1:], lw=2.2 if name.startswith("km-") else 1.2, label=name)
+        ns = sorted(c["bound"])
+        ax.plot(ns, [c["bound"][n] for n in ns], "ko--", lw=1.2, label="CRB calibrated")
+        ax.set_yscale("log")
+        ax.set_xlabel("correction turns n")
+        ax.set_ylabel("mean orientation error [deg]")
+        ax.set_title(f"paper placement, J = {J}, σ = √5 px, θ = 20°")
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=8)
+    if faults:
+        ax = axes[0][-1]
+        modes = list(dict.fromkeys(r["mode"] for r in faults))
+        methods = list(dict.fromkeys(r["method"] for r in faults))
+        x = np.arange(len(modes))
+        width = 0.8 / len(methods)
+        for i, m in enumerate(methods):
+            y = [next(r["angle_mean_deg"]["50"] for r in faults if r["mode"] == mo and r["method"] == m) for mo in modes]
+            ax.bar(x + i * width, y, width, label=m)
+        ax.set_xticks(x + 0.4 - width / 2)
+        ax.set_xticklabels(modes, rotation=45, ha="right", fontsize=8)
+        ax.set_ylabel("mean orientation error after 50 turns [deg]")
+        ax.set_title("one of three cameras failing")
+        ax.grid(alpha=0.3, axis="y")
+        ax.legend(fontsize=8)
     return save_figure(fig, path)

@@ -1,0 +1,149 @@
+"""Position and orientation in two coupled stages, both run by THE servo loop (issue 11).
+
+1. Position: `servo` on the world's tool point (point 0 of each mark) with the moves in
+   the tool's frame (`ToolFrameView`), so that `goal_offset_mm` Δc is in the tool frame.
+2. Orientation: `servo` on `OrientationView`: the three test moves are turns about the
+   tool's own axes, the "cameras" are the track-point contrasts of every camera, the
+   estimate is the rotation vector that puts the tool's frame on the target's. Turns are
+   about the tool point, so they leave stage 1's result where it was.
+3. Position again, in the tool's frame as stage 2 left it (≈ the target's frame): Δc is
+   then along the target's axes ("50 mm above the hole" along a tilted hole's axis).
+
+The stages are coupled through the world only (the tool point stage 1 reached is where
+stage 2 turns about; the frame stage 2 reached is the frame stage 3 offsets in). The
+alternative, one fusion equation with six unknowns, is `core.orientation.stacked`;
+docs/orientation.md compares the two on the same runs.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ..core.estimators.base import Estimator
+from ..core.estimators.rls import KnownMotionRLS, RLSSettings
+from ..core.health import HealthSettings
+from ..core.orientation.views import OrientationView, ToolFrameView
+from ..core.safety import SafetyLimits
+from ..core.termination import Termination
+from ..errors import ConfigError
+from ..world import PoseWorld
+from .config import ServoConfig
+from .loop import servo
+from .result import ServoResult
+
+__all__ = [
+    "ORIENTATION_HEALTH",
+    "ROTATION_CURVATURE",
+    "PoseResult",
+    "orientation_config",
+    "pose_servo",
+    "rotation_rls",
+]
+
+ROTATION_CURVATURE = 1e-2
+"""κ of `km-rls` in the orientation stage, px/deg². A turn's image curves on the scale of a
+radian: the second derivative of r sin θ is the first times θ, so κ ≈ ‖r‖·π/180 for a
+Jacobian row of ‖r‖ px/deg; a 100 mm mark at the paper's 0.64 px/mm gives ‖r‖ ≈ 0.6-1
+px/deg, κ ≈ 1e-2 (the position stage's 3e-4 px/mm² would trust frames 30° away)."""
+
+ORIENTATION_HEALTH = HealthSettings(test_snr=1e-3, min_test_px=1e-3)
+"""The camera monitor of the orientation stage: the default, except that a contrast camera
+is BLIND only when its test-move images are (nearly) zero. A contrast is the image of one
+3D vector: a turn about that vector does not move it, so its F^j has rank 1 by geometry,
+not by failure (with the position stage's thresholds 25 % of healthy contrast cameras
+were declared BLIND and their information thrown away: mean error 1.79° instead of 0.64°,
+J = 2, σ = √5 px, 300 runs)."""
+
+
+def rotation_rls() -> Estimator:
+    """`km-rls` for the orientation stage (κ = `ROTATION_CURVATURE`)."""
+    return KnownMotionRLS(RLSSettings(curvature_px_per_mm2=ROTATION_CURVATURE))
+
+
+def orientation_config(
+    test_move_deg: float = 20.0,
+    gain: float = 0.425,
+    termination: Termination | None = None,
+    frames_per_pose: int = 4,
+    max_turn_deg: float = 30.0,
+    health: HealthSettings | None = ORIENTATION_HEALTH,
+) -> ServoConfig:
+    """The orientation stage's `ServoConfig` (its "mm" are degrees).
+
+    Args:
+        test_move_deg: each of the three test turns about the tool's x, y, z axes, deg.
+        gain: s, the down-scaling of each correction turn.
+        termination: e.g. `Termination((ImageStep(2), RotationStep(0.1)), 200)`; None: 50
+            correction turns, no other criterion.
+        frames_per_pose: frames averaged at every test pose (a contrast moves 0.6-1 px
+            a degree: four frames halve H's noise, which the position stage's H-quality
+            test needs to let 20° test turns through without making them longer).
+        max_turn_deg: the largest correction turn, deg.
+        health: the camera monitor (`ORIENTATION_HEALTH`; None: every valid contrast at
+            weight 1).
+    """
+    if not (np.isfinite(test_move_deg) and 0 < test_move_deg <= 90):
+        raise ConfigError("test_move_deg", test_move_deg, "a turn in (0, 90] degrees")
+    if not (np.isfinite(max_turn_deg) and 0 < max_turn_deg <= 90):
+        raise ConfigError("max_turn_deg", max_turn_deg, "a turn in (0, 90] degrees")
+    d = float(test_move_deg)
+    return ServoConfig(
+        test_moves_mm=((d, 0.0, 0.0), (0.0, d, 0.0), (0.0, 0.0, d)),
+        gain=gain,
+        termination=termination or Termination((), 50),
+        frames_per_pose=frames_per_pose,
+        safety=SafetyLimits(
+            max_step_mm=max_turn_deg,
+            divergence_margin_mm=5.0,  # deg: the estimate may grow by noise this much
+            max_pieces=8,
+        ),
+        health=health,
+    )
+
+
+@dataclass(frozen=True)
+class PoseResult:
+    """The three stages' results (`stages[1]` the orientation stage; its "mm" are deg)."""
+
+    stages: tuple[ServoResult, ...]
+
+    @property
+    def position(self) -> ServoResult:
+        """The last position stage."""
+        return self.stages[-1]
+
+    @property
+    def orientation(self) -> ServoResult:
+        return self.stages[1]
+
+
+def pose_servo(
+    world: PoseWorld,
+    position_estimator: Callable[[], Estimator],
+    orientation_estimator: Callable[[], Estimator],
+    position: ServoConfig | None = None,
+    orientation: ServoConfig | None = None,
+) -> PoseResult:
+    """Bring the tool's pose to the goal pose in every run (the module docstring).
+
+    Args:
+        world: a `PoseWorld` with K >= 3 track points per mark and J >= 2 cameras.
+        position_estimator, orientation_estimator: make a fresh estimator per stage.
+        position: the position stages' settings; `goal_offset_mm` is Δc in the target's
+            frame (stage 1 uses it in the tool's start frame, stage 3 in the frame the
+            orientation stage reached).
+        orientation: the orientation stage's (`orientation_config()` by default).
+
+    Returns:
+        The stages' `ServoResult`s; every stage runs every run (a run's statuses say how
+        each stage ended for it).
+    """
+    position = position or ServoConfig()
+    orientation = orientation or orientation_config()
+    first = servo(ToolFrameView(world), position_estimator(), position)
+    turn = servo(OrientationView(world), orientation_estimator(), orientation)
+    final = servo(ToolFrameView(world), position_estimator(), replace(position, retest_after=None))
+    return PoseResult((first, turn, final))
