@@ -56,8 +56,8 @@ __all__ = [
     "calibrated_bound",
     "mean_distance",
     "nominal_offsets",
-    "pose_information",
     "orientation_bound",
+    "pose_information",
 ]
 
 FloatArray = NDArray[np.float64]

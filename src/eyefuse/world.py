@@ -220,7 +220,6 @@ class World(Protocol):
         ...
 
 
-
 @runtime_checkable
 class PoseWorld(World, Protocol):
     """A world whose tool carries K track points and turns (issue 11): the `World`

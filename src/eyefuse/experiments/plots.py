@@ -272,7 +272,14 @@ def orientation_figure(
         x = np.arange(len(modes))
         width = 0.8 / len(methods)
         for i, m in enumerate(methods):
-            y = [next(r["angle_mean_deg"]["50"] for r in faults if r["mode"] == mo and r["method"] == m) for mo in modes]
+            y = [
+                next(
+                    r["angle_mean_deg"]["50"]
+                    for r in faults
+                    if r["mode"] == mo and r["method"] == m
+                )
+                for mo in modes
+            ]
             ax.bar(x + i * width, y, width, label=m)
         ax.set_xticks(x + 0.4 - width / 2)
         ax.set_xticklabels(modes, rotation=45, ha="right", fontsize=8)

@@ -192,7 +192,7 @@ class PoseSimWorld:
         self.noise_px = float(noise_px)
         self.rng = rng
         self.frame = 0
-        self._held: dict[int, tuple[int, tuple[FloatArray, ...]]] = {}
+        self._held: dict[int, tuple[int, tuple[NDArray[np.generic], ...]]] = {}
         self._target_points = self._points(self.target, self.target_rotation, marks.target_mm)
 
     # -- the World protocol: point 0 of each mark ------------------------------------
@@ -291,7 +291,7 @@ class PoseSimWorld:
         self.frame += 1
         return PointsObservation(tool_px, target_px, tool_valid, target_valid)
 
-    def _repeat(self, j: int, frame: int, arrays: tuple[FloatArray, ...]) -> None:
+    def _repeat(self, j: int, frame: int, arrays: tuple[NDArray[np.generic], ...]) -> None:
         """Camera j's reports become those of `frame` (kept when `frame` is this one)."""
         if frame == self.frame:
             self._held[j] = (frame, tuple(a[:, j].copy() for a in arrays))

@@ -22,6 +22,7 @@ from ...world import PoseWorld
 __all__ = ["StackedTrace", "stacked_servo"]
 
 FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
 
 
 @dataclass(frozen=True)
@@ -38,7 +39,7 @@ class StackedTrace:
     estimates: FloatArray
 
 
-def _averaged(world: PoseWorld, frames: int) -> tuple[FloatArray, FloatArray, FloatArray]:
+def _averaged(world: PoseWorld, frames: int) -> tuple[FloatArray, FloatArray, BoolArray]:
     """Mean tool and target images (B, 2JK) over `frames` frames, and their validity."""
     obs = [world.observe_points() for _ in range(frames)]
     ok = np.stack([o.tool_valid & o.target_valid for o in obs])  # (F, B, J, K)

@@ -67,7 +67,7 @@ def _design(runs: int, seed: int, n_cameras: int) -> list[dict[str, Any]]:
     for block in plan(runs, COUPLED_CHUNK):
         streams = RunStreams(seed, block, (9, n_cameras))
 
-        def world() -> PoseSimWorld:
+        def world(streams: RunStreams = streams, block: range = block) -> PoseSimWorld:
             rng = streams.generator()
             scenario = sample_pose_scenario(
                 len(block), rng, DESIGN_OFFSET_MM, SETTINGS["rotation_error_deg"]
@@ -75,7 +75,9 @@ def _design(runs: int, seed: int, n_cameras: int) -> list[dict[str, Any]]:
             return PoseSimWorld(cameras, scenario, marks(), PAPER_NOISE, rng)
 
         w = world()
-        trace = stacked_servo(w, 2 * MOVES, SETTINGS["gain"], frames_per_pose=SETTINGS["frames_per_pose"])
+        trace = stacked_servo(
+            w, 2 * MOVES, SETTINGS["gain"], frames_per_pose=SETTINGS["frames_per_pose"]
+        )
         cond.append(trace.conditioning)
         totals.setdefault("six unknowns, paper-ls", []).append(
             np.stack([w.orientation_error_deg(), w.residual_mm()])
@@ -176,7 +178,9 @@ def orientation(options: Options) -> Report:
             for k, (*_, block) in enumerate(group):
                 failing = None if fault is None else {k % 3: fault}
                 tally.add(
-                    run_block(3, PAPER_NOISE, 20.0, block, seed, (2, i), FAULT_METHODS, failing, False)
+                    run_block(
+                        3, PAPER_NOISE, 20.0, block, seed, (2, i), FAULT_METHODS, failing, False
+                    )
                 )
             fault_rows += tally.rows({"mode": mode, "cameras": 3, "noise_px": PAPER_NOISE})
     design = [row for J in CAMERAS for row in _design(runs, seed, J)]
@@ -216,7 +220,20 @@ def _text(
     done: dict[str, Any],
     elapsed: float,
 ) -> str:
-    header = ["J", "σ", "θ", "method", "e10", "e20", "e50", "p95@50", "bound50", "ratio", "div", "undet"]
+    header = [
+        "J",
+        "σ",
+        "θ",
+        "method",
+        "e10",
+        "e20",
+        "e50",
+        "p95@50",
+        "bound50",
+        "ratio",
+        "div",
+        "undet",
+    ]
     table = [
         [
             r["cameras"], r["noise_px"], r["test_move_deg"], r["method"],
@@ -233,14 +250,20 @@ def _text(
          r["diverged"], r["undetermined"]]
         for r in faults
     ]  # fmt: skip
-    lines += ["one of three cameras failing (J = 3, σ = √5 px, θ = 20°)", compare_table(fheader, ftable, 3)]
+    lines += [
+        "one of three cameras failing (J = 3, σ = √5 px, θ = 20°)",
+        compare_table(fheader, ftable, 3),
+    ]
     dheader = ["J", "design", "angle mean", "angle p95", "pos mean", "pos p95"]
     dtable = [
         [r["cameras"], r["design"], r["angle_mean_deg"], r["angle_p95_deg"],
          r["position_mean_mm"], r["position_p95_mm"]]
         for r in design
     ]  # fmt: skip
-    lines += ["two stages vs six unknowns (σ = √5 px, tool point 30 mm off)", compare_table(dheader, dtable, 3)]
+    lines += [
+        "two stages vs six unknowns (σ = √5 px, tool point 30 mm off)",
+        compare_table(dheader, dtable, 3),
+    ]
     lines.append(f"done: {done}")
     lines.append(f"({elapsed:.0f} s)")
     return "\n".join(lines)

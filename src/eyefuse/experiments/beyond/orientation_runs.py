@@ -161,7 +161,9 @@ def run_block(
         factory, gain = METHODS[name]
         scenario, rng = scenario_for(streams)
         world = PoseSimWorld(cameras, scenario, marks(), noise_px, rng, faults)
-        config = orientation_config(test_move_deg, gain, frames_per_pose=SETTINGS["frames_per_pose"])
+        config = orientation_config(
+            test_move_deg, gain, frames_per_pose=SETTINGS["frames_per_pose"]
+        )
         recorder = _TrueAngles(factory(), world)
         result = servo(OrientationView(world), recorder, config)
         angles = [*recorder.angles, world.orientation_error_deg()]

@@ -1,0 +1,65 @@
+"""The calibrated orientation bound (bounds.pose_information, orientation_bound)."""
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from eyefuse.baselines.calibrated import CameraRig
+from eyefuse.bounds import mean_distance, orientation_bound, pose_information
+from eyefuse.sim import random_cameras
+
+
+def _images(cameras, origin, R, local, params):
+    """All points' images (J·K·2,) of a mark perturbed by (δx mm, δω rad, base frame)."""
+    turn = Rotation.from_rotvec(params[3:]).as_matrix()
+    points = origin + params[:3] + (turn @ R @ local.T).T
+    return np.concatenate([c.project(points)[0].ravel() for c in cameras])
+
+
+def test_pose_information_matches_finite_differences():
+    rng = np.random.default_rng(4)
+    cameras = random_cameras(3, rng=rng)
+    origin = rng.normal(size=3) * 30
+    R = Rotation.random(random_state=1).as_matrix()
+    local = np.vstack([np.zeros(3), 100 * np.eye(3)])
+    G = np.empty((3 * 4 * 2, 6))
+    h = 1e-6
+    for i in range(6):
+        e = np.zeros(6)
+        e[i] = h
+        G[:, i] = (
+            _images(cameras, origin, R, local, e) - _images(cameras, origin, R, local, -e)
+        ) / (2 * h)
+    brute = G.T @ G
+    lever = (R @ local.T).T
+    _, A = CameraRig(cameras).project(origin + lever)  # (K, J, 2, 3)
+    info = pose_information(A.swapaxes(0, 1)[None], lever[None])[0]
+    np.testing.assert_allclose(info, brute, rtol=1e-5, atol=1e-6 * np.abs(brute).max())
+
+
+def test_bound_falls_with_frames_and_is_attained_by_averaging_a_static_mark():
+    """Target only (a static mark, n frames, known cameras): the ML estimate averages the
+    frames, and its rotation error matches the bound's target term (Monte Carlo)."""
+    rng = np.random.default_rng(7)
+    cameras = random_cameras(2, rng=rng)
+    local = np.vstack([np.zeros(3), 100 * np.eye(3)])
+    lever = local
+    _, A = CameraRig(cameras).project(lever)
+    info = pose_information(A.swapaxes(0, 1)[None], lever[None])  # (1, 6, 6)
+    tool = np.repeat(info[:, None] * 1e12, 60, axis=1)  # a tool known exactly
+    ns = np.array([5.0, 20.0, 50.0])
+    cov = orientation_bound(tool, info, ns, noise_px=2.0)
+    angle = mean_distance(cov)[0]
+    assert angle[0] > angle[1] > angle[2]
+    np.testing.assert_allclose(angle[0] / angle[2], np.sqrt(10.0), rtol=1e-6)
+    # Gauss-Newton (linearised, exact here up to second order) on n = 20 noisy frames
+    # the gradient of every point's image, built independently of pose_information
+    arms = np.stack([np.cross(np.eye(3), arm).T for arm in lever])  # −[l]×, (K, 3, 3)
+    basis = np.concatenate([np.broadcast_to(np.eye(3), (4, 3, 3)), arms], axis=-1)
+    G = np.einsum("jkui,kil->jkul", A.swapaxes(0, 1), basis).reshape(-1, 6)
+    errors = []
+    for _ in range(400):
+        y = rng.normal(0, 2.0, (20, G.shape[0])).mean(axis=0)
+        theta = np.linalg.lstsq(G, y, rcond=None)[0]
+        errors.append(np.rad2deg(np.linalg.norm(theta[3:])))
+    mc = float(np.mean(errors))
+    assert abs(mc / angle[1] - 1) < 0.08  # 400 draws: about 2.5 % standard error
