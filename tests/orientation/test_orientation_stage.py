@@ -144,3 +144,17 @@ def test_orientation_error_is_exact_rotation_angle():
     world = PoseSimWorld(paper_cameras(2), scenario, axis_marks(), 1.0, rng)
     np.testing.assert_allclose(world.orientation_error_deg(), 12.5)
     assert Rotation.from_matrix(world.orientation()).magnitude().shape == (4,)
+
+
+def test_relative_turn_matches_scipy():
+    from eyefuse.core.orientation.views import relative_turn_deg
+
+    a = Rotation.random(200, random_state=3)
+    step = Rotation.from_rotvec(np.random.default_rng(1).normal(size=(200, 3)) * 0.6)
+    b = a * step
+    want = step.as_rotvec(degrees=True)
+    got = relative_turn_deg(a.as_matrix(), b.as_matrix())
+    np.testing.assert_allclose(got, want, atol=1e-9)
+    tiny = Rotation.from_rotvec(np.tile([1e-9, 0.0, 0.0], (1, 1)))
+    np.testing.assert_allclose(relative_turn_deg(np.eye(3)[None], tiny.as_matrix()),
+                               tiny.as_rotvec(degrees=True), atol=1e-15)  # fmt: skip

@@ -30,13 +30,18 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation
 
 from ...errors import ConfigError, MeasurementError
 from ...world import Observation, PoseWorld
 from .contrasts import contrasts
 
-__all__ = ["ROTATION_REPEATABILITY_DEG", "OrientationView", "ToolFrameView", "camera_of"]
+__all__ = [
+    "ROTATION_REPEATABILITY_DEG",
+    "OrientationView",
+    "ToolFrameView",
+    "camera_of",
+    "relative_turn_deg",
+]
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -49,6 +54,25 @@ arm's wrist repeats to a few hundredths of a degree; a simulator is exact)."""
 def camera_of(n_cameras: int, n_points: int) -> NDArray[np.int64]:
     """(J·(K − 1),) the real camera of each of `OrientationView`'s contrast cameras."""
     return np.repeat(np.arange(n_cameras), n_points - 1)
+
+
+def relative_turn_deg(before: FloatArray, after: FloatArray) -> FloatArray:
+    """(B, 3) the rotation vector of beforeᵀ·after (tool frame), degrees.
+
+    Hand-written because `core` is numpy-only (scipy's `Rotation.as_rotvec` gives the
+    same to 1e-12, tested): θ = atan2(‖v‖, (tr − 1)/2) with v the axial vector of the
+    antisymmetric part, exact for small angles and for every θ < 180° (one move is at
+    most `max_turn_deg` ≤ 90°).
+    """
+    R = np.swapaxes(before, 1, 2) @ after
+    v = 0.5 * np.stack(
+        [R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], axis=1
+    )
+    s = np.linalg.norm(v, axis=1)
+    c = 0.5 * (np.trace(R, axis1=1, axis2=2) - 1.0)
+    theta = np.arctan2(s, c)
+    scale = np.where(s > 0, theta / np.where(s > 0, s, 1.0), 1.0)
+    return np.asarray(np.rad2deg(v * scale[:, None]), dtype=float)
 
 
 def _orientation(world: PoseWorld) -> FloatArray:
@@ -109,8 +133,7 @@ class OrientationView:
         self.world.rotate(delta_mm, active)
         R = _orientation(self.world)
         # the turn the robot reports: R_before^T R_after, as a tool-frame rotation vector
-        turn = Rotation.from_matrix(np.swapaxes(self._R, 1, 2) @ R).as_rotvec(degrees=True)
-        self._turned += turn
+        self._turned += relative_turn_deg(self._R, R)
         self._R = R
 
     def position_mm(self) -> FloatArray:
