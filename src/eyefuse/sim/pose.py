@@ -24,15 +24,18 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation
 
 from ..errors import ConfigError
 from ..world import Observation, PointsObservation
 from .camera import ParallelCamera, PinholeCamera
 from .faults import CameraMeasurement, Fault
+
+if TYPE_CHECKING:  # scipy.spatial costs 0.3-0.5 s to import: on use, not with the registry
+    from scipy.spatial.transform import Rotation
 
 __all__ = ["PoseScenario", "PoseSimWorld", "TrackMarks", "axis_marks", "sample_pose_scenario"]
 
@@ -107,6 +110,8 @@ class PoseScenario:
             value = np.asarray(getattr(self, key))
             if value.shape != (B, 3) or B < 1 or not np.all(np.isfinite(value)):
                 raise ConfigError(f"scenario.{key}", value.shape, "(B, 3) finite mm, B >= 1")
+        from scipy.spatial.transform import Rotation
+
         for key in ("start_rotation", "target_rotation"):
             value = getattr(self, key)
             if not isinstance(value, Rotation) or value.single or len(value) != B:
@@ -116,6 +121,8 @@ class PoseScenario:
 def _random_rotations(angle_deg: FloatArray, rng: np.random.Generator) -> Rotation:
     """Rotations by `angle_deg` (B,) about uniformly random axes (normals only: a
     per-run stream, `experiments.streams`, draws them too)."""
+    from scipy.spatial.transform import Rotation
+
     axis = rng.normal(size=(angle_deg.shape[0], 3))
     axis /= np.linalg.norm(axis, axis=1, keepdims=True)
     return Rotation.from_rotvec(axis * np.deg2rad(angle_deg)[:, None])
@@ -225,6 +232,8 @@ class PoseSimWorld:
     def rotate(self, rotvec_deg: FloatArray, active: BoolArray) -> None:
         """Turn the tool about the tool point by `rotvec_deg` (B, 3), a rotation vector
         in the tool's own frame, degrees; only `active` (B,) runs turn."""
+        from scipy.spatial.transform import Rotation
+
         step = np.where(np.asarray(active)[:, None], np.asarray(rotvec_deg, float), 0.0)
         self.tool_rotation = self.tool_rotation * Rotation.from_rotvec(np.deg2rad(step))
 

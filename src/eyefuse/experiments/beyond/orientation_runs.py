@@ -15,7 +15,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from ...baselines.calibrated import CameraRig
 from ...bounds import mean_distance, orientation_bound, pose_information
@@ -114,6 +113,8 @@ def nominal_bound(
     deg after n frames, along the noise-free approach: the test frames at the start
     orientation turned by the test moves (`frames_per_pose` each), then the error
     (1 − s)^k e₀ of the turn e₀ left after the test moves."""
+    from scipy.spatial.transform import Rotation  # on use: see sim.pose
+
     fpp, s, m = SETTINGS["frames_per_pose"], SETTINGS["gain"], marks()
     B, n_max = scenario.start.shape[0], max(ns)
     rot = scenario.start_rotation
