@@ -64,3 +64,21 @@ def test_a_chunk_beyond_the_memory_is_refused(monkeypatch):
 def test_available_memory_reads_proc_meminfo():
     memory = common.available_memory()
     assert memory is None or memory > 0
+
+
+def test_the_command_line_starts_without_the_heavy_libraries():
+    """Building the parser (every command pays it) imports no scipy, MuJoCo, OpenCV,
+    matplotlib, Zenoh or Ray: each is imported where it is used. scipy.spatial alone
+    costs 0.3-0.5 s, a third of `eyefuse reproduce table1`."""
+    import subprocess
+    import sys
+
+    script = (
+        "import sys, eyefuse.cli as c; c._parser(); "
+        "heavy = ('scipy', 'mujoco', 'cv2', 'matplotlib', 'zenoh', 'ray', 'starlette'); "
+        "print(sorted({m.split('.')[0] for m in sys.modules} & set(heavy)))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=True
+    )
+    assert out.stdout.strip() == "[]", out.stdout
