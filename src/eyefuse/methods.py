@@ -16,6 +16,7 @@ Old names stay as aliases, so stored results keep their labels ("KF" in `table1.
 | `km-kf-target` | | the same with the static target in the state |
 | `km-rls` | | known motion + filtered target + H refined by every move |
 | `km-rls-s1` | | `km-rls` with full correction moves, s = 1 |
+| `selfcal` | | `km-rls` until the cameras calibrate themselves, then the pinhole model |
 
 Adding an estimator: one module with the class, one `_register(MethodSpec(...))` line here.
 """
@@ -36,6 +37,7 @@ from .core.estimators import (
     KnownMotionSettings,
     LeastSquares,
 )
+from .core.estimators.perspective import SelfCalibrating
 from .errors import ConfigError
 
 if TYPE_CHECKING:
@@ -124,6 +126,10 @@ _register(MethodSpec(
 _register(MethodSpec(
     "km-rls-s1", "km-rls with full correction moves (s = 1)", lambda **_: KnownMotionRLS(),
     gain=1.0,
+))  # fmt: skip
+_register(MethodSpec(
+    "selfcal", "km-rls until the cameras calibrate themselves, then the pinhole model",
+    lambda **_: SelfCalibrating(),
 ))  # fmt: skip
 
 

@@ -55,6 +55,11 @@ class ServoConfig:
             reason saying what would help. The same judgement decides, every iteration,
             whether the cameras in use determine a move. 0: the paper's procedure, a
             fixed threshold `safety.min_conditioning` on σ_min/σ_max of H instead.
+        calibration_moves: after the first test moves, six more moves that visit the
+            other four corners of the parallelepiped the test moves span and end where
+            they began (`core.selfcal.spread_moves`): the tool's positions then determine
+            a pinhole camera (self-calibration, docs/selfcal.md); the frames there reach
+            the estimator through `Estimator.test_poses`. Off by default.
         require_evidence: a criterion's claim of convergence stands only on a frame
             that is evidence for it: the image error a move can remove has shrunk by 90 %
             since the first frame, or to within the measured noise (`servo.evidence`). False:
@@ -77,6 +82,7 @@ class ServoConfig:
     held_retests: int = 1
     test_move_growth: int = 3
     require_evidence: bool = True
+    calibration_moves: bool = False
 
     def __post_init__(self) -> None:
         D = np.asarray(self.test_moves_mm, dtype=float)

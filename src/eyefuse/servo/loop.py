@@ -38,7 +38,8 @@ from ..core.fusion import image_error
 from ..core.health import CameraHealth, CameraMonitor, Evidence, HealthSettings
 from ..core.lastaxis import norm_last
 from ..core.rank import RankWatch
-from ..core.safety import DivergenceWatch, bound_move
+from ..core.safety import DivergenceWatch, bound_move, inside_box
+from ..core.selfcal.motions import spread_moves
 from ..core.status import Status
 from ..core.termination import Progress
 from ..errors import RankDeficientError
@@ -160,6 +161,11 @@ class RunState:
     removable_first: FloatArray = field(default_factory=lambda: np.zeros(0))
     evidence: BoolArray = field(default_factory=lambda: np.zeros(0, dtype=bool))
 
+    @property
+    def goal_offset(self) -> FloatArray:
+        """(3,) Δc, mm (`ServoConfig.goal_offset_mm`)."""
+        return np.asarray(self.config.goal_offset_mm, dtype=float)
+
     def hear_robot(self) -> None:
         """Stop the running runs whose arm did not do what it was told (ROBOT_MISMATCH,
         STALLED; `ServoWorld.move` compared every move with the robot's report)."""
@@ -204,9 +210,14 @@ def start(world: World, estimator: Estimator, config: ServoConfig) -> RunState:
     monitor = CameraMonitor(health, B, J, D, config.h_noise, safety.min_conditioning)
     status = np.full(B, _RUNNING, dtype=np.int8)
     reasons = [""] * B
+    robot.log_poses()
+    begin_mm = robot.position.copy()
     H, h_valid, last, failed, quality, h_noise = measure_test_moves(
         robot, monitor, config, np.ones(B, bool), 0
     )
+    if config.calibration_moves:
+        last = calibration_tour(robot, config, begin_mm, ~failed, last)
+    poses = robot.take_poses(np.ones(B, bool))
     arm_ok = robot.stopped == 0
     status[failed & arm_ok] = _ABORTED
     if arm_ok.any():  # a run whose arm failed says so, not that its cameras are bad
@@ -228,6 +239,7 @@ def start(world: World, estimator: Estimator, config: ServoConfig) -> RunState:
     offset_px = project_displacement(affine, np.asarray(config.goal_offset_mm, dtype=float))
     estimator.reset(B, J)
     estimator.new_test_moves(H, D, np.zeros((B, 3)), np.zeros((B, J, 2)))
+    estimator.test_poses(*poses)
     K = config.termination.max_iterations
     run = RunState(
         robot=robot,
@@ -266,6 +278,26 @@ def start(world: World, estimator: Estimator, config: ServoConfig) -> RunState:
     )
     run.hear_robot()
     return run
+
+
+def calibration_tour(
+    robot: ServoWorld, config: ServoConfig, begin_mm: FloatArray, runs: BoolArray,
+    last: Observation,
+) -> Observation:  # fmt: skip
+    """`ServoConfig.calibration_moves`: the six moves of `spread_moves` from where the test
+    moves ended (the runs whose corners all lie in the workspace box make them), a frame
+    at every corner; the tool ends where it began, and that frame is the new `last`."""
+    D = config.D
+    signs = np.sign(np.linalg.solve(D, (robot.position - begin_mm).T).T)  # (B, 3)
+    signs = np.where(signs == 0, 1.0, signs)
+    tours = np.stack([spread_moves(D, s) for s in signs], axis=1)  # (6, B, 3)
+    corners = robot.position[None] + np.cumsum(tours, axis=0)
+    go = runs & (robot.stopped == 0)
+    go &= np.all([inside_box(c, config.safety) for c in corners], axis=0)
+    for move in tours:
+        robot.move_in_pieces(np.where(go[:, None], move, 0.0), go)
+        here = robot.observe_averaged(config.frames_per_pose)
+    return last.where(go, here) if go.any() else last
 
 
 def observe(run: RunState) -> None:
@@ -348,7 +380,9 @@ def estimate(run: RunState) -> None:
     if not np.array_equal(in_use, run.seen):
         z = image_error(obs.tool_px, run.goal_px, in_use)
     run.z = z
-    frame = Frame(z, obs.tool_px, run.goal_px, weights, run.last_move)
+    frame = Frame(
+        z, obs.tool_px, run.goal_px, weights, run.last_move, obs.target_px, run.goal_offset
+    )
     run.estimate = run.estimator.update(frame)
 
 
@@ -401,7 +435,8 @@ def move(run: RunState) -> None:
         goal_px=run.goal_px,
         active=moving,
         camera_state=health.state,
-        flags=health.flags,
+        flags=health.flags if est.flags is None else health.flags | est.flags,
+        mode=np.full(moving.shape, -1, np.int8) if est.mode is None else est.mode,
         sigma_px=health.sigma_px,
         held=held & moving,
         position_mm=at_frame,
@@ -423,9 +458,11 @@ def new_test_moves(run: RunState) -> None:
         return
     config, robot = run.config, run.robot
     before_mm, before_offset_px = robot.position.copy(), run.offset_px
+    robot.log_poses()
     H_new, valid_new, last, failed, _, h_noise = measure_test_moves(
         robot, run.monitor, config, again, run.k
     )
+    poses = robot.take_poses(again)
     run.h_noise[again] = h_noise[again]
     run.hear_robot()
     run.status[failed & (run.status == _RUNNING)] = _ABORTED
@@ -438,6 +475,7 @@ def new_test_moves(run: RunState) -> None:
     # in between): this iteration's correction move and the test moves are told here
     moved_mm = np.where(again[:, None], run.last_move + (robot.position - before_mm), 0.0)
     run.estimator.new_test_moves(run.H, config.D, moved_mm, run.offset_px - before_offset_px)
+    run.estimator.test_poses(*poses)
 
     run.previous = obs.where(again, last)
     run.last_move = np.where(again[:, None], 0.0, run.last_move)

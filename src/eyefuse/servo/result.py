@@ -33,7 +33,10 @@ class IterationLog:
         goal_px: (K, B, J, 2) goal image, px.
         active: (K, B) whether the run was still running at that iteration.
         camera_state: (K, B, J) `core.health.CameraState` codes.
-        flags: (K, B, J) `core.health.Check` bits raised by the monitor.
+        flags: (K, B, J) `core.health.Check` bits raised by the monitor (and by an
+            estimator that judges cameras itself: `Check.CALIBRATION`).
+        mode: (K, B) int8, the estimator's model for that frame (`Estimate.mode`: the
+            perspective estimator's 0 affine, 1 pinhole; -1 for one-model estimators).
         sigma_px: (K, B, J) the monitor's noise estimate σ̂ per camera, px (NaN with
             detection off: the paper's loop estimates no noise).
         held: (K, B) the run held still because its cameras did not determine a move.
@@ -55,6 +58,7 @@ class IterationLog:
     active: BoolArray
     camera_state: NDArray[np.int8]
     flags: NDArray[np.int8]
+    mode: NDArray[np.int8]
     sigma_px: FloatArray
     held: BoolArray
     position_mm: FloatArray
@@ -72,7 +76,7 @@ class IterationLog:
             z=none(2 * J), xi=none(3), error_mm=none(3), move_mm=none(3), weights=none(J),
             tool_px=none(J, 2), goal_px=none(J, 2), active=none(dtype=bool),
             camera_state=none(J, dtype=np.int8), flags=none(J, dtype=np.int8),
-            sigma_px=none(J), held=none(dtype=bool), position_mm=none(3),
+            mode=none(dtype=np.int8), sigma_px=none(J), held=none(dtype=bool), position_mm=none(3),
             evidence=none(dtype=bool),
         )  # fmt: skip
 

@@ -93,6 +93,7 @@ class ServoWorld:
             )
         self.trajectory = [self.position.copy()]
         self._frames: list[Observation] | None = None  # raw frames, kept during test moves
+        self._poses: list[tuple[FloatArray, Observation]] | None = None  # `log_poses`
 
     def observe(self) -> Observation:
         obs = check_observation(self.world.observe(), self.B, self.J)
@@ -104,7 +105,7 @@ class ServoWorld:
         """The mean of `n` frames per camera and point over the frames that saw it."""
         frames = [self.observe() for _ in range(n)]
         if n == 1:
-            return frames[0]
+            return self._pose(frames[0])
 
         def mean(name: str) -> tuple[FloatArray, BoolArray]:
             count = np.stack([getattr(f, name + "_valid") for f in frames]).sum(axis=0)
@@ -113,7 +114,33 @@ class ServoWorld:
             return np.where(count[..., None] > 0, avg, np.nan), count > 0
 
         (tool, tool_valid), (target, target_valid) = mean("tool"), mean("target")
-        return Observation(tool, target, tool_valid, target_valid)
+        return self._pose(Observation(tool, target, tool_valid, target_valid))
+
+    def _pose(self, obs: Observation) -> Observation:
+        if self._poses is not None:
+            self._poses.append((self.position.copy(), obs))
+        return obs
+
+    def log_poses(self) -> None:
+        """From now on keep every test-move pose: the reported position and its frame."""
+        self._poses = []
+
+    def take_poses(self, runs: BoolArray) -> tuple[FloatArray, FloatArray, BoolArray]:
+        """The poses kept since `log_poses` (and stop keeping them): (L, B, 3) each pose
+        relative to the current position, mm, (L, B, J, 2) the tool's image there, px,
+        and (L, B, J) where it was seen in `runs` (B,)."""
+        poses, self._poses = self._poses or [], None
+        if not poses:
+            return (
+                np.zeros((0, self.B, 3)),
+                np.zeros((0, self.B, self.J, 2)),
+                np.zeros((0, self.B, self.J), dtype=bool),
+            )
+        offsets = np.stack([p for p, _ in poses]) - self.position[None]
+        tool = np.stack([o.tool_px for _, o in poses])
+        valid = np.stack([o.tool_valid for _, o in poses]) & runs[None, :, None]
+        finite = np.asarray(np.isfinite(offsets).all(axis=-1), dtype=bool)
+        return offsets, tool, valid & finite[..., None]
 
     def _reported(self) -> FloatArray:
         """(B, 3) the robot's own report of the tool position after a move, mm.

@@ -9,7 +9,6 @@ from eyefuse.core.selfcal import (
     CalibrationSettings,
     CameraModel,
     calibrate,
-    parameter_jacobian,
     spread_moves,
 )
 from eyefuse.errors import ConfigError, MeasurementError
@@ -43,11 +42,12 @@ def test_recovers_a_known_pinhole_with_distortion(distance_mm: float) -> None:
     assert cal.determined, cal.reason
     assert cal.model is not None
     Xt = rng.uniform(-60, 60, (50, 3))
-    # the priors on k and c pull by about 1e-3 px when σ̂ comes from the DLT's residuals
-    assert np.abs(cal.model.project(Xt) - cam.project(Xt)[0]).max() < 5e-3
+    # c stays at the start's principal point (2-3 px off here) and the prior on k pulls a
+    # little: about 0.01 px of model error where the points are
+    assert np.abs(cal.model.project(Xt) - cam.project(Xt)[0]).max() < 0.02
     assert np.linalg.norm(cal.model.centre() - cam.centre_mm) < 1e-3 * distance_mm
     assert abs(cal.model.k[0] - cam.k1) < 0.01
-    assert cal.rms_px < 5e-3
+    assert cal.rms_px < 0.02
     # the true camera's Jacobian at the target (what the servo uses)
     J_true = cam.affine_at(np.zeros(3))
     k1 = cam.k1
@@ -76,7 +76,7 @@ def test_distortion_round_trip_and_jacobians() -> None:
     )
     assert np.allclose(model.jacobian(X), J_fd, atol=1e-6)
     theta = np.concatenate([model.P.ravel(), model.k, model.c])
-    G = parameter_jacobian(model, X)
+    G = model.parameter_jacobian(X)
     for i in [0, 5, 9, 11, 12, 13, 14, 15]:
         step = np.zeros(16)
         step[i] = 1e-6 * max(1.0, abs(theta[i]))

@@ -28,6 +28,10 @@ class Frame:
         weights: (B, J) camera weights >= 0 (0 = camera unused this frame).
         moved_mm: (B, 3) the correction move commanded since the previous frame (zero on
             the first frame after the test moves), robot base frame, mm.
+        target_px: (B, J, 2) the target's own image, px, before the goal offset was added
+            (None where a caller has only `goal_px`); for estimators that apply Δc in 3-D.
+        goal_offset_mm: (3,) Δc, the goal relative to the target, robot base frame, mm
+            (None: zero, or not known separately).
     """
 
     z: FloatArray
@@ -35,6 +39,8 @@ class Frame:
     goal_px: FloatArray
     weights: FloatArray
     moved_mm: FloatArray
+    target_px: FloatArray | None = None
+    goal_offset_mm: FloatArray | None = None
 
 
 @dataclass(frozen=True)
@@ -47,11 +53,17 @@ class Estimate:
         xi: (B, 3) fusion coefficients.
         error_mm: (B, 3) d_e = m - g estimate, mm; the servo moves by -s·d_e.
         covariance_mm2: (B, 3, 3) covariance of `error_mm` where the estimator has one.
+        mode: (B,) int8, which model made the estimate, for estimators with more than one
+            (the perspective estimator: 0 affine, 1 pinhole); None for the others.
+        flags: (B, J) int8 `core.health.Check` bits the estimator raised on cameras (a
+            calibrated camera that disagrees with the others); None: none raised.
     """
 
     xi: FloatArray
     error_mm: FloatArray
     covariance_mm2: FloatArray | None = None
+    mode: NDArray[np.int8] | None = None
+    flags: NDArray[np.int8] | None = None
 
     @classmethod
     def from_xi(
@@ -73,7 +85,8 @@ class Estimator(ABC):
 
     Contract, in the servo's order: `reset(n_runs, n_cameras)` once per approach, then
     `new_test_moves(H, D, moved_mm, goal_shift_px)` after every set of test moves (the
-    first set too, with zero displacement), and `update(frame)` once per iteration.
+    first set too, with zero displacement) followed by `test_poses(...)` (the images at
+    the test-move poses; ignored by default), and `update(frame)` once per iteration.
     Everything an estimator keeps from frame to frame is made in `reset` and told about
     new test moves by `new_test_moves`, the one hook for them.
     """
@@ -108,6 +121,20 @@ class Estimator(ABC):
                 although the target did not (zero after the first test moves).
         """
         self.H, self.D = H, D
+
+    def test_poses(  # noqa: B027 (a hook most estimators do not need)
+        self, offsets_mm: FloatArray, tool_px: FloatArray, valid: NDArray[np.bool_]
+    ) -> None:
+        """The tool's images at every pose of the test moves just made (called right after
+        `new_test_moves`; the default ignores them).
+
+        Args:
+            offsets_mm: (L, B, 3) each pose relative to where the next frame is taken
+                (where the test moves ended), robot base frame, mm, from the robot's reports.
+            tool_px: (L, B, J, 2) the tool's image at each pose, px (the frames averaged
+                there).
+            valid: (L, B, J) bool, where the tool was seen in a run that made the moves.
+        """
 
     @abstractmethod
     def update(self, frame: Frame) -> Estimate:

@@ -7,13 +7,16 @@ wrapper cannot forget a hook the servo calls.
 
 from __future__ import annotations
 
+import numpy as np
+from numpy.typing import NDArray
+
 from .base import Estimate, Estimator, FloatArray, Frame
 
 __all__ = ["EstimatorWrapper"]
 
 
 class EstimatorWrapper(Estimator):
-    """Forwards `reset`, `new_test_moves` and `update` to `inner`.
+    """Forwards `reset`, `new_test_moves`, `test_poses` and `update` to `inner`.
 
     Args:
         inner: the estimator doing the work.
@@ -31,6 +34,11 @@ class EstimatorWrapper(Estimator):
     ) -> None:
         super().new_test_moves(H, D, moved_mm, goal_shift_px)
         self.inner.new_test_moves(H, D, moved_mm, goal_shift_px)
+
+    def test_poses(
+        self, offsets_mm: FloatArray, tool_px: FloatArray, valid: NDArray[np.bool_]
+    ) -> None:
+        self.inner.test_poses(offsets_mm, tool_px, valid)
 
     def update(self, frame: Frame) -> Estimate:
         return self.inner.update(frame)

@@ -46,6 +46,10 @@ class Check(IntEnum):
     yet the camera reported the tool at exactly the same pixel again: a
     camera with sensor noise never repeats a measurement to the last bit (a hung driver,
     a frame buffer that is no longer refreshed)."""
+    CALIBRATION = 64
+    """Raised by the perspective estimator, not the monitor: the camera's self-calibration
+    does not fit its own points, or its target image disagrees with the other calibrated
+    cameras (`core.estimators.perspective`)."""
 
 
 class Decision(IntEnum):

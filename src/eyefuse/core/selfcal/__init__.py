@@ -6,18 +6,19 @@ whether the points determine it, `spread_moves` gives the moves that make them d
 Maths and tests: docs/selfcal.md.
 """
 
-from .calibrate import Calibration, CalibrationSettings, calibrate, dlt, parameter_jacobian, spread
+from .batch import BatchCameras
+from .calibrate import Calibration, CalibrationSettings, calibrate, dlt, spread
 from .camera import CameraModel, cross_matrix
 from .motions import spread_moves
 
 __all__ = [
+    "BatchCameras",
     "Calibration",
     "CalibrationSettings",
     "CameraModel",
     "calibrate",
     "cross_matrix",
     "dlt",
-    "parameter_jacobian",
     "spread",
     "spread_moves",
 ]

@@ -7,13 +7,16 @@ calibration target. `calibrate` estimates the camera in three steps:
 1. **Normalised DLT** (Hartley & Zisserman, alg. 7.1): points and pixels are centred and
    scaled (mean distance √3 and √2), P is the null vector of the stacked 2N × 12 system.
 2. **Robust refinement** of P (11 degrees of freedom: the tangent space of the scale
-   constraint ‖P₃[:3]‖ = 1), the radial distortion k = (k₁, k₂) and its centre c, by
+   constraint ‖P₃[:3]‖ = 1) and the radial distortion k = (k₁, k₂) about the DLT's
+   principal point c (radius unit: the DLT's focal length), by
    `scipy.optimize.least_squares` with the Huber loss on residuals in units of the pixel
-   noise. k and c have weak Gaussian priors, N(0, `k_prior`²) and N(c_DLT, (`c_prior` f)²)
-   with c_DLT and f the DLT's principal point and focal length, in normalised units: with
-   the tool's few images in a small part of the image, distortion is nearly a projective
-   warp there (and c undetermined when k = 0), and the priors keep them from running off
-   where the data do not constrain them (they change nothing where the data do).
+   noise. k has a weak Gaussian prior N(0, `k_prior`²) in normalised units: with the
+   tool's few images in a small part of the image, distortion is nearly a projective warp
+   there, and the prior keeps it from running off where the data do not constrain it (it
+   changes nothing where they do). c is not refined: in a small image region the centre
+   trades off against P and k along a nearly flat valley (tried: it wandered by hundreds
+   of px for no gain in the fit), and a centre off by δ leaves only an error of order
+   k δ ρ² where the tool is seen.
 3. **Uncertainty and determinacy**: the covariance of (vec P, k) from the Gauss–Newton
    information at the solution (σ̂ from the residuals with 2N − 11 degrees of freedom,
    or the given `noise_px`), and the tests of `CalibrationSettings`.
@@ -46,13 +49,13 @@ from numpy.typing import NDArray
 from scipy.optimize import least_squares
 
 from ...errors import ConfigError
+from . import batch
 from .camera import CameraModel, check_points
 
-__all__ = ["Calibration", "CalibrationSettings", "calibrate", "dlt", "parameter_jacobian", "spread"]
+__all__ = ["Calibration", "CalibrationSettings", "calibrate", "dlt", "spread"]
 
 FloatArray = NDArray[np.float64]
-N_PARAMETERS = 16
-"""vec(P) row-major (12, one degree fixed by the scale constraint), k₁, k₂ and c (2)."""
+N_PARAMETERS = batch.N_PARAMETERS
 
 
 @dataclass(frozen=True)
@@ -65,16 +68,13 @@ class CalibrationSettings:
         max_prediction_ratio: largest predicted image std at the probes, in units of σ̂.
         huber: the Huber loss's threshold, in units of the pixel noise.
         k_prior: standard deviation of the prior on k₁, k₂ (normalised radius units).
-        c_prior: standard deviation of the prior on c about the DLT's principal point, in
-            focal lengths.
     """
 
     min_points: int = 8
-    min_spread: float = 0.05
+    min_spread: float = 0.02
     max_prediction_ratio: float = 2.0
     huber: float = 1.5
     k_prior: float = 1.0
-    c_prior: float = 1.0
 
     def __post_init__(self) -> None:
         if not (isinstance(self.min_points, int) and self.min_points >= 7):
@@ -86,7 +86,6 @@ class CalibrationSettings:
             ("max_prediction_ratio", self.max_prediction_ratio),
             ("huber", self.huber),
             ("k_prior", self.k_prior),
-            ("c_prior", self.c_prior),
         ):
             if not (np.isfinite(value) and value > 0):
                 raise ConfigError(f"CalibrationSettings.{key}", value, "a finite value > 0")
@@ -99,7 +98,8 @@ class Calibration:
     Attributes:
         model: the estimated camera (None when there were too few points for a DLT).
         covariance: (16, 16) of (vec P row-major, k₁, k₂, c) in the model's units (P rows
-            1-2: px/mm and px, row 3: 1 and mm; c px); NaN when not estimable.
+            1-2: px/mm and px, row 3: 1 and mm; c px, zero: not estimated); NaN when not
+            estimable.
         rms_px: root-mean-square reprojection error over the valid points, px.
         noise_px: σ used for the covariance (given, or estimated from the residuals).
         n_points: valid points used.
@@ -127,30 +127,14 @@ class Calibration:
         X = np.asarray(X, dtype=float)
         if self.model is None:
             return np.full((*X.shape[:-1], 2, 2), np.nan)
-        G = parameter_jacobian(self.model, X)
+        G = self.model.parameter_jacobian(X)
         return np.asarray(G @ self.covariance @ np.swapaxes(G, -1, -2), dtype=float)
 
 
 def spread(X: FloatArray) -> tuple[float, float]:
     """(s₂/s₁, s₃/s₁) of the centred points X (N, 3): 0 for collinear / coplanar sets."""
-    if X.shape[0] < 2:
-        return 0.0, 0.0
-    s = np.linalg.svd(X - X.mean(axis=0), compute_uv=False)
-    if not s[0] > 0:
-        return 0.0, 0.0
-    s = np.concatenate([s, np.zeros(3 - s.size)])
-    return float(s[1] / s[0]), float(s[2] / s[0])
-
-
-def _normaliser(points: FloatArray, target: float) -> FloatArray:
-    """Similarity T ((d+1) × (d+1)) moving the points' centroid to 0, mean distance `target`."""
-    centroid = points.mean(axis=0)
-    dist = float(np.mean(np.linalg.norm(points - centroid, axis=1))) or 1.0
-    d = points.shape[1]
-    T = np.eye(d + 1)
-    T[:d, :d] *= target / dist
-    T[:d, d] = -centroid * target / dist
-    return T
+    r = batch.spread_ratios(np.asarray(X, float)[None], np.ones((1, len(X))))[0]
+    return float(r[0]), float(r[1])
 
 
 def dlt(X: FloatArray, px: FloatArray) -> FloatArray:
@@ -160,62 +144,7 @@ def dlt(X: FloatArray, px: FloatArray) -> FloatArray:
         X: (N, 3) positions, mm (N >= 6, not coplanar).
         px: (N, 2) images, px.
     """
-    TX, Tx = _normaliser(X, np.sqrt(3.0)), _normaliser(px, np.sqrt(2.0))
-    Xn = np.c_[X, np.ones(len(X))] @ TX.T
-    xn = (np.c_[px, np.ones(len(px))] @ Tx.T)[:, :2]
-    zero = np.zeros_like(Xn)
-    rows = np.concatenate(
-        [
-            np.hstack([Xn, zero, -xn[:, :1] * Xn]),
-            np.hstack([zero, Xn, -xn[:, 1:] * Xn]),
-        ]
-    )
-    _, _, vt = np.linalg.svd(rows)
-    P = np.linalg.solve(Tx, vt[-1].reshape(3, 4)) @ TX
-    P = P / np.linalg.norm(P[2, :3])
-    if np.mean(np.c_[X, np.ones(len(X))] @ P[2]) < 0:
-        P = -P
-    return np.asarray(P, dtype=float)
-
-
-def intrinsics(P: FloatArray) -> tuple[FloatArray, float]:
-    """The principal point (2,) px and focal length (geometric mean of f_x, f_y) px of P."""
-    M = P[:, :3]
-    m3 = M[2] / np.linalg.norm(M[2])
-    scale = np.linalg.norm(M[2])
-    u0, v0 = M[0] @ m3 / scale, M[1] @ m3 / scale
-    fx = np.linalg.norm(np.cross(M[0], m3)) / scale
-    fy = np.linalg.norm(np.cross(M[1], m3)) / scale
-    return np.array([u0, v0]), float(np.sqrt(fx * fy))
-
-
-def parameter_jacobian(model: CameraModel, X: FloatArray) -> FloatArray:
-    """(..., 2, 16) ∂(recorded px)/∂(vec P row-major, k₁, k₂, c) at points X (..., 3)."""
-    X = np.asarray(X, dtype=float)
-    Xh = np.concatenate([X, np.ones((*X.shape[:-1], 1))], axis=-1)
-    h = Xh @ model.P.T
-    w = h[..., 2:3]
-    xu = h[..., :2] / w
-    G = np.zeros((*X.shape[:-1], 2, N_PARAMETERS))
-    G[..., 0, 0:4] = Xh / w
-    G[..., 1, 4:8] = Xh / w
-    G[..., :, 8:12] = -xu[..., :, None] * (Xh / w)[..., None, :]
-    Jd = model.distortion_jacobian(xu)
-    G[..., :, :12] = Jd @ G[..., :, :12]
-    G[..., :, 14:16] = np.eye(2) - Jd
-    d = xu - model.c
-    rho2 = np.sum(d**2, axis=-1, keepdims=True) / model.scale_px**2
-    G[..., :, 12] = d * rho2
-    G[..., :, 13] = d * rho2**2
-    return G
-
-
-def _tangent_basis(P: FloatArray) -> FloatArray:
-    """(16, 15): directions in (vec P, k, c) keeping ‖P₃[:3]‖ = 1 to first order."""
-    g = np.zeros(N_PARAMETERS)
-    g[8:11] = P[2, :3]
-    _, _, vt = np.linalg.svd(g[None])
-    return np.asarray(vt[1:].T, dtype=float)
+    return batch.dlt(X[None], px[None], np.ones((1, len(X))))[0]
 
 
 def _robust_sigma(residuals: FloatArray, dof: int) -> float:
@@ -269,17 +198,21 @@ def calibrate(
         return refused(None, f"the points are collinear (s2/s1 = {s21:.3g} < {cfg.min_spread})")
     if s31 < cfg.min_spread:
         return refused(None, f"the points are coplanar (s3/s1 = {s31:.3g} < {cfg.min_spread})")
+    ones = np.ones((1, n))
     P0 = dlt(X, x)
-    c, focal = intrinsics(P0)
-    if not (np.all(np.isfinite(c)) and np.isfinite(focal) and focal > 0):
+    cs, fs = batch.intrinsics(P0[None])
+    if not (np.all(np.isfinite(cs)) and np.isfinite(fs[0]) and fs[0] > 0):
         return refused(None, "the linear estimate has no finite focal length")
-    start = CameraModel(P0, np.zeros(2), c, focal)
-    residual0 = start.project(X) - x
+    residual0 = CameraModel(P0, np.zeros(2), cs[0], float(fs[0])).project(X) - x
     sigma0 = noise_px if noise_px is not None else _robust_sigma(residual0, 2 * n - 11)
-    sigma0 = max(sigma0, 1e-9 * focal)
-    basis = _tangent_basis(start.P)
+    sigma0 = max(sigma0, 1e-9 * float(fs[0]))
+    first = batch.BatchCameras.start(
+        X[None], x[None], ones, np.array([sigma0]), 10, cfg.huber, cfg.k_prior
+    )
+    c, focal = first.c[0], float(first.s[0])
+    start = CameraModel(first.P[0], first.k[0], c, focal)
+    basis = batch.tangent_basis(start.P[None])[0]
     theta0 = np.concatenate([start.P.ravel(), start.k, start.c])
-    prior_sd = np.array([cfg.k_prior, cfg.k_prior, cfg.c_prior * focal, cfg.c_prior * focal])
 
     def model_at(delta: FloatArray) -> CameraModel:
         theta = theta0 + basis @ delta
@@ -288,13 +221,13 @@ def calibrate(
     def fun(delta: FloatArray) -> FloatArray:
         m = model_at(delta)
         r = (m.project(X) - x).ravel() / sigma0
-        return np.concatenate([r, (np.r_[m.k, m.c] - theta0[12:]) / prior_sd])
+        return np.concatenate([r, m.k / cfg.k_prior])
 
     def jac(delta: FloatArray) -> FloatArray:
         m = model_at(delta)
-        G = parameter_jacobian(m, X).reshape(2 * n, N_PARAMETERS) / sigma0
-        prior = np.zeros((4, N_PARAMETERS))
-        prior[:, 12:] = np.diag(1.0 / prior_sd)
+        G = m.parameter_jacobian(X).reshape(2 * n, N_PARAMETERS) / sigma0
+        prior = np.zeros((2, N_PARAMETERS))
+        prior[:, 12:14] = np.eye(2) / cfg.k_prior
         return np.asarray(np.vstack([G, prior]) @ basis, dtype=float)
 
     tol = dict(ftol=1e-12, xtol=1e-12, gtol=1e-12)
@@ -312,21 +245,20 @@ def calibrate(
     )
     sigma = max(sigma, 1e-9 * focal)
     # information in the tangent space: data in units of σ², the prior in its own
-    G = parameter_jacobian(model, X).reshape(2 * n, N_PARAMETERS) @ basis
+    G = model.parameter_jacobian(X).reshape(2 * n, N_PARAMETERS) @ basis
     prior = np.zeros((N_PARAMETERS, N_PARAMETERS))
-    prior[12:, 12:] = np.diag(1.0 / prior_sd**2)
+    prior[12:14, 12:14] = np.eye(2) / cfg.k_prior**2
     info = G.T @ G / sigma**2 + basis.T @ prior @ basis
-    cov = basis @ np.linalg.pinv(info, hermitian=True) @ basis.T
+    scale = np.sqrt(np.maximum(np.diag(info), 1e-300))  # Jacobi: the units differ wildly
+    cov_t = np.linalg.pinv(info / np.outer(scale, scale), hermitian=True) / np.outer(scale, scale)
+    cov = basis @ cov_t @ basis.T
     outliers = int(np.sum(np.linalg.norm(residual, axis=1) > 3 * sigma))
     result = _Fit(cov, rms, sigma, outliers, np.nan)
     if np.any(model.depth(X) <= 0):
         return refused(model, "some points are behind the estimated camera", result)
-    probes = _probes(X)
-    probe_cov = (
-        parameter_jacobian(model, probes)
-        @ cov
-        @ np.swapaxes(parameter_jacobian(model, probes), -1, -2)
-    )
+    probes = batch.probes(X[None], np.ones((1, n)))[0]
+    G_probe = model.parameter_jacobian(probes)
+    probe_cov = G_probe @ cov @ np.swapaxes(G_probe, -1, -2)
     ratio = float(np.sqrt(np.max(np.linalg.eigvalsh(probe_cov))) / sigma)
     result = _Fit(cov, rms, sigma, outliers, ratio)
     if n < cfg.min_points:
@@ -354,12 +286,3 @@ class _Fit:
     sigma: float
     outliers: int
     ratio: float
-
-
-def _probes(X: FloatArray) -> FloatArray:
-    """(6, 3) centroid ± r e_i: r the points' RMS radius, e_i their principal axes."""
-    centred = X - X.mean(axis=0)
-    radius = float(np.sqrt(np.mean(np.sum(centred**2, axis=1))))
-    _, _, vt = np.linalg.svd(centred, full_matrices=True)
-    axes = vt[:3]
-    return np.asarray(X.mean(axis=0) + radius * np.concatenate([axes, -axes]), dtype=float)

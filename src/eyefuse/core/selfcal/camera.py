@@ -13,7 +13,8 @@ on the image size):
     x_d = c + (x_u − c)(1 + k₁ ρ² + k₂ ρ⁴),   ρ = ‖x_u − c‖ / scale_px.
 
 This is the simulator's model (k₁ on normalised coordinates, c the principal point) and
-OpenCV's radial part. Everything is hand-written numpy because it is the method itself
+OpenCV's radial part. The arithmetic lives in `batch` (shared with the estimator, which
+works on many cameras at once); it is hand-written numpy because it is the method itself
 (the analytic Jacobians feed the calibration's least squares and the triangulation).
 """
 
@@ -25,6 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ...errors import ConfigError, MeasurementError
+from . import batch
 
 __all__ = ["CameraModel", "cross_matrix"]
 
@@ -80,6 +82,9 @@ class CameraModel:
 
     # -- geometry -------------------------------------------------------------------------
 
+    def _arrays(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        return self.P[None], self.k[None], self.c[None], np.array([self.scale_px])
+
     def depth(self, X: FloatArray) -> FloatArray:
         """(...) depth along the optical axis of points X (..., 3) mm, mm (sign: the
         camera's own; positive in front as calibrated)."""
@@ -89,14 +94,13 @@ class CameraModel:
     def project_undistorted(self, X: FloatArray) -> FloatArray:
         """(..., 2) px: the pinhole image of X (..., 3) mm, before distortion."""
         X = np.asarray(X, dtype=float)
-        h = X @ self.P[:, :3].T + self.P[:, 3]
-        return np.asarray(h[..., :2] / h[..., 2:3], dtype=float)
+        return batch.pinhole(self.P[None], X.reshape(1, -1, 3)).reshape(*X.shape[:-1], 2)
 
     def distort(self, px_u: FloatArray) -> FloatArray:
         """(..., 2) px: undistorted pixels → distorted (what the camera records)."""
-        d = np.asarray(px_u, dtype=float) - self.c
-        rho2 = np.sum(d**2, axis=-1, keepdims=True) / self.scale_px**2
-        return np.asarray(self.c + d * (1.0 + self.k[0] * rho2 + self.k[1] * rho2**2), dtype=float)
+        x = np.asarray(px_u, dtype=float)
+        _, k, c, s = self._arrays()
+        return batch.distort(k, c, s, x.reshape(1, -1, 2)).reshape(x.shape)
 
     def project(self, X: FloatArray) -> FloatArray:
         """(..., 2) px: the (distorted) image of points X (..., 3) mm."""
@@ -127,23 +131,20 @@ class CameraModel:
     def jacobian(self, X: FloatArray) -> FloatArray:
         """(..., 2, 3) ∂(recorded px)/∂X at points X (..., 3), px/mm."""
         X = np.asarray(X, dtype=float)
-        h = X @ self.P[:, :3].T + self.P[:, 3]
-        w = h[..., 2:3]
-        xu = h[..., :2] / w
-        A = (self.P[None, :2, :3] - xu[..., :, None] * self.P[2, :3]) / w[..., None]
-        return np.asarray(self.distortion_jacobian(xu) @ A, dtype=float)
+        J = batch.point_jacobian(*self._arrays(), X.reshape(1, -1, 3))
+        return J.reshape(*X.shape[:-1], 2, 3)
 
     def distortion_jacobian(self, px_u: FloatArray) -> FloatArray:
         """(..., 2, 2) ∂x_d/∂x_u at undistorted pixels."""
-        d = np.asarray(px_u, dtype=float) - self.c
-        s2 = self.scale_px**2
-        rho2 = np.sum(d**2, axis=-1)[..., None, None] / s2
-        k1, k2 = self.k
-        radial = 1 + k1 * rho2 + k2 * rho2**2
-        slope = (2 * k1 + 4 * k2 * rho2) / s2
-        return np.asarray(
-            radial * np.eye(2) + slope * d[..., :, None] * d[..., None, :], dtype=float
-        )
+        x = np.asarray(px_u, dtype=float)
+        _, k, c, s = self._arrays()
+        return batch.distortion_jacobian(k, c, s, x.reshape(1, -1, 2)).reshape(*x.shape, 2)
+
+    def parameter_jacobian(self, X: FloatArray) -> FloatArray:
+        """(..., 2, 16) ∂(recorded px)/∂(vec P row-major, k₁, k₂, c) at points X (..., 3)."""
+        X = np.asarray(X, dtype=float)
+        G = batch.parameter_jacobian(*self._arrays(), X.reshape(1, -1, 3))
+        return G.reshape(*X.shape[:-1], 2, batch.N_PARAMETERS)
 
     def centre(self) -> FloatArray:
         """(3,) the camera centre C (mm, relative to the tool's start): P [C; 1] = 0."""
