@@ -70,8 +70,8 @@ class _Recorder(EstimatorWrapper):
         return super().update(frame)
 
 
-def test_the_hooks_are_the_documented_three():
-    assert HOOKS == ["new_test_moves", "reset", "update"]
+def test_the_hooks_are_the_documented_four():
+    assert HOOKS == ["new_test_moves", "reset", "test_poses", "update"]
 
 
 def test_the_wrapper_overrides_every_hook():

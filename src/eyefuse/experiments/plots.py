@@ -1,5 +1,5 @@
 """Every figure of the experiments (matplotlib, Agg backend, PNG at 150 dpi, written
-atomically): Figures 1-4, Table 3, faults and compare."""
+atomically): Figures 1-4, Table 3, faults, compare and selfcal."""
 
 from __future__ import annotations
 
@@ -21,6 +21,7 @@ __all__ = [
     "fig4_figure",
     "residual_figure",
     "save_figure",
+    "selfcal_figure",
     "table3_figure",
 ]
 
@@ -234,4 +235,37 @@ def residual_figure(curves: dict[int, dict[str, Any]], path: Path) -> Path:
         ax.set_title(f"paper placement, J = {J}, σ = 5 px")
         ax.grid(alpha=0.3, which="both")
     axes[0][0].legend(fontsize=8)
+    return save_figure(fig, path)
+
+
+def selfcal_figure(rows: Sequence[dict[str, Any]], path: Path) -> Path:
+    """`reproduce selfcal`: every method's mean residual after 50 moves over the
+    calibrated (pinhole) bound, one group of points per cell, with the affine bound and
+    the issue's 1.1 line.
+
+    Args:
+        rows: the cells' rows of selfcal.json (`methods`, `bounds`, the cell's settings).
+        path: the PNG to write.
+    """
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(max(8.0, 0.7 * len(rows)), 4.6))
+    x = np.arange(len(rows))
+    names = list(rows[0]["methods"]) if rows else []
+    for k, name in enumerate(names):
+        y = [r["methods"][name]["d_mean"]["50"] / r["bounds"]["calibrated"]["50"] for r in rows]
+        style = "o-" if name == "selfcal" else "."
+        ax.plot(x + 0.08 * (k - len(names) / 2), y, style, lw=1.0, ms=6, label=name)
+    affine = [r["bounds"]["affine"]["50"] / r["bounds"]["calibrated"]["50"] for r in rows]
+    ax.plot(x, affine, "k_", ms=14, mew=2, label="CRB affine")
+    ax.axhline(1.0, color="k", ls=":", lw=1, label="CRB calibrated")
+    ax.axhline(1.1, color="tab:red", ls="--", lw=1, label="1.1 x CRB calibrated")
+    ax.set_xticks(x)
+    ax.set_xticklabels(
+        [f"{r['distance_mm'] / 1000:g} m\n{r['baseline_deg']:g}°\nJ={r['cameras']}\n"
+         f"σ={r['noise_px']:g}" for r in rows], fontsize=7,
+    )  # fmt: skip
+    ax.set_ylabel("mean residual after 50 moves / CRB calibrated")
+    ax.set_yscale("log")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=7, ncol=3)
     return save_figure(fig, path)

@@ -12,7 +12,10 @@ target at t, unknown; the goal is g = t + Δc with Δc (`Frame.goal_offset_mm`) 
 2. Every frame adds the tool's image at c_k (and the test moves add their poses,
    `test_poses`) to `OnlineCalibration`, which calibrates each camera once its points
    determine it and refines it every frame after.
-3. Pinhole mode, in a run with at least two calibrated cameras in use: the target is
+3. Pinhole mode, in a run with at least two calibrated cameras in use whose Jacobians
+   change along the approach faster than the affine estimator allows for (κ̂ at t̂ above
+   `RLSSettings.curvature_px_per_mm2`, `_curvature`: there the affine model is wrong
+   beyond what km-rls is built for; below it km-rls is the better estimator): the target is
    static, so the Kalman filter over the error p (state p, plant p ← p + Δm with zero
    process noise: known moves, static target) reduces to the running means b̂_j of the
    target's images (`StaticTarget`, Var σ²/(w_j N_j)) and a Gauss–Newton triangulation
@@ -98,6 +101,8 @@ class SelfCalibrating(Estimator):
         self.c = np.zeros((B, 3))  # the tool, relative to the pose before the test moves
         self.t = np.full((B, 3), np.nan)  # the target, same frame
         self.switched_at = np.full(B, -1, dtype=np.int64)
+        self.curvature = np.zeros(B)  # κ̂ of the calibrated cameras at t̂, px/mm²
+        self._first = np.zeros((B, 3))  # the tool at the first frame
         self._frames = 0
         self._origin_set = False
 
@@ -120,6 +125,8 @@ class SelfCalibrating(Estimator):
     def update(self, frame: Frame) -> Estimate:
         weights = np.where(np.isfinite(frame.tool_px).all(axis=-1), frame.weights, 0.0)
         self.c = self.c + frame.moved_mm
+        if self._frames == 0:
+            self._first = self.c.copy()
         self.calibration.add(self.c, frame.tool_px, weights)
         target_px = frame.goal_px if frame.target_px is None else frame.target_px
         offset = np.zeros(3) if frame.goal_offset_mm is None else np.asarray(frame.goal_offset_mm)
@@ -135,6 +142,8 @@ class SelfCalibrating(Estimator):
         t, cov, ok, disagree = self._triangulate(use, frame.weights, sigma, guess)
         flags |= np.where(disagree, _CALIBRATION, np.int8(0)).astype(np.int8)
         p = self.c - t - offset
+        self.curvature = self._curvature(np.where(ok[:, None], t, 0.0), use)
+        ok = ok & (self.curvature > self.settings.affine.curvature_px_per_mm2)
         mode = ok.astype(np.int8)
         newly = ok & (self.switched_at < 0)
         self.switched_at[newly] = self._frames
@@ -146,6 +155,20 @@ class SelfCalibrating(Estimator):
             covariance = np.where(ok[:, None, None], cov, affine.covariance_mm2)
         est = Estimate.from_error(error, self.D, covariance)
         return Estimate(est.xi, est.error_mm, est.covariance_mm2, mode, flags)
+
+    def _curvature(self, t: FloatArray, use: np.ndarray) -> FloatArray:
+        """(B,) κ̂, px/mm²: how fast the calibrated cameras' Jacobians change at t along
+        the approach (from the first frame's tool position to t, the direction the
+        tool's positions determine best), the largest over the cameras in use of
+        ‖∂A_j/∂u‖_F/√2 (per image row)."""
+        u = t - self._first
+        u = u / np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-12)
+        h = 1.0  # mm: central differences of an analytic Jacobian
+        _, A_plus, _ = self.calibration.predict(t + h * u)
+        _, A_minus, _ = self.calibration.predict(t - h * u)
+        rate = np.linalg.norm(A_plus - A_minus, axis=(-2, -1)) / (2 * h * np.sqrt(2))
+        rate = np.where(use, rate, 0.0)
+        return np.asarray(np.nan_to_num(rate.max(axis=1, initial=0.0)), dtype=float)
 
     def _triangulate(
         self, use: np.ndarray, weights: FloatArray, sigma: FloatArray, guess: FloatArray

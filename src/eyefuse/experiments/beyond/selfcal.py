@@ -1,0 +1,294 @@
+"""`eyefuse reproduce selfcal`: the perspective mode against the affine estimators, the
+calibrated oracle and both Cramér–Rao bounds (issue 10, docs/selfcal.md).
+
+Cells (`CELLS`), one factor at a time around a two-camera set-up at σ = 2 px:
+
+- distance × baseline: cameras 0.5, 1, 2 and 3 m from the scene centre, two of them
+  30° (narrow) or 90° (wide) apart in azimuth;
+- cameras: J = 3 and 6 spread over the wide arc, at 0.5 m and 3 m;
+- noise: σ = 1 and 5 px, wide pair, at 0.5 m and 3 m.
+
+Cameras sit at 30° elevation on an arc around the scene centre (`arc_cameras`), f = 20 mm
+at 70 px/mm, no distortion (the oracle needs none). Each run starts `travel(d)` =
+min(375 mm, 0.3 d) from its target (the paper's 375 mm, shortened so that cameras half a
+metre away keep the tool in front of them), targets uniform in a cube of half-width
+min(50 mm, 0.05 d); test moves 50 mm along x, y, z; every method at the reproduced gain s
+(`km-rls-s1` at s = 1), 50 correction moves, no early stop, health monitor off, common
+random numbers (each run's own streams, `experiments.streams`). `selfcal` makes the
+calibration tour after the test moves (`ServoConfig.calibration_moves`); the others do
+not need it. Residual: the simulator's true ‖m − g‖ after n moves (as `compare`).
+Bounds: `compare`'s (the noise-free approach, four tool-only test frames, so for
+`selfcal`, whose tour adds six more, they are a little high).
+
+Per cell and method: mean (and standard error) and 95th percentile residual after 10, 20,
+50 moves; for `selfcal` the share of runs in pinhole mode at the end and the median move
+of the switch. The issue's criterion per cell: d̄50(selfcal) ≤ 1.1 CRB_cal(50) and
+d̄50(selfcal) ≤ the best affine estimator's d̄50.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ...core.estimators import Estimate, Estimator, EstimatorWrapper, Frame
+from ...core.termination import Termination
+from ...methods import make_estimator, method_spec
+from ...servo import ServoConfig, servo
+from ...sim import PinholeCamera, SimWorld, sample_scenario
+from ...sim.camera import look_at
+from .. import register
+from ..chunks import Mean, Quantile, plan
+from ..common import Options, Report, compare_table, progress, write_csv, write_json
+from ..paper.settings import REPRODUCED
+from ..plots import selfcal_figure
+from ..streams import RunStreams
+from .compare import _bounds
+
+__all__ = ["AFFINE", "CELLS", "METHODS", "Cell", "arc_cameras", "run_block", "travel_mm"]
+
+METHODS = ("paper-kf", "km-rls", "km-rls-s1", "calibrated", "selfcal")
+AFFINE = ("paper-kf", "km-rls", "km-rls-s1")
+"""The affine (uncalibrated) estimators the perspective mode must not fall behind."""
+MOVES = 50
+CHECKPOINTS = (10, 20, 50)
+BLOCK = 250
+"""Runs per servo call (the cut depends on the run count alone)."""
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One cell: camera distance (mm), baseline (degrees of azimuth the cameras span),
+    camera count and pixel noise σ (px)."""
+
+    distance_mm: float
+    baseline_deg: float
+    cameras: int
+    noise_px: float
+
+
+CELLS = (
+    *(Cell(d, b, 2, 2.0) for d in (500.0, 1000.0, 2000.0, 3000.0) for b in (30.0, 90.0)),
+    *(Cell(d, 90.0, J, 2.0) for J in (3, 6) for d in (500.0, 3000.0)),
+    *(Cell(d, 90.0, 2, s) for s in (1.0, 5.0) for d in (500.0, 3000.0)),
+)
+
+
+def travel_mm(distance_mm: float) -> float:
+    """Start-to-target distance for cameras `distance_mm` away: min(375, 0.3 d)."""
+    return min(REPRODUCED.travel_mm, 0.3 * distance_mm)
+
+
+def arc_cameras(n: int, distance_mm: float, baseline_deg: float) -> list[PinholeCamera]:
+    """`n` cameras at 30° elevation, `distance_mm` from the origin, their azimuths evenly
+    over `baseline_deg` (centred on −y), looking at the origin, z up."""
+    azimuths = np.deg2rad(-90.0 + np.linspace(-baseline_deg / 2, baseline_deg / 2, n))
+    elevation = np.deg2rad(30.0)
+    cameras = []
+    for a in azimuths:
+        centre = distance_mm * np.array(
+            [np.cos(elevation) * np.cos(a), np.cos(elevation) * np.sin(a), np.sin(elevation)]
+        )
+        cameras.append(PinholeCamera(look_at(centre, np.zeros(3)), centre))
+    return cameras
+
+
+class _TruePositions(EstimatorWrapper):
+    """Evaluation only: the simulator's true tool position at every estimated frame."""
+
+    def __init__(self, inner: Estimator, world: SimWorld) -> None:
+        super().__init__(inner)
+        self.world = world
+        self.positions: list[np.ndarray] = []
+
+    def update(self, frame: Frame) -> Estimate:
+        self.positions.append(self.world.tool.copy())
+        return super().update(frame)
+
+
+def _config(method: str) -> ServoConfig:
+    own = method_spec(method).gain
+    D = REPRODUCED.test_move_mm * np.eye(3)
+    return ServoConfig(
+        test_moves_mm=tuple(tuple(float(v) for v in row) for row in D.T),  # type: ignore[misc]
+        gain=own if own is not None else REPRODUCED.gain,
+        termination=Termination((), MOVES),
+        health=None,
+        calibration_moves=method == "selfcal",
+    )
+
+
+def run_block(
+    cell: Cell, runs: range, seed: int, methods: tuple[str, ...] = METHODS
+) -> dict[str, Any]:
+    """Every method on `runs` of one cell: residuals (MOVES + 1, B) per method, the
+    switch of `selfcal`, the bounds (n -> (B,)) and seconds per method."""
+    cameras = arc_cameras(cell.cameras, cell.distance_mm, cell.baseline_deg)
+    streams = RunStreams(seed, runs)
+    residual, seconds, extra = {}, {}, {}
+    spread = min(REPRODUCED.target_spread_mm, 0.05 * cell.distance_mm)
+    for method in methods:
+        rng = streams.generator()
+        scenario = sample_scenario(len(runs), rng, travel_mm(cell.distance_mm), spread)
+        world = SimWorld(cameras, scenario, cell.noise_px, rng)
+        t0 = time.perf_counter()
+        estimator = make_estimator(method, cameras=cameras)
+        recorder = _TruePositions(estimator, world)
+        result = servo(world, recorder, _config(method))
+        seconds[method] = time.perf_counter() - t0
+        positions = [*recorder.positions, world.tool.copy()]
+        positions += [positions[-1]] * (MOVES + 1 - len(positions))
+        residual[method] = np.linalg.norm(np.stack(positions) - scenario.target, axis=2)
+        if method == "selfcal":
+            mode = result.log.mode
+            extra["pinhole_at_end"] = mode[-1] == 1 if len(mode) else np.zeros(len(runs), bool)
+            extra["switched_at"] = np.asarray(estimator.switched_at, dtype=float)  # type: ignore[attr-defined]
+    settings = REPRODUCED
+    affine, calibrated = _bounds(
+        cameras, scenario.start, scenario.target, cell.noise_px, settings, CHECKPOINTS
+    )
+    return {"residual": residual, "seconds": seconds, "affine": affine,
+            "calibrated": calibrated, **extra}  # fmt: skip
+
+
+class _Tally:
+    """One cell's statistics, streamed over its blocks."""
+
+    def __init__(self, runs: int, methods: tuple[str, ...]) -> None:
+        self.methods = methods
+        self.d = {m: {n: Mean() for n in CHECKPOINTS} for m in methods}
+        self.p95 = {m: Quantile(runs, 0.95) for m in methods}
+        self.bound = {k: {n: Mean() for n in CHECKPOINTS} for k in ("affine", "calibrated")}
+        self.pinhole = Mean()
+        self.switch = Quantile(runs)
+        self.seconds = dict.fromkeys(methods, 0.0)
+        self.runs = 0
+
+    def add(self, block: dict[str, Any]) -> None:
+        B = next(iter(block["residual"].values())).shape[1]
+        keep = np.ones(B, dtype=bool)
+        self.runs += B
+        for m in self.methods:
+            r = block["residual"][m]
+            for n in CHECKPOINTS:
+                self.d[m][n].add(r[n], keep)
+            self.p95[m].add(r[MOVES], keep)
+            self.seconds[m] += block["seconds"][m]
+        for k in ("affine", "calibrated"):
+            for n in CHECKPOINTS:
+                self.bound[k][n].add(block[k][n], keep)
+        if "pinhole_at_end" in block:
+            self.pinhole.add(block["pinhole_at_end"].astype(float), keep)
+            switched = block["switched_at"]
+            self.switch.add(np.where(switched >= 0, switched, np.inf), keep)
+
+    def row(self, cell: Cell) -> dict[str, Any]:
+        meta = {
+            "distance_mm": cell.distance_mm, "baseline_deg": cell.baseline_deg,
+            "cameras": cell.cameras, "noise_px": cell.noise_px, "runs": self.runs,
+        }  # fmt: skip
+        methods: dict[str, dict[str, Any]] = {
+            m: {
+                "d_mean": {str(n): self.d[m][n].mean for n in CHECKPOINTS},
+                "d_se": {str(n): self.d[m][n].se for n in CHECKPOINTS},
+                "d_p95_50": self.p95[m].percentile(95),
+                "seconds": round(self.seconds[m], 2),
+            }
+            for m in self.methods
+        }
+        bounds = {k: {str(n): v[n].mean for n in CHECKPOINTS} for k, v in self.bound.items()}
+        out: dict[str, Any] = {**meta, "methods": methods, "bounds": bounds}
+        if "selfcal" in self.methods:
+            median = self.switch.median
+            out["selfcal_pinhole_at_end"] = self.pinhole.mean
+            out["selfcal_switch_median"] = None if median is None or median == np.inf else median
+            d50 = {m: float(methods[m]["d_mean"]["50"]) for m in self.methods}
+            crb = float(bounds["calibrated"]["50"] or np.nan)
+            best = min((m for m in AFFINE if m in d50), key=lambda m: d50[m])
+            out["done"] = {
+                "selfcal_over_calibrated_bound": d50["selfcal"] / crb,
+                "within_1_1": bool(d50["selfcal"] <= 1.1 * crb),
+                "best_affine": best,
+                "selfcal_over_best_affine": d50["selfcal"] / d50[best],
+                "not_worse_than_affine": bool(d50["selfcal"] <= d50[best]),
+            }
+        return out
+
+
+@register(
+    "selfcal",
+    "the perspective mode (self-calibration) against affine estimators, the oracle and both bounds",
+    1000,
+)
+def selfcal(options: Options) -> Report:
+    runs = options.n_runs
+    tasks = [(i, block) for i in range(len(CELLS)) for block in plan(runs, BLOCK)]
+    rows: list[dict[str, Any]] = []
+    t0 = time.perf_counter()
+    tally: _Tally | None = None
+    for i, block in progress(tasks, len(tasks), "selfcal", options.progress):
+        if block.start == 0:
+            tally = _Tally(runs, METHODS)
+        assert tally is not None
+        tally.add(run_block(CELLS[i], block, options.seed * 1000 + i))
+        if block.stop == runs:
+            rows.append(tally.row(CELLS[i]))
+    elapsed = time.perf_counter() - t0
+    done = [r["done"] for r in rows]
+    data = {
+        "rows": rows,
+        "done": {
+            "cells": len(rows),
+            "within_1_1": sum(d["within_1_1"] for d in done),
+            "not_worse_than_affine": sum(d["not_worse_than_affine"] for d in done),
+        },
+        "settings": {
+            "runs": runs, "seed": options.seed, "moves": MOVES, "gain": REPRODUCED.gain,
+            "test_move_mm": REPRODUCED.test_move_mm, "methods": list(METHODS),
+            "seconds": round(elapsed, 1),
+        },
+    }  # fmt: skip
+    flat = [_flat(r) for r in rows]
+    files = [
+        write_json(options.out, "selfcal", data),
+        write_csv(options.out, "selfcal", flat),
+        selfcal_figure(rows, options.out / "selfcal.png"),
+    ]
+    return Report(_text(rows, elapsed), tuple(files), data)
+
+
+def _flat(row: dict[str, Any]) -> dict[str, Any]:
+    out = {k: v for k, v in row.items() if not isinstance(v, dict)}
+    for m, v in row["methods"].items():
+        for n, d in v["d_mean"].items():
+            out[f"{m}_d{n}"] = d
+        out[f"{m}_p95_50"] = v["d_p95_50"]
+    for k, v in row["bounds"].items():
+        for n, d in v.items():
+            out[f"crb_{k}_{n}"] = d
+    out |= {f"done_{k}": v for k, v in row["done"].items()}
+    return out
+
+
+def _text(rows: list[dict[str, Any]], elapsed: float) -> str:
+    header = ["d mm", "base°", "J", "σ", *METHODS, "CRB aff", "CRB cal", "sc/cal", "sc/aff", "pin%"]
+    table = []
+    for r in rows:
+        m, b, d = r["methods"], r["bounds"], r["done"]
+        table.append([
+            r["distance_mm"], r["baseline_deg"], r["cameras"], r["noise_px"],
+            *(m[x]["d_mean"]["50"] for x in METHODS), b["affine"]["50"], b["calibrated"]["50"],
+            d["selfcal_over_calibrated_bound"], d["selfcal_over_best_affine"],
+            100 * r["selfcal_pinhole_at_end"],
+        ])  # fmt: skip
+    within = sum(r["done"]["within_1_1"] for r in rows)
+    better = sum(r["done"]["not_worse_than_affine"] for r in rows)
+    return "\n".join([
+        "mean residual after 50 moves, mm",
+        compare_table(header, table, digits=3),
+        f"selfcal within 1.1 x CRB_cal(50): {within} of {len(rows)} cells; "
+        f"not worse than the best affine estimator: {better} of {len(rows)} ({elapsed:.0f} s)",
+    ])  # fmt: skip
