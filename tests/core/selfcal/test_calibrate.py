@@ -201,3 +201,24 @@ def test_bad_input_is_refused_or_left_out() -> None:
     assert not cal.determined and "4 valid points" in cal.reason
     with pytest.raises(ConfigError, match="signs"):
         spread_moves(np.eye(3), np.array([1.0, 0.0, 1.0]))
+
+
+def test_the_batched_refinement_reaches_calibrate() -> None:
+    from eyefuse.core.selfcal import BatchCameras
+
+    rng = np.random.default_rng(10)
+    cam = camera(900.0, k1=-0.2)
+    X = cube_points(rng, 24)
+    px = cam.project(X)[0] + rng.normal(0, 1.0, (24, 2))
+    cal = calibrate(X, px, noise_px=1.0)
+    assert cal.model is not None
+    ones = np.ones((1, 24))
+    batch = BatchCameras.start(X[None], px[None], ones, np.array([1.0]), 10)
+    batch.refine(X[None], px[None], ones, np.array([1.0]), steps=20)
+    assert np.abs(batch.project(X[None])[0] - cal.model.project(X)).max() < 1e-3
+    cov = batch.covariance(X[None], ones, np.array([1.0]))[0]
+    G = cal.model.parameter_jacobian(X)
+    ratio = np.trace(G @ cov @ np.swapaxes(G, 1, 2), axis1=1, axis2=2) / np.trace(
+        cal.image_covariance(X), axis1=1, axis2=2
+    )
+    assert np.allclose(ratio, 1.0, rtol=0.05)

@@ -9,8 +9,8 @@ c (M, 2), s (M,) the distortion's radius unit, points X (M, N, 3) mm, pixels (M,
 residuals, Huber weights by IRLS, the same priors, Jacobi-scaled normal equations with a
 step halved where it raised the cost), hand-written because `scipy.optimize.least_squares`
 takes one camera per call: the estimator refines every camera of every run every frame
-(measured in benchmarks/: 6000 cameras × 60 points, one step, in numpy against a
-least_squares call per camera; docs/selfcal.md). Tested to reach `calibrate`'s solution.
+(`benchmarks/bench_selfcal.py`, figures in docs/selfcal.md). Tested to reach
+`calibrate`'s solution (tests/core/selfcal/test_calibrate.py).
 """
 
 from __future__ import annotations

@@ -1,0 +1,57 @@
+"""`reproduce selfcal`: its cells span the issue's range, a block gives what the tally
+needs, and the report is written (JSON, CSV, figure)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from eyefuse.experiments import EXPERIMENTS, load_all
+from eyefuse.experiments.beyond import selfcal as sc
+from eyefuse.experiments.common import Options
+
+
+def test_the_cells_span_the_issue() -> None:
+    distances = {c.distance_mm for c in sc.CELLS}
+    assert min(distances) == 500.0 and max(distances) == 3000.0
+    assert {c.cameras for c in sc.CELLS} == {2, 3, 6}
+    assert len({c.baseline_deg for c in sc.CELLS}) >= 2
+    assert len({c.noise_px for c in sc.CELLS}) >= 3
+
+
+def test_arc_cameras_look_at_the_scene() -> None:
+    cams = sc.arc_cameras(3, 1000.0, 90.0)
+    for cam in cams:
+        assert np.isclose(np.linalg.norm(cam.centre_mm), 1000.0)
+        _, seen = cam.project(np.zeros((1, 3)))
+        assert seen.all()
+        assert np.allclose(cam.project(np.zeros(3))[0], cam.principal_px)
+
+
+def test_a_block_and_its_row() -> None:
+    cell = sc.Cell(500.0, 90.0, 2, 2.0)
+    block = sc.run_block(cell, range(3), seed=4, methods=("km-rls", "calibrated", "selfcal"))
+    for m in ("km-rls", "calibrated", "selfcal"):
+        assert block["residual"][m].shape == (sc.MOVES + 1, 3)
+    tally = sc._Tally(3, ("km-rls", "calibrated", "selfcal"))
+    tally.add(block)
+    row = tally.row(cell)
+    assert row["runs"] == 3
+    assert set(row["done"]) >= {"within_1_1", "not_worse_than_affine", "best_affine"}
+    assert row["methods"]["selfcal"]["d_mean"]["50"] == pytest.approx(
+        block["residual"]["selfcal"][50].mean()
+    )
+    assert 0.0 <= row["selfcal_pinhole_at_end"] <= 1.0
+
+
+def test_registered_and_writes_its_files(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    load_all()
+    assert "selfcal" in EXPERIMENTS and EXPERIMENTS["selfcal"].default_runs == 1000
+    monkeypatch.setattr(sc, "CELLS", (sc.Cell(500.0, 90.0, 2, 2.0),))
+    monkeypatch.setattr(sc, "METHODS", ("km-rls", "calibrated", "selfcal"))
+    report = sc.selfcal(Options(runs=2, out=tmp_path, progress=False))
+    names = {p.name for p in report.files}
+    assert names == {"selfcal.json", "selfcal.csv", "selfcal.png"}
+    assert report.data["done"]["cells"] == 1
