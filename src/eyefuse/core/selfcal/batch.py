@@ -50,9 +50,11 @@ def _homogeneous(P: FloatArray, X: FloatArray) -> FloatArray:
 
 
 def pinhole(P: FloatArray, X: FloatArray) -> FloatArray:
-    """(M, N, 2) undistorted images of X (M, N, 3) through P (M, 3, 4), px."""
+    """(M, N, 2) undistorted images of X (M, N, 3) through P (M, 3, 4), px (inf/NaN for a
+    point at depth 0: unused padding, or a camera not started; callers mask them)."""
     h = _homogeneous(P, X)
-    return np.asarray(h[..., :2] / h[..., 2:3], dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.asarray(h[..., :2] / h[..., 2:3], dtype=float)
 
 
 def distort(k: FloatArray, c: FloatArray, s: FloatArray, xu: FloatArray) -> FloatArray:
@@ -80,9 +82,10 @@ def point_jacobian(
     """(M, N, 2, 3) ∂(recorded px)/∂X, px/mm."""
     h = _homogeneous(P, X)
     w = h[..., 2:3]
-    xu = h[..., :2] / w
-    A = (P[:, None, :2, :3] - xu[..., :, None] * P[:, None, None, 2, :3]) / w[..., None]
-    return np.asarray(distortion_jacobian(k, c, s, xu) @ A, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xu = h[..., :2] / w
+        A = (P[:, None, :2, :3] - xu[..., :, None] * P[:, None, None, 2, :3]) / w[..., None]
+        return np.asarray(distortion_jacobian(k, c, s, xu) @ A, dtype=float)
 
 
 def parameter_jacobian(
@@ -91,9 +94,16 @@ def parameter_jacobian(
     """(M, N, 2, 16) ∂(recorded px)/∂(vec P row-major, k₁, k₂, c) at X (M, N, 3)."""
     Xh = np.concatenate([X, np.ones((*X.shape[:-1], 1))], axis=-1)
     h = np.matmul(Xh, np.swapaxes(P, 1, 2))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return _parameter_jacobian(k, c, s, Xh, h)
+
+
+def _parameter_jacobian(
+    k: FloatArray, c: FloatArray, s: FloatArray, Xh: FloatArray, h: FloatArray
+) -> FloatArray:
     w = h[..., 2:3]
     xu = h[..., :2] / w
-    G = np.zeros((*X.shape[:-1], 2, N_PARAMETERS))
+    G = np.zeros((*Xh.shape[:-1], 2, N_PARAMETERS))
     G[..., 0, 0:4] = Xh / w
     G[..., 1, 4:8] = Xh / w
     G[..., :, 8:12] = -xu[..., :, None] * (Xh / w)[..., None, :]
