@@ -7,7 +7,14 @@ Maths and tests: docs/selfcal.md.
 """
 
 from .batch import BatchCameras
-from .calibrate import Calibration, CalibrationSettings, calibrate, dlt, spread
+from .calibrate import (
+    Calibration,
+    CalibrationSettings,
+    calibrate,
+    dlt,
+    parameter_jacobian,
+    spread,
+)
 from .camera import CameraModel, cross_matrix
 from .motions import spread_moves
 
@@ -19,6 +26,7 @@ __all__ = [
     "calibrate",
     "cross_matrix",
     "dlt",
+    "parameter_jacobian",
     "spread",
     "spread_moves",
 ]

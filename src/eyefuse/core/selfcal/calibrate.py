@@ -52,7 +52,7 @@ from ...errors import ConfigError
 from . import batch
 from .camera import CameraModel, check_points
 
-__all__ = ["Calibration", "CalibrationSettings", "calibrate", "dlt", "spread"]
+__all__ = ["Calibration", "CalibrationSettings", "calibrate", "dlt", "parameter_jacobian", "spread"]
 
 FloatArray = NDArray[np.float64]
 N_PARAMETERS = batch.N_PARAMETERS
@@ -135,6 +135,12 @@ def spread(X: FloatArray) -> tuple[float, float]:
     """(s₂/s₁, s₃/s₁) of the centred points X (N, 3): 0 for collinear / coplanar sets."""
     r = batch.spread_ratios(np.asarray(X, float)[None], np.ones((1, len(X))))[0]
     return float(r[0]), float(r[1])
+
+
+def parameter_jacobian(model: CameraModel, X: FloatArray) -> FloatArray:
+    """(..., 2, 16) ∂(recorded px)/∂(vec P row-major, k₁, k₂, c) at points X (..., 3)
+    (kept from the first API; `CameraModel.parameter_jacobian` is the same)."""
+    return model.parameter_jacobian(X)
 
 
 def dlt(X: FloatArray, px: FloatArray) -> FloatArray:
