@@ -17,6 +17,7 @@ Old names stay as aliases, so stored results keep their labels ("KF" in `table1.
 | `km-rls` | | known motion + filtered target + H refined by every move |
 | `km-rls-s1` | | `km-rls` with full correction moves, s = 1 |
 | `selfcal` | | `km-rls` until the cameras calibrate themselves, then the pinhole model |
+| `km-rls-rotation` | | `km-rls` for the orientation stage (its curvature in px/deg²) |
 
 Adding an estimator: one module with the class, one `_register(MethodSpec(...))` line here.
 """
@@ -36,8 +37,9 @@ from .core.estimators import (
     KnownMotionRLS,
     KnownMotionSettings,
     LeastSquares,
+    RLSSettings,
 )
-from .core.estimators.perspective import SelfCalibrating
+from .core.orientation.views import ROTATION_CURVATURE
 from .errors import ConfigError
 
 if TYPE_CHECKING:
@@ -129,8 +131,22 @@ _register(MethodSpec(
 ))  # fmt: skip
 _register(MethodSpec(
     "selfcal", "km-rls until the cameras calibrate themselves, then the pinhole model",
-    lambda **_: SelfCalibrating(),
+    lambda **_: _self_calibrating(),
 ))  # fmt: skip
+
+
+_register(MethodSpec(
+    "km-rls-rotation", "km-rls for the orientation stage (curvature in px/deg^2)",
+    lambda **_: KnownMotionRLS(RLSSettings(curvature_px_per_mm2=ROTATION_CURVATURE)),
+))  # fmt: skip
+
+
+def _self_calibrating() -> Estimator:
+    """`SelfCalibrating`, imported on use: it needs scipy (optimize, stats), which every
+    command would otherwise import with this registry (0.3-0.5 s)."""
+    from .core.estimators.perspective import SelfCalibrating
+
+    return SelfCalibrating()
 
 
 def method_spec(name: str) -> MethodSpec:

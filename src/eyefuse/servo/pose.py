@@ -23,9 +23,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..core.estimators.base import Estimator
-from ..core.estimators.rls import KnownMotionRLS, RLSSettings
 from ..core.health import HealthSettings
-from ..core.orientation.views import OrientationView, ToolFrameView
+from ..core.orientation.views import ROTATION_CURVATURE, OrientationView, ToolFrameView
 from ..core.safety import SafetyLimits
 from ..core.termination import Termination
 from ..errors import ConfigError
@@ -43,12 +42,6 @@ __all__ = [
     "rotation_rls",
 ]
 
-ROTATION_CURVATURE = 1e-2
-"""κ of `km-rls` in the orientation stage, px/deg². A turn's image curves on the scale of a
-radian: the second derivative of r sin θ is the first times θ, so κ ≈ ‖r‖·π/180 for a
-Jacobian row of ‖r‖ px/deg; a 100 mm mark at the paper's 0.64 px/mm gives ‖r‖ ≈ 0.6-1
-px/deg, κ ≈ 1e-2 (the position stage's 3e-4 px/mm² would trust frames 30° away)."""
-
 ORIENTATION_HEALTH = HealthSettings(test_snr=1e-3, min_test_px=1e-3)
 """The camera monitor of the orientation stage: the default, except that a contrast camera
 is BLIND only when its test-move images are (nearly) zero. A contrast is the image of one
@@ -59,8 +52,11 @@ J = 2, σ = √5 px, 300 runs)."""
 
 
 def rotation_rls() -> Estimator:
-    """`km-rls` for the orientation stage (κ = `ROTATION_CURVATURE`)."""
-    return KnownMotionRLS(RLSSettings(curvature_px_per_mm2=ROTATION_CURVATURE))
+    """`km-rls` for the orientation stage (κ = `ROTATION_CURVATURE`): the registry's
+    "km-rls-rotation"."""
+    from ..methods import make_estimator
+
+    return make_estimator("km-rls-rotation")
 
 
 def orientation_config(

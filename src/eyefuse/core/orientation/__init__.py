@@ -5,9 +5,16 @@ THE servo loop (`views`), track-point contrasts (`contrasts`), the rotation crit
 
 from .contrasts import contrasts, helmert
 from .termination import RotationStep
-from .views import ROTATION_REPEATABILITY_DEG, OrientationView, ToolFrameView, camera_of
+from .views import (
+    ROTATION_CURVATURE,
+    ROTATION_REPEATABILITY_DEG,
+    OrientationView,
+    ToolFrameView,
+    camera_of,
+)
 
 __all__ = [
+    "ROTATION_CURVATURE",
     "ROTATION_REPEATABILITY_DEG",
     "OrientationView",
     "RotationStep",

@@ -36,6 +36,7 @@ from ...world import Observation, PoseWorld
 from .contrasts import contrasts
 
 __all__ = [
+    "ROTATION_CURVATURE",
     "ROTATION_REPEATABILITY_DEG",
     "OrientationView",
     "ToolFrameView",
@@ -45,6 +46,12 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
+
+ROTATION_CURVATURE = 1e-2
+"""κ of `km-rls` in the orientation stage, px/deg². A turn's image curves on the scale of a
+radian: the second derivative of r sin θ is the first times θ, so κ ≈ ‖r‖·π/180 for a
+Jacobian row of ‖r‖ px/deg; a 100 mm mark at the paper's 0.64 px/mm gives ‖r‖ ≈ 0.6-1
+px/deg, κ ≈ 1e-2 (the position stage's 3e-4 px/mm² would trust frames 30° away)."""
 
 ROTATION_REPEATABILITY_DEG = 0.01
 """The orientation repeatability assumed for the motion check, degrees (an industrial

@@ -46,7 +46,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import least_squares
 
 from ...errors import ConfigError
 from . import batch
@@ -237,6 +236,8 @@ def calibrate(
         return np.asarray(np.vstack([G, prior]) @ basis, dtype=float)
 
     tol = dict(ftol=1e-12, xtol=1e-12, gtol=1e-12)
+    from scipy.optimize import least_squares  # on use: scipy.optimize costs 0.3 s to import
+
     fit = least_squares(
         fun, np.zeros(basis.shape[1]), jac, loss="huber", f_scale=cfg.huber, x_scale="jac",
         max_nfev=200, **tol,

@@ -25,7 +25,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.stats import chi2
 
 from ...errors import ConfigError
 from .batch import BatchCameras, spread_ratios
@@ -191,6 +190,8 @@ class OnlineCalibration:
                 cams.put(again[better], fresh.select(better))
             costs[distortion] = cams.cost(X, px, w, sigma, cfg.huber, cfg.k_prior)
         gain = 2.0 * (costs[False] - costs[True])
+        from scipy.stats import chi2  # on use: scipy.stats costs 0.3 s to import
+
         with_k = ready & (gain > chi2.isf(self.settings.distortion_p, 2))
         self.with_distortion = with_k.reshape(self.B, self.J)
         self.cams = self.fits[False].select(np.arange(self.B * self.J))
@@ -228,6 +229,8 @@ class OnlineCalibration:
         r = (cams.project(X) - px) / sigma[:, None, None]
         stat = np.sum(np.where(on[..., None], w[..., None] * r**2, 0.0), axis=(1, 2))
         dof = np.maximum(2 * on.sum(axis=1) - 13, 1)
+        from scipy.stats import chi2  # on use: scipy.stats costs 0.3 s to import
+
         inconsistent = stat > chi2.isf(self.settings.consistency_p, dof)
         return in_front & ~inconsistent, inconsistent, cov
 
