@@ -201,5 +201,7 @@ def _describe(tp: Any) -> str:
         return f"an array of {lo} to {hi} tables"
     if _fields(inner):
         return "a table with the keys " + ", ".join(_fields(inner))
+    if typing.get_origin(inner) is typing.Literal:
+        return "one of " + ", ".join(repr(a) for a in typing.get_args(inner))
     names = {str: "a string", int: "an integer", float: "a number", bool: "true or false"}
     return names.get(inner, str(inner))

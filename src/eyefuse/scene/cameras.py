@@ -10,6 +10,7 @@ pinhole camera sees at p_u = c + (p_d - c)(1 + k1 r_d^2), r_d = |p_d - c| / half
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -19,7 +20,7 @@ from .._optional import import_cv2
 from .config import CameraConfig
 from .mjcf import HIDDEN_GROUP
 
-__all__ = ["CameraRig", "camera_noise"]
+__all__ = ["CameraRig", "TrueCamera", "camera_noise"]
 
 FloatArray = NDArray[np.float64]
 Image = NDArray[np.uint8]
@@ -33,6 +34,51 @@ def camera_noise(seed: int, j: int) -> np.random.Generator:
     scene --index j --seed seed`) draws the noise the in-process scene would.
     """
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(j,)))
+
+
+@dataclass(frozen=True)
+class TrueCamera:
+    """A scene camera's exact model (evaluation, tests, and the `true` camera source).
+
+    The interface of a self-calibrated `core.selfcal.CameraModel` (what epipolar transfer
+    uses): `P` maps task-frame points relative to the start position (mm) to undistorted
+    pixels; the lens is the scene's own model (module docstring), so `undistort` is
+    closed-form and `project` inverts it by Newton's method.
+
+    Attributes:
+        P: (3, 4) projection, px per mm.
+        k1: the scene's radial distortion coefficient.
+        c: (2,) distortion centre, px.
+        half_diag: the radius normalising r, px.
+    """
+
+    P: FloatArray
+    k1: float
+    c: FloatArray
+    half_diag: float
+
+    def undistort(self, px: FloatArray) -> FloatArray:
+        """(..., 2) observed pixels -> undistorted (pinhole) pixels."""
+        d = np.asarray(px, dtype=float) - self.c
+        r2 = np.sum(d * d, axis=-1, keepdims=True) / self.half_diag**2
+        out: FloatArray = self.c + d * (1.0 + self.k1 * r2)
+        return out
+
+    def project(self, X: FloatArray) -> FloatArray:
+        """(..., 3) points (task frame relative to the start, mm) -> (..., 2) observed px."""
+        X = np.asarray(X, dtype=float)
+        h = X @ self.P[:, :3].T + self.P[:, 3]
+        ideal = h[..., :2] / h[..., 2:3]
+        if self.k1 == 0.0:
+            return ideal
+        d = ideal - self.c
+        r_u = np.sqrt(np.sum(d * d, axis=-1)) / self.half_diag
+        r_d = r_u.copy()
+        for _ in range(20):  # Newton on r_d (1 + k1 r_d^2) = r_u
+            r_d -= (r_d * (1 + self.k1 * r_d**2) - r_u) / (1 + 3 * self.k1 * r_d**2)
+        ratio = np.divide(r_d, r_u, out=np.ones_like(r_u), where=r_u > 0)
+        out: FloatArray = self.c + d * ratio[..., None]
+        return out
 
 
 class CameraRig:
@@ -135,6 +181,29 @@ class CameraRig:
             noisy = image.astype(np.float32) + cam.noise_sigma * noise
             image = np.clip(noisy, 0, 255).astype(np.uint8)
         return image
+
+    def true_camera(
+        self, data: Any, j: int, task_origin_mm: FloatArray, start_mm: FloatArray
+    ) -> TrueCamera:
+        """Camera j's exact model on task-frame points relative to `start_mm` (mm).
+
+        Args:
+            data: MjData whose camera poses are current.
+            j: camera index.
+            task_origin_mm: (3,) the task frame's origin in the world frame, mm.
+            start_mm: (3,) the task-frame point the model's coordinates start from, mm.
+        """
+        from .frames import R_TASK
+
+        cam = self.cameras[j]
+        rot = data.cam_xmat[j].reshape(3, 3)
+        f = (cam.height / 2) / np.tan(np.deg2rad(self.model.cam_fovy[j]) / 2)
+        K = np.array([[f, 0, cam.width / 2 - 0.5], [0, -f, cam.height / 2 - 0.5], [0, 0, 1]])
+        M = np.stack([rot[:, 0], rot[:, 1], -rot[:, 2]])  # world -> (x, y, depth)
+        origin_w = (np.asarray(task_origin_mm) + R_TASK @ np.asarray(start_mm)) / 1000.0
+        P = K @ np.hstack([M @ R_TASK / 1000.0, (M @ (origin_w - data.cam_xpos[j]))[:, None]])
+        c = np.array([(cam.width - 1) / 2, (cam.height - 1) / 2])
+        return TrueCamera(P, cam.k1, c, float(np.hypot(cam.width / 2, cam.height / 2)))
 
     def project(self, data: Any, j: int, points_w: FloatArray) -> FloatArray:
         """True image (u, v) of world points in camera j, px (evaluation and tests only).

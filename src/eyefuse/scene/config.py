@@ -14,7 +14,7 @@ Frames (all positions the controller and the user see are in the *task frame*):
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 import msgspec
 
@@ -23,7 +23,14 @@ from ..vision.template import TrackerConfig
 from ._schema import Position, Settings, integer, number, read
 from .procedure import ProcedureConfig
 
-__all__ = ["CameraConfig", "DemoConfig", "SceneConfig", "default_cameras", "load_demo_config"]
+__all__ = [
+    "CameraConfig",
+    "DemoConfig",
+    "MarkingConfig",
+    "SceneConfig",
+    "default_cameras",
+    "load_demo_config",
+]
 
 
 class CameraConfig(Settings, frozen=True):
@@ -106,13 +113,60 @@ class SceneConfig(Settings, frozen=True):
         return len(self.cameras)
 
 
+class MarkingConfig(Settings, frozen=True):
+    """How the tool and the target are found in the cameras' first images.
+
+    The default marks both by their colours in every camera (`vision.marks`). The other
+    choices make a survey first (`scene.survey`): the tool visits the corners of the box
+    its three test moves span (`core.selfcal.spread_moves`) and returns to the start,
+    every camera imaging it at each corner; the cameras are calibrated from those images
+    and the robot's known positions.
+
+    Attributes:
+        target: "every-view": the target found by its colour in every camera;
+            "one-view": found in one camera only (`target_view`, or the next one that
+            sees it whole), and in the others along its epipolar line
+            (`vision.epipolar`); a camera whose match is refused is left out.
+        target_view: the camera the target is marked in (one-view).
+        tool: "mark": the tool's orange ball found by its colour; "motion": found as the
+            part that moves with the survey's known moves (`vision.motion`), tracked in a
+            colour channel learnt from it.
+        cameras: the camera models of the one-view transfer: "selfcal" (calibrated from
+            the survey, `core.selfcal.calibrate`) or "true" (the scene's exact cameras;
+            evaluation only).
+        survey_mm: the survey box's side, mm (each corner's move is flipped to stay
+            inside the procedure's workspace box).
+    """
+
+    target: Literal["every-view", "one-view"] = "every-view"
+    target_view: Annotated[int, integer(0, 5)] = 0
+    tool: Literal["mark", "motion"] = "mark"
+    cameras: Literal["selfcal", "true"] = "selfcal"
+    survey_mm: Annotated[float, number(10.0, 100.0)] = 35.0
+
+    @property
+    def surveys(self) -> bool:
+        """Whether this marking needs the survey (anything but the default)."""
+        return self.target != "every-view" or self.tool != "mark"
+
+
 class DemoConfig(Settings, frozen=True):
     """Everything `eyefuse demo` reads from its TOML file: ``[scene]`` (with
-    ``[[scene.cameras]]``), ``[tracking]`` and ``[procedure]``; every table may be left out."""
+    ``[[scene.cameras]]``), ``[tracking]``, ``[marking]`` and ``[procedure]``; every table
+    may be left out."""
 
     scene: SceneConfig = msgspec.field(default_factory=SceneConfig)
     tracking: TrackerConfig = msgspec.field(default_factory=TrackerConfig)
+    marking: MarkingConfig = msgspec.field(default_factory=MarkingConfig)
     procedure: ProcedureConfig = msgspec.field(default_factory=ProcedureConfig)
+
+    def __post_init__(self) -> None:
+        if self.marking.target_view >= self.scene.n_cameras:
+            raise ConfigError(
+                "marking.target_view",
+                self.marking.target_view,
+                f"a camera index in [0, {self.scene.n_cameras - 1}]",
+            )
 
 
 def load_demo_config(path: str | Path | None = None) -> DemoConfig:

@@ -17,10 +17,10 @@ from numpy.typing import NDArray
 
 from ..errors import ConfigError
 from .detect import detect_mark
-from .features import GREEN_MARK, ORANGE_MARK
+from .features import GREEN_MARK, ORANGE_MARK, MarkColour
 from .template import TemplateTracker, TrackerConfig
 
-__all__ = ["ManualMarks", "MarkTracker", "Marks"]
+__all__ = ["GivenMark", "ManualMarks", "MarkTracker", "Marks"]
 
 FloatArray = NDArray[np.float64]
 Image = NDArray[np.uint8]
@@ -56,6 +56,22 @@ class ManualMarks:
                 raise ConfigError(f"marks.{key}", value, "(u, v): two finite pixels >= 0")
         if isinstance(self.size_px, bool) or not 3 <= self.size_px <= 200:
             raise ConfigError("marks.size_px", self.size_px, "an integer in [3, 200] px")
+
+
+@dataclass(frozen=True)
+class GivenMark:
+    """A mark found by other means than its colour in this image (a point transferred
+    from another view, a tool found by its motion).
+
+    Attributes:
+        centre_px: (2,) the point (u, v), px.
+        size_px: (2,) the mark's size (width, height), px; sets the template's size.
+        colour: the feature channel it is tracked in.
+    """
+
+    centre_px: FloatArray
+    size_px: NDArray[np.int64]
+    colour: MarkColour
 
 
 @dataclass(frozen=True)
@@ -116,6 +132,8 @@ class MarkTracker:
         self.frames = 0
         self.marked_at: int | None = None
         self.problem: str | None = None
+        self.refused: str | None = None
+        """Why this camera is never to be marked (None: it may be)."""
         self._shape: tuple[int, ...] | None = None
 
     @property
@@ -129,8 +147,58 @@ class MarkTracker:
             None on success (or if already marked), else why not (still unmarked).
         """
         self.frames += 1
+        if self.refused is not None and not self.marked:
+            self.problem = self.refused
+            return self.problem
         self.problem = self._check(image) or (None if self.marked else self._mark(image))
         return self.problem
+
+    def adopt(
+        self, image: Image, tool: GivenMark | None = None, target: GivenMark | None = None
+    ) -> str | None:
+        """Mark from points found by other means; a mark not given is found by its colour.
+
+        Returns:
+            None on success, else why not (still unmarked).
+        """
+        self.frames += 1
+        self.problem = self._check(image)
+        if self.problem is not None:
+            return self.problem
+        image = np.ascontiguousarray(image)
+        found_tool = (
+            (tool.centre_px, tool.size_px, tool.colour) if tool is not None else self._tool(image)
+        )
+        found_target = (
+            (target.centre_px, target.size_px, target.colour)
+            if target is not None
+            else self._target(image)
+        )
+        for found in (found_tool, found_target):
+            if isinstance(found, str):
+                self.problem = found
+                return found
+        (tool_px, tool_size, tool_colour), (target_px, target_size, target_colour) = (
+            found_tool,  # type: ignore[misc]
+            found_target,  # type: ignore[misc]
+        )
+        self.tool = TemplateTracker(image, tool_px, tool_size, tool_colour, self.tracking)
+        self.target = TemplateTracker(
+            image,
+            target_px,
+            target_size,
+            target_colour,
+            self.tracking,
+            search_px=TARGET_SEARCH_PX,
+        )
+        self.marked_at = self.frames - 1
+        self._shape = image.shape
+        return None
+
+    def refuse(self, reason: str) -> None:
+        """Never mark this camera (e.g. its target could not be transferred): every image
+        gives invalid points, and `problem` says `reason`."""
+        self.refused = reason
 
     def track(self, image: Image) -> Marks:
         """Both points in a new image; marks them instead while not marked (then invalid).
@@ -185,14 +253,30 @@ class MarkTracker:
 
     def _detect(self, image: Image) -> _Found | str:
         """(centre, size) of the tool and of the target mark, or why they are not usable."""
+        tool = self._tool(image)
+        if isinstance(tool, str):
+            return tool
+        target = self._target(image)
+        if isinstance(target, str):
+            return target
+        return (tool[0], tool[1]), (target[0], target[1])
+
+    @staticmethod
+    def _tool(image: Image) -> tuple[FloatArray, NDArray[np.int64], MarkColour] | str:
+        """The tool mark found by its colour, or why it is not usable."""
         tool = detect_mark(image, ORANGE_MARK)
         if tool is None or tool.touches_border:
             return "the tool mark is not (fully) in view"
+        return tool.centre_px, tool.size_px, ORANGE_MARK
+
+    @staticmethod
+    def _target(image: Image) -> tuple[FloatArray, NDArray[np.int64], MarkColour] | str:
+        """The target mark found by its colour (whole, concentric), or why not usable."""
         target = detect_mark(image, GREEN_MARK)
         whole = target is not None and target.hole_offset < MAX_TARGET_HOLE_OFFSET
         if target is None or target.touches_border or not whole:
             return "the target mark is not (fully) in view"
-        return (tool.centre_px, tool.size_px), (target.centre_px, target.size_px)
+        return target.centre_px, target.size_px, GREEN_MARK
 
     def _given(self, image: Image) -> _Found | str:
         """The manual marks as (centre, size), or why they do not fit `image`."""
