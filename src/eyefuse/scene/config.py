@@ -135,14 +135,15 @@ class MarkingConfig(Settings, frozen=True):
             the survey, `core.selfcal.calibrate`) or "true" (the scene's exact cameras;
             evaluation only).
         survey_mm: the survey box's side, mm (each corner's move is flipped to stay
-            inside the procedure's workspace box).
+            inside the procedure's workspace box). The models must reach the target,
+            several box sides away: 35 mm left them 2-16 px off there, 70 mm 0.2-4.6 px.
     """
 
     target: Literal["every-view", "one-view"] = "every-view"
     target_view: Annotated[int, integer(0, 5)] = 0
     tool: Literal["mark", "motion"] = "mark"
     cameras: Literal["selfcal", "true"] = "selfcal"
-    survey_mm: Annotated[float, number(10.0, 100.0)] = 35.0
+    survey_mm: Annotated[float, number(10.0, 150.0)] = 100.0
 
     @property
     def surveys(self) -> bool:

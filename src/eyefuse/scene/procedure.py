@@ -336,7 +336,7 @@ def run_peg_in_hole(
     proc = config.procedure
     proc.servo_config()  # refuse contradicting settings before building the scene
     check_reach(config)
-    with SceneWorld(config.scene, rng, config.tracking) as world:
+    with SceneWorld(config.scene, rng, config.tracking, config.marking, proc.safety()) as world:
         t_setup = time.perf_counter()
         result = approach(world, proc)
         t_servo = time.perf_counter()

@@ -9,20 +9,25 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from .._optional import import_mujoco
+from ..core.safety import SafetyLimits
 from ..errors import EyefuseError
 from ..vision.marks import MarkTracker
 from ..vision.template import TemplateTracker, TrackerConfig
 from ..world import Observation
 from .arm import Q_SEED, Arm
 from .cameras import CameraRig
-from .config import SceneConfig
+from .config import MarkingConfig, SceneConfig
 from .frames import R_TASK, task_to_world, world_to_task
 from .mjcf import build_mjcf
+
+if TYPE_CHECKING:
+    from .survey import MarkingReport
 
 __all__ = ["InsertionResult", "MarkingError", "SceneWorld", "StageTimes"]
 
@@ -82,6 +87,9 @@ class SceneWorld:
             `rng = default_rng(seed)` camera j's noise is `camera_noise(seed, j)`, as a
             camera node's (`scene.cameras.camera_noise`).
         tracking: tracker parameters.
+        marking: how the marks are found (default: both by colour in every camera); any
+            other makes the survey first (`scene.survey`).
+        workspace: the box the survey's moves must stay in (default: `SafetyLimits()`).
 
     Raises:
         MarkingError: fewer than two cameras see both marks in their first images. A
@@ -90,7 +98,12 @@ class SceneWorld:
     """
 
     def __init__(
-        self, config: SceneConfig, rng: np.random.Generator, tracking: TrackerConfig | None = None
+        self,
+        config: SceneConfig,
+        rng: np.random.Generator,
+        tracking: TrackerConfig | None = None,
+        marking: MarkingConfig | None = None,
+        workspace: SafetyLimits | None = None,
     ) -> None:
         mj = self._mj = import_mujoco()
         self.config = config
@@ -125,8 +138,13 @@ class SceneWorld:
         tracking = tracking or TrackerConfig()
         self.marks = [MarkTracker(tracking) for _ in range(config.n_cameras)]
         """Each camera's marking and tracking."""
+        self.marking: MarkingReport | None = None
+        """What the survey found (None: no survey)."""
         try:
-            self._mark()
+            if marking is None or not marking.surveys:
+                self._mark()
+            else:
+                self._survey(marking, workspace or SafetyLimits())
         except BaseException:
             self.rig.close()  # nobody will call close() on a half-built world
             raise
@@ -222,6 +240,17 @@ class SceneWorld:
                 "the marks must be found in at least two cameras' first images: "
                 + "; ".join(f"camera {j}: {p}" for j, p in enumerate(problems) if p)
                 + "; move the cameras (azimuth/elevation/lookat) or the start position"
+            )
+
+    def _survey(self, marking: MarkingConfig, workspace: SafetyLimits) -> None:
+        """Survey, then mark from it; at least two cameras must be marked."""
+        from .survey import mark_by_survey
+
+        self.marking = report = mark_by_survey(self, marking, workspace)
+        if int(report.marked.sum()) < 2:
+            raise MarkingError(
+                "the survey left fewer than two cameras marked: "
+                + "; ".join(f"camera {j}: {p}" for j, p in enumerate(report.problems) if p)
             )
 
     # --- evaluation only --------------------------------------------------------------

@@ -74,7 +74,10 @@ class EpipolarConfig:
             within this of the best makes the match ambiguous: refused.
         min_contrast: lowest ratio of a window's contrast to the warped template's (and
             of the template's to the window's), in (0, 1]; other windows are no match.
-        confirm_px: largest disagreement with a third view's match, px.
+        confirm_px: largest disagreement with a third view's match, px; covers the
+            models' error where the point is (self-calibrated from a survey several of
+            its sizes away: up to 4.6 px measured in a distorted camera). A wrong match
+            on the line is off by about the mark's size or more.
         smooth_px: Gaussian smoothing of patch and strip, px.
         angles_deg: coarse rotations of the patch relative to the epipolar directions.
         scales: coarse relative scales.
@@ -86,7 +89,7 @@ class EpipolarConfig:
     min_score: float = 0.7
     ambiguity: float = 0.08
     min_contrast: float = 0.5
-    confirm_px: float = 3.0
+    confirm_px: float = 6.0
     smooth_px: float = 1.0
     angles_deg: tuple[float, ...] = (-30.0, -15.0, 0.0, 15.0, 30.0)
     scales: tuple[float, ...] = (0.8, 0.9, 1.0, 1.12, 1.25)
@@ -482,19 +485,27 @@ def _confirm(
     agree: dict[int, list[int]] = {k: [] for k in found}
     disagree: dict[int, list[tuple[int, float]]] = {k: [] for k in found}
     P0 = np.asarray(cameras[marked].P, float)
+    err: dict[tuple[int, int], float] = {}
     for k in found:
         X = cv2.triangulatePoints(
-            P0, np.asarray(cameras[k].P, float), ideal0.reshape(2, 1), ideals[k].reshape(2, 1)
+            P0,
+            np.asarray(cameras[k].P, float),
+            ideal0.reshape(2, 1),
+            ideals[k].reshape(2, 1),
         )
         X = (X[:3] / X[3]).ravel()
         for m in found:
+            if m != k:
+                err[k, m] = float(np.linalg.norm(cameras[m].project(X) - results[m].px))
+    for k in found:
+        for m in found:
             if m == k:
                 continue
-            err = float(np.linalg.norm(cameras[m].project(X) - results[m].px))
-            if err <= config.confirm_px:
+            worst = max(err[k, m], err[m, k])  # the pair agrees both ways or not at all
+            if worst <= config.confirm_px:
                 agree[k].append(m)
             else:
-                disagree[k].append((m, err))
+                disagree[k].append((m, worst))
     out = []
     for r in results:
         k = r.camera
@@ -506,8 +517,9 @@ def _confirm(
         if bad and not ok:
             worst = max(bad, key=lambda t: t[1])
             why = (
-                f"not confirmed: the point triangulated with view {k} projects "
-                f"{worst[1]:.1f} px from view {worst[0]}'s match (> {config.confirm_px} px)"
+                f"not confirmed: the matches in views {k} and {worst[0]} disagree by "
+                f"{worst[1]:.1f} px (each triangulated with the marked view and projected "
+                f"into the other; > {config.confirm_px} px)"
             )
             out.append(
                 Transfer(

@@ -95,6 +95,7 @@ class FoundTool:
         centre_px: (K, 2) the ball's centre in every frame, px (NaN where not found).
         radius_px: (K,) its radius, px.
         A: (2, 3) image of a move, px per mm.
+        fitted_px: (K, 2) the rigid motion fitted to the centres, at every frame, px.
         colour: the feature channel learnt for it.
         size_px: (2,) its size for a template, px.
     """
@@ -102,6 +103,7 @@ class FoundTool:
     centre_px: FloatArray
     radius_px: FloatArray
     A: FloatArray
+    fitted_px: FloatArray
     colour: LearntColour
     size_px: NDArray[np.int64]
 
@@ -301,9 +303,10 @@ def _track(
     X: FloatArray,
     A: FloatArray,
     a_axis: FloatArray,
-) -> tuple[FloatArray, FloatArray, FloatArray, float] | str:
+) -> tuple[FloatArray, FloatArray, FloatArray, float, FloatArray] | str:
     """The ball followed through the frames under the image motion A: (K, 2) centres,
-    (K,) radii (NaN where not found), A refined by them, rms residual; or why not."""
+    (K,) radii (NaN where not found), A refined by them, rms residual, (K, 2) the fitted
+    rigid motion at every frame; or why not."""
     K = len(stack)
     steps = np.diff(X, axis=0)
     moving = np.linalg.norm(steps, axis=1) > 1e-6
@@ -368,7 +371,8 @@ def _track(
     radius_spread = float(np.nanstd(radii) / np.nanmedian(radii))
     if radius_spread > MAX_RADIUS_SPREAD:
         return f"the tip's size changes from frame to frame by {radius_spread:.0%}: no ball"
-    return centres, radii, A, float(np.sqrt(np.mean(residual**2)))
+    fitted = sol[0] + (X - X[0]) @ sol[1:]
+    return centres, radii, A, float(np.sqrt(np.mean(residual**2))), fitted
 
 
 def find_tool(
@@ -404,7 +408,7 @@ def find_tool(
     if not good:
         return str(tracks[0])
     # the most frames on one rigid track, then the tightest fit
-    centres, radii, A, _ = max(good, key=lambda t: (int(np.isfinite(t[1]).sum()), -t[3]))
+    centres, radii, A, _, fitted = max(good, key=lambda t: (int(np.isfinite(t[1]).sum()), -t[3]))
     colour = _learn_colour(images, centres, radii, masks)
     side = int(np.ceil(2 * np.nanmedian(radii))) + 1
-    return FoundTool(centres, radii, A, colour, np.array([side, side]))
+    return FoundTool(centres, radii, A, fitted, colour, np.array([side, side]))
