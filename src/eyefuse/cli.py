@@ -103,6 +103,14 @@ def _parser() -> argparse.ArgumentParser:
         help="Monte Carlo runs simulated at once (default: as many as a quarter of the "
         "free memory, at most 1 GiB, holds, at most 2000); the numbers do not depend on it",
     )
+    _marking_arguments(rep, " (table4 only)")
+    rep.add_argument(
+        "--method",
+        choices=[m for m in PROCEDURES if m != "paper"],
+        default=None,
+        help="table4 only: the procedure run beside the paper's (default km-rls; selfcal: "
+        "the self-calibrating perspective estimator, docs/selfcal.md)",
+    )
     demo = sub.add_parser("demo", help="the main job: position a tool with uncalibrated cameras")
     demo.add_argument(
         "--config",
@@ -136,6 +144,7 @@ def _parser() -> argparse.ArgumentParser:
         "gain 0.7 and the covariance stop (default: the config's procedure, the paper's; "
         "with --sim: the paper's at its reproduced settings; docs/scene.md)",
     )
+    _marking_arguments(demo, "")
     from .nodes.cli import add_parser as add_node_parser
     from .nodes.replay import __doc__ as replay_doc
     from .nodes.replay import add_arguments as add_replay_arguments
@@ -150,6 +159,25 @@ def _parser() -> argparse.ArgumentParser:
         )
     )
     return parser
+
+
+def _marking_arguments(parser: argparse.ArgumentParser, only: str) -> None:
+    """--target and --tool: how the scene's marks are found (docs/scene.md)."""
+    parser.add_argument(
+        "--target",
+        choices=["every-view", "one-view"],
+        default=None,
+        help=f"how the target is marked{only}: by its colour in every camera (default) or "
+        "in one camera and found in the others along the epipolar line of the cameras "
+        "self-calibrated by a survey",
+    )
+    parser.add_argument(
+        "--tool",
+        choices=["mark", "motion"],
+        default=None,
+        help=f"how the tool is found{only}: its orange mark (default) or its motion in a "
+        "survey of known moves",
+    )
 
 
 def _list() -> int:
@@ -170,6 +198,16 @@ def _reproduce(args: argparse.Namespace) -> int:
     from .experiments import Options, get
 
     experiment = get(args.name)
+    scene = tuple(
+        (key, value)
+        for key in ("target", "tool", "method")
+        if (value := getattr(args, key)) is not None
+    )
+    if scene and experiment.name != "table4":
+        from .errors import ConfigError
+
+        key = scene[0][0]
+        raise ConfigError(f"--{key}", scene[0][1], "only with table4 (the scene's experiment)")
     options = Options(
         runs=args.runs,
         seed=args.seed,
@@ -179,6 +217,7 @@ def _reproduce(args: argparse.Namespace) -> int:
         ray=args.ray,
         resume=args.resume,
         chunk_runs=args.chunk_runs,
+        scene=scene,
     )
     start = time.perf_counter()
     report = experiment.run(options)
@@ -194,6 +233,15 @@ def _demo(args: argparse.Namespace) -> int:
     from .experiments.common import check_out
 
     check_out(args.out)
+    if (args.sim or args.nodes) and (args.target or args.tool):
+        from .errors import ConfigError
+
+        flag = "--target" if args.target else "--tool"
+        raise ConfigError(
+            flag,
+            args.target or args.tool,
+            "only in the in-process scene (not with --sim or --nodes)",
+        )
     if args.sim:
         from .errors import ConfigError
         from .experiments.demos import run_sim_demo
@@ -220,6 +268,9 @@ def _demo(args: argparse.Namespace) -> int:
     config = load_demo_config(args.config)
     if args.method is not None:
         config = replace(config, procedure=with_method(config.procedure, args.method))
+    marking = {k: v for k in ("target", "tool") if (v := getattr(args, k)) is not None}
+    if marking:
+        config = replace(config, marking=replace(config.marking, **marking))
     print(run_demo(config, args.out, args.seed).text())
     return 0
 

@@ -67,6 +67,9 @@ class Options:
             `experiments.chunks.memory_budget` holds, at most `chunks.MAX_CHUNK`); the
             numbers do not depend on it (faults, fig4 and compare cut their runs by the
             run count alone, `chunks.COUPLED_CHUNK`).
+        scene: the scene experiments' variant (table4): "target" (every-view |
+            one-view), "tool" (mark | motion), "method" (the second procedure, a name
+            of `scene.PROCEDURES`); empty: the defaults.
     """
 
     runs: int | None = None
@@ -79,6 +82,8 @@ class Options:
     resume: bool = False
     # how a Monte Carlo experiment cuts its runs (experiments/chunks.py)
     chunk_runs: int | None = None
+    # the scene experiments' variant (table4)
+    scene: tuple[tuple[str, str], ...] = ()
 
     @property
     def n_runs(self) -> int:

@@ -242,7 +242,11 @@ def run_sim_demo(out: Path, seed: int = 1, cameras: int = 3, method: str = "pape
 
     estimator = make_estimator(PROCEDURES[method].estimator, kalman=REPRODUCED.kalman)
     name = "Kalman servo" if method == "paper" else f"{method} servo"
-    config = replace(REPRODUCED.servo_config("5p|5mm"), health=HealthSettings())
+    config = replace(
+        REPRODUCED.servo_config("5p|5mm"),
+        health=HealthSettings(),
+        calibration_moves=PROCEDURES[method].calibration_moves,
+    )
     start = time.perf_counter()
     rng = np.random.default_rng(seed)
     world = REPRODUCED.world(cameras, 1, rng)

@@ -68,7 +68,11 @@ class TrueCamera:
         """(..., 3) points (task frame relative to the start, mm) -> (..., 2) observed px."""
         X = np.asarray(X, dtype=float)
         h = X @ self.P[:, :3].T + self.P[:, 3]
-        ideal = h[..., :2] / h[..., 2:3]
+        return self.distort(h[..., :2] / h[..., 2:3])
+
+    def distort(self, ideal: FloatArray) -> FloatArray:
+        """(..., 2) undistorted pixels -> observed pixels."""
+        ideal = np.asarray(ideal, dtype=float)
         if self.k1 == 0.0:
             return ideal
         d = ideal - self.c

@@ -45,6 +45,7 @@ from .evaluation import ErrorBudget
 
 if TYPE_CHECKING:
     from .config import DemoConfig, SceneConfig
+    from .survey import MarkingReport
     from .world import InsertionResult
 
 __all__ = [
@@ -112,6 +113,9 @@ class ProcedureConfig(Settings, frozen=True):
             (`scene.reach.check_reach`, checked before the procedure moves): the default
             is reached on a 13³ grid; the earlier (-250, 100, -200)..(400, 550, 150) mm
             was not (5 of its 8 corners, about a fifth of its volume).
+        calibration_moves: after the first test moves, the six moves to the other
+            corners of their box (`ServoConfig.calibration_moves`): what the self-
+            calibrating estimator ("selfcal") needs to calibrate the cameras.
     """
 
     estimator: str = "kalman"
@@ -123,6 +127,7 @@ class ProcedureConfig(Settings, frozen=True):
     retest_after: Annotated[int, integer(0, 500)] = 9
     workspace_min_mm: tuple[_BoxMm, _BoxMm, _BoxMm] = (-150.0, 180.0, -200.0)
     workspace_max_mm: tuple[_BoxMm, _BoxMm, _BoxMm] = (250.0, 450.0, 150.0)
+    calibration_moves: bool = False
 
     def __post_init__(self) -> None:
         try:
@@ -160,12 +165,16 @@ class ProcedureConfig(Settings, frozen=True):
             goal_offset_mm=self.goal_offset_mm,
             retest_after=self.retest_after or None,
             safety=self.safety(),
+            calibration_moves=self.calibration_moves,
         )
 
 
 PROCEDURES: dict[str, ProcedureConfig] = {
     "paper": ProcedureConfig(),
     "km-rls": ProcedureConfig(estimator="km-rls", gain=0.7, termination="cov<0.3mm"),
+    "selfcal": ProcedureConfig(
+        estimator="selfcal", gain=0.7, termination="cov<0.3mm", calibration_moves=True
+    ),
 }
 """The procedures the scene offers, by method name: the paper's, and eyefuse's estimator
 in it (issue 5). km-rls's gain 0.7 was picked on `--seed 7` (4 runs per series of Table 4:
@@ -174,12 +183,17 @@ new test moves near the target, I_max, the box and the insertion are the same.""
 
 
 def with_method(procedure: ProcedureConfig, method: str) -> ProcedureConfig:
-    """`procedure` with the estimator, gain and stopping rule of `PROCEDURES[method]`."""
+    """`procedure` with the estimator, gain, stopping rule and calibration moves of
+    `PROCEDURES[method]`."""
     if method not in PROCEDURES:
         raise ConfigError("method", method, "one of " + ", ".join(PROCEDURES))
     named = PROCEDURES[method]
     return msgspec.structs.replace(
-        procedure, estimator=named.estimator, gain=named.gain, termination=named.termination
+        procedure,
+        estimator=named.estimator,
+        gain=named.gain,
+        termination=named.termination,
+        calibration_moves=named.calibration_moves,
     )
 
 
@@ -292,6 +306,7 @@ class PegInHoleResult:
         goal_px: (J, 2) goal image in the last iteration (target + projected dc), px.
         first_images: J first images (RGB); empty unless asked for.
         last_images: J last images before the insertion (RGB); empty unless asked for.
+        marking: what the survey found (None: marked by colour without a survey).
     """
 
     status: Status
@@ -310,6 +325,7 @@ class PegInHoleResult:
     goal_px: FloatArray
     first_images: list[NDArray[np.uint8]]
     last_images: list[NDArray[np.uint8]]
+    marking: MarkingReport | None = None
 
 
 def run_peg_in_hole(
@@ -379,4 +395,5 @@ def run_peg_in_hole(
             goal_px=goal_px,
             first_images=list(world.frames.first) if keep_images else [],
             last_images=last if keep_images else [],
+            marking=world.marking,
         )

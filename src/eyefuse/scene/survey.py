@@ -42,6 +42,11 @@ if TYPE_CHECKING:
 
 __all__ = ["SURVEY_CALIBRATION", "MarkingReport", "mark_by_survey", "survey_moves"]
 
+SURVEY_STEP_MM = 35.0
+"""Longest survey move between two frames, mm: the tool's image moves by a few of its own
+sizes (what `vision.motion` follows from frame to frame), the procedure's test-move
+length."""
+
 SURVEY_CALIBRATION = CalibrationSettings(k_prior=0.02)
 """The survey's calibration: the tool's images span a small part of each image, where
 radial distortion is nearly a projective warp that P absorbs; left free (prior sd 1),
@@ -54,7 +59,7 @@ Image = NDArray[np.uint8]
 
 
 def survey_moves(side_mm: float, start_mm: FloatArray, limits: SafetyLimits) -> FloatArray:
-    """(10, 3) moves, mm: +z, +x, +y (each flipped where only that fits the box), the
+    """(10, 3) moves, mm (made in pieces of at most `SURVEY_STEP_MM`): +z, +x, +y (each flipped where only that fits the box), the
     six `spread_moves` to the other corners, and back to the start.
 
     Raises:
@@ -140,11 +145,13 @@ def mark_by_survey(
     frames = [world.render_all()]
     positions = [np.zeros(3)]
     truth = [_true_tool(world)]
-    for m in moves:
-        world.move(m[None], np.array([True]))
-        frames.append(world.render_all())
-        positions.append(world.position_mm()[0] - start)
-        truth.append(_true_tool(world))
+    for m in moves:  # in pieces of at most SURVEY_STEP_MM, a frame after each
+        pieces = int(np.ceil(np.linalg.norm(m) / SURVEY_STEP_MM - 1e-9))
+        for _ in range(pieces):
+            world.move(m[None] / pieces, np.array([True]))
+            frames.append(world.render_all())
+            positions.append(world.position_mm()[0] - start)
+            truth.append(_true_tool(world))
     X = np.array(positions)
     J, K = world.n_cameras, len(frames)
     last = frames[-1]

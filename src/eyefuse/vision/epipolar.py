@@ -92,7 +92,7 @@ class EpipolarConfig:
     confirm_px: float = 6.0
     smooth_px: float = 1.0
     angles_deg: tuple[float, ...] = (-30.0, -15.0, 0.0, 15.0, 30.0)
-    scales: tuple[float, ...] = (0.8, 0.9, 1.0, 1.12, 1.25)
+    scales: tuple[float, ...] = (0.8, 1.0, 1.25)
     anisotropies: tuple[float, ...] = (1.0, 0.75, 0.56)
 
     def __post_init__(self) -> None:
@@ -143,12 +143,17 @@ class Transfer:
 
 
 def distort(camera: Camera, ideal_px: FloatArray, iterations: int = 20) -> FloatArray:
-    """Observed pixels whose undistorted image is `ideal_px` (fixed-point inversion).
+    """Observed pixels whose undistorted image is `ideal_px`: the model's own `distort`
+    where it has one, else a fixed-point inversion of its `undistort`.
 
     Args:
-        camera: the model (only its `undistort` is used).
+        camera: the model.
         ideal_px: (..., 2) undistorted pixels.
     """
+    own = getattr(camera, "distort", None)
+    if callable(own):
+        out: FloatArray = np.asarray(own(ideal_px), dtype=float)
+        return out
     target = np.asarray(ideal_px, dtype=float)
     p = target.copy()
     for _ in range(iterations):
@@ -323,7 +328,7 @@ def _refined_warps(best: _Best, config: EpipolarConfig) -> list[tuple[FloatArray
     """A finer grid about the best coarse warp (half the coarse steps)."""
     out = []
     for ang in (-7.5, -3.75, 0.0, 3.75, 7.5):
-        for ds in (0.95, 1.0, 1.05):
+        for ds in (0.9, 0.95, 1.0, 1.05, 1.11):
             for a in (1.0, 0.9):
                 for phi in (0.0,) if a == 1.0 else (0.0, 45.0, 90.0, 135.0):
                     r = _rotation(phi)

@@ -55,6 +55,10 @@ MODES = 6
 """Flow clusters tried per move."""
 HYPOTHESES = 4
 """Image motions tried, each followed to a ball track; the most consistent track wins."""
+RIGID_SLACK = 0.2
+"""How far (relative to a move's image) the rigid part may be from where the flow's
+image motion puts it (the flow's A erred by 10-15 % where the wrist's corners outvoted
+the tool's)."""
 MAX_RADIUS_SPREAD = 0.15
 """Largest spread (std / median) of the ball's radius over the frames."""
 MAX_CIRCLE_RMS = 0.25
@@ -314,16 +318,26 @@ def _track(
     if not np.linalg.norm(u) > 1e-6:
         return "the tool's axis points at the camera: its tip cannot be told apart"
     u = u / np.linalg.norm(u)
-    # the rigid part in frame 0: its colour found again where A moves it in the others
+    # the rigid part in frame 0: foreground found again where A moves it in the other
+    # frames, within a slack of RIGID_SLACK of the move's image (A is the flow's estimate,
+    # a part of the arm near the tool may have set it); frames at the start say nothing
+    cv2 = import_cv2()
     h, w = masks.shape[1:]
     ys, xs = np.nonzero(masks[0])
     agree = np.zeros(len(ys))
+    used = 0
     for k in range(1, K):
-        du, dv = np.rint(A @ (X[k] - X[0])).astype(int)
-        y2, x2 = np.clip(ys + dv, 0, h - 1), np.clip(xs + du, 0, w - 1)
-        same = np.abs(stack[k][y2, x2].astype(np.int16) - stack[0][ys, xs]).max(axis=1)
-        agree += (same < 2 * threshold) & masks[k][y2, x2]
-    rigid = agree >= 0.7 * (K - 1)
+        shift = A @ (X[k] - X[0])
+        if np.linalg.norm(X[k] - X[0]) < 1.0:
+            continue
+        used += 1
+        slack = int(np.ceil(RIGID_SLACK * np.linalg.norm(shift))) + 1
+        grown = cv2.dilate(masks[k].astype(np.uint8), np.ones((2 * slack + 1,) * 2, np.uint8))
+        du, dv = np.rint(shift).astype(int)
+        y2, x2 = ys + dv, xs + du
+        inside = (y2 >= 0) & (y2 < h) & (x2 >= 0) & (x2 < w)
+        agree += inside & (grown[np.clip(y2, 0, h - 1), np.clip(x2, 0, w - 1)] > 0)
+    rigid = agree >= 0.7 * max(used, 1)
     if rigid.sum() < 20:
         return "no part of the image moves rigidly with the robot's moves"
     pts = np.stack([xs[rigid], ys[rigid]], axis=1).astype(float)

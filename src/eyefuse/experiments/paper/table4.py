@@ -96,6 +96,7 @@ def _one_run(task: Run) -> dict[str, Any]:
         return {**row, "status": "FAILED", "error": str(error), "inserted": False}
     return {
         **row,
+        **_marking_row(res),
         "status": res.status.name,
         "iterations": res.iterations,
         "d": res.residual_mm,
@@ -111,6 +112,99 @@ def _one_run(task: Run) -> dict[str, Any]:
         "seconds": round(res.seconds["setup"] + res.seconds["servo"] + res.seconds["insertion"], 2),
         "error": "",
     }
+
+
+def _marking_row(res: Any) -> dict[str, Any]:
+    """A run's marking measured against the full marking and the truth (survey only):
+    per camera, the transferred target's distance from the colour detector's and from
+    the true image, the tool's (found by its motion or colour) from its true image."""
+    report = res.marking
+    if report is None:
+        return {}
+    J = len(report.marked)
+    row: dict[str, Any] = {
+        "marked": [bool(m) for m in report.marked],
+        "marking_problems": [p or "" for p in report.problems],
+        "tool_found": [r is None for r in report.tool_reason],
+        "tool_true_px": np.round(
+            np.linalg.norm(report.tool_px[-1] - report.tool_true_px[-1], axis=1), 3
+        ),
+    }
+    if report.transfers:
+        px = np.stack([t.px for t in report.transfers])
+        row |= {
+            "target_view": report.target_view,
+            "target_found": [bool(t.found) for t in report.transfers],
+            "target_full_px": np.round(np.linalg.norm(px - report.target_full_px, axis=1), 3),
+            "target_true_px": np.round(np.linalg.norm(px - report.target_true_px, axis=1), 3),
+            "full_true_px": np.round(
+                np.linalg.norm(report.target_full_px - report.target_true_px, axis=1), 3
+            ),
+            "calibration_rms_px": np.round(report.calibration_rms_px, 3),
+        }
+    assert len(row["marked"]) == J
+    return row
+
+
+def _marking_summary(rows: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """Over the runs: the target found in every other camera (and within 1 px of the full
+    marking), the tool found in every camera; failed runs count as misses."""
+    if not any("marked" in r for r in rows):
+        return None
+    out: dict[str, Any] = {"runs": len(rows), "failed": sum(r["status"] == "FAILED" for r in rows)}
+    surveyed = [r for r in rows if "marked" in r]
+    out["all_cameras_marked"] = sum(all(r["marked"]) for r in surveyed)
+    out["tool_found_everywhere"] = sum(all(r["tool_found"]) for r in surveyed)
+    tool = np.concatenate([r["tool_true_px"] for r in surveyed])
+    out["tool_true_px_mean"] = float(np.nanmean(tool)) if np.isfinite(tool).any() else None
+    out["tool_true_px_max"] = float(np.nanmax(tool)) if np.isfinite(tool).any() else None
+    views = [r for r in surveyed if "target_found" in r]
+    if views:
+        others = [
+            (r, [j for j in range(len(r["target_found"])) if j != r["target_view"]]) for r in views
+        ]
+        out["target_found_everywhere"] = sum(
+            all(r["target_found"][j] for j in js) for r, js in others
+        )
+        within = [
+            all(r["target_found"][j] and r["target_full_px"][j] <= 1.0 for j in js)
+            for r, js in others
+        ]
+        out["target_within_1px_of_full"] = int(sum(within))
+        full = np.concatenate([np.asarray(r["target_full_px"])[js] for r, js in others])
+        true = np.concatenate([np.asarray(r["target_true_px"])[js] for r, js in others])
+        base = np.concatenate([np.asarray(r["full_true_px"])[js] for r, js in others])
+        for name, values in (("from_full", full), ("from_true", true), ("full_from_true", base)):
+            ok = values[np.isfinite(values)]
+            out[f"target_{name}_px_mean"] = float(ok.mean()) if len(ok) else None
+            out[f"target_{name}_px_max"] = float(ok.max()) if len(ok) else None
+        out["refusals"] = sorted({p for r in surveyed for p in r["marking_problems"] if p})[:20]
+    out["failures"] = sorted({r["error"] for r in rows if r["status"] == "FAILED"})[:20]
+    return out
+
+
+def _marking_text(name: str, m: dict[str, Any]) -> str:
+    """One line per finding of the marking summary."""
+
+    def px(key: str) -> str:
+        mean, top = m.get(f"{key}_mean"), m.get(f"{key}_max")
+        return "n/a" if mean is None else f"{mean:.2f} mean, {top:.2f} max px"
+
+    runs = m["runs"]
+    lines = [
+        f"{name} marking: all cameras marked in {m['all_cameras_marked']}/{runs} runs, "
+        f"tool found in every camera in {m['tool_found_everywhere']}/{runs} "
+        f"(from its true image: {px('tool_true_px')}); failed runs {m['failed']}"
+    ]
+    if "target_found_everywhere" in m:
+        lines.append(
+            f"  one-view target: found in every other camera in "
+            f"{m['target_found_everywhere']}/{runs}, within 1 px of the full marking in "
+            f"{m['target_within_1px_of_full']}/{runs}; from the full marking "
+            f"{px('target_from_full_px')}, from the true image {px('target_from_true_px')} "
+            f"(the full marking from the true image: {px('target_full_from_true_px')})"
+        )
+    return "\n".join(lines)
 
 
 def _summary(rows: list[dict[str, Any]], series: int) -> dict[str, Any]:
@@ -144,12 +238,16 @@ def _block(rows: list[dict[str, Any]]) -> dict[str, Any]:
         part: float(np.sqrt(np.mean([np.sum(np.square(r[part])) for r in ok]))) if ok else None
         for part in _BUDGET
     }
-    return {
+    block = {
         "series": [_summary(rows, k + 1) for k in range(len(PAPER_TABLE4))],
         "mean": total,
         "runs": [{k: v for k, v in r.items() if k != "seconds"} for r in rows],
         "error_budget_rms_mm": budget,
     }
+    marking = _marking_summary(rows)
+    if marking is not None:
+        block["marking"] = marking
+    return block
 
 
 def _figure(rows: list[dict[str, Any]], path: Path, title: str) -> Path | None:
@@ -180,7 +278,7 @@ def run_table4(
     out_dir: str | Path = "out",
     show_progress: bool = True,
     base: DemoConfig | None = None,
-    eyefuse: ProcedureConfig | bool | None = True,
+    eyefuse: ProcedureConfig | str | bool | None = True,
     pool: Pool | None = None,
     resume: bool = False,
 ) -> Report:
@@ -204,7 +302,8 @@ def run_table4(
         show_progress: show a tqdm progress bar (advancing as runs finish).
         base: the configuration to vary (default: the demo's).
         eyefuse: the eyefuse procedure to run beside the paper's (True: "km-rls" in
-            `base.procedure`, `with_method`; False or None: the paper's procedure only).
+            `base.procedure`, `with_method`; a name of `PROCEDURES`: that one; False or
+            None: the paper's procedure only). `base.marking` applies to both.
         pool: where the runs are made (default: one worker process per core).
         resume: take the series an interrupted run of the same settings has saved.
 
@@ -220,6 +319,8 @@ def run_table4(
     base = base or DemoConfig()
     if eyefuse is True:
         eyefuse = with_method(base.procedure, "km-rls")
+    if isinstance(eyefuse, str):
+        eyefuse = with_method(base.procedure, eyefuse)
     out = Path(out_dir)
     configs = [("paper", base.procedure)]
     if isinstance(eyefuse, ProcedureConfig):
@@ -272,6 +373,8 @@ def run_table4(
             "procedure": asdict(base.procedure),
         },
     }
+    if base.marking.surveys:  # the default marking keeps the file as it was
+        data["settings"]["marking"] = asdict(base.marking)
     files = [write_csv(out, "table4", _csv_rows(rows["paper"]))]
     figure = _figure(
         rows["paper"],
@@ -292,7 +395,8 @@ def run_table4(
         ours_figure = _figure(
             rows["eyefuse"],
             out / "figure5_eyefuse.png",
-            "Figure 5, eyefuse's estimator (km-rls, covariance stop): end points, 1σ ellipses",
+            f"Figure 5, eyefuse's estimator ({eyefuse.estimator}, "
+            f"{eyefuse.servo_config().termination.label}): end points, 1σ ellipses",
         )
         files += [f for f in (ours_figure,) if f is not None]
     files.insert(0, write_json(out, "table4", data))
@@ -347,6 +451,9 @@ def _table_text(blocks: list[tuple[str, dict[str, Any]]]) -> str:
     )
     if any(failed.values()):
         text += "\nfailed runs: " + ", ".join(f"{k} {v}" for k, v in failed.items())
+    for name, block in blocks:
+        if "marking" in block:
+            text += "\n" + _marking_text(name, block["marking"])
     text += "\nwhere the residual comes from (rms over the runs, mm; docs/scene.md):\n" + "\n".join(
         "  " + _budget_text(name, block["error_budget_rms_mm"]) for name, block in blocks
     )
@@ -359,11 +466,22 @@ def _table_text(blocks: list[tuple[str, dict[str, Any]]]) -> str:
     16,
 )
 def table4(options: Options) -> Report:
+    from msgspec.structs import replace
+
+    from ...scene.config import DemoConfig
+
+    variant = dict(options.scene)
+    base = DemoConfig()
+    marking = {k: variant[k] for k in ("target", "tool") if k in variant}
+    if marking:
+        base = replace(base, marking=replace(base.marking, **marking))
     return run_table4(
         options.n_runs,
         options.seed,
         options.out,
         options.progress,
+        base=base,
+        eyefuse=variant.get("method", True),
         pool=Pool(options.workers, options.ray, env=RENDERING),
         resume=options.resume,
     )
