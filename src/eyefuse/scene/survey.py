@@ -59,8 +59,9 @@ Image = NDArray[np.uint8]
 
 
 def survey_moves(side_mm: float, start_mm: FloatArray, limits: SafetyLimits) -> FloatArray:
-    """(10, 3) moves, mm (made in pieces of at most `SURVEY_STEP_MM`): +z, +x, +y (each flipped where only that fits the box), the
-    six `spread_moves` to the other corners, and back to the start.
+    """(10, 3) moves, mm (made in pieces of at most `SURVEY_STEP_MM`): +z, +x, +y (each
+    flipped where only that fits the box), the six `spread_moves` to the other corners,
+    and back to the start.
 
     Raises:
         ValueError: a direction fits the box neither way from the start.
@@ -166,11 +167,8 @@ def mark_by_survey(
                 tool_reason[j] = f"tool not found by its motion: {found}"
                 continue
             tool_px[:, j] = found.centre_px
-            end = (
-                found.centre_px[-1]
-                if np.all(np.isfinite(found.centre_px[-1]))
-                else (found.fitted_px[-1])
-            )
+            # the mark at the start: the rigid fit through every frame's centre there
+            end = found.fitted_px[-1]
             tool_given[j] = GivenMark(end, found.size_px, found.colour)
         else:
             for k, f in enumerate(frames):

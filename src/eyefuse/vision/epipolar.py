@@ -76,8 +76,9 @@ class EpipolarConfig:
             of the template's to the window's), in (0, 1]; other windows are no match.
         confirm_px: largest disagreement with a third view's match, px; covers the
             models' error where the point is (self-calibrated from a survey several of
-            its sizes away: up to 4.6 px measured in a distorted camera). A wrong match
-            on the line is off by about the mark's size or more.
+            its sizes away: one model up to 4.8 px off, two views' reprojections up to
+            8 px apart, measured in the scene). A wrong match elsewhere on the line is off
+            by about the mark's size (the scene's target: ~40 px) or more.
         smooth_px: Gaussian smoothing of patch and strip, px.
         angles_deg: coarse rotations of the patch relative to the epipolar directions.
         scales: coarse relative scales.
@@ -89,7 +90,7 @@ class EpipolarConfig:
     min_score: float = 0.7
     ambiguity: float = 0.08
     min_contrast: float = 0.5
-    confirm_px: float = 6.0
+    confirm_px: float = 10.0
     smooth_px: float = 1.0
     angles_deg: tuple[float, ...] = (-30.0, -15.0, 0.0, 15.0, 30.0)
     scales: tuple[float, ...] = (0.8, 1.0, 1.25)

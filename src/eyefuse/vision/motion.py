@@ -55,6 +55,11 @@ MODES = 6
 """Flow clusters tried per move."""
 HYPOTHESES = 4
 """Image motions tried, each followed to a ball track; the most consistent track wins."""
+BACKGROUND_FRAMES = 11
+"""Frames whose median is the static background."""
+FLOW_MOVES = 12
+"""The first moves whose corners' flow proposes the image motion (they must span 3-D;
+every later frame is then followed by the ball itself)."""
 RIGID_SLACK = 0.2
 """How far (relative to a move's image) the rigid part may be from where the flow's
 image motion puts it (the flow's A erred by 10-15 % where the wrist's corners outvoted
@@ -63,10 +68,10 @@ MAX_RADIUS_SPREAD = 0.15
 """Largest spread (std / median) of the ball's radius over the frames."""
 MAX_CIRCLE_RMS = 0.25
 """Largest rms distance of the outline from the fitted circle, in radii."""
-MAX_TIP_RESIDUAL = 0.04
-"""Largest disagreement of a frame's ball centre with the rigid motion fitted to all of
-them, in image lengths of a survey move (perspective bends the affine fit by ~1/50 of
-that for a move 1/40 of the camera's distance)."""
+MAX_TIP_RESIDUAL_PX = 1.5
+"""Largest disagreement of a frame's ball centre with the pinhole image of one rigid
+point fitted to all of them, px (the centres scatter by 0.1-0.5 px; something else taken
+for the ball is off by its size)."""
 
 
 class LearntColour(MarkColour):
@@ -121,10 +126,13 @@ def _grey(image: Image) -> NDArray[np.uint8]:
 def _foreground(stack: NDArray[np.uint8]) -> tuple[NDArray[np.bool_], NDArray[np.int16], float]:
     """(K, H, W) foreground masks, (K, H, W) colour distance to the background, threshold."""
     cv2 = import_cv2()
-    background = np.median(stack, axis=0).astype(np.int16)
+    # the median of up to BACKGROUND_FRAMES frames spread over the survey: the tool
+    # covers a pixel in one or two of them
+    pick = np.unique(np.linspace(0, len(stack) - 1, min(len(stack), BACKGROUND_FRAMES)).round())
+    background = np.median(stack[pick.astype(int)], axis=0).astype(np.int16)
     diff = np.abs(stack.astype(np.int16) - background[None]).max(axis=-1).astype(np.int16)
     # the sensor noise, robustly, from one channel's differences (most pixels are static)
-    one = stack[..., 1].astype(np.int16) - background[None, ..., 1]
+    one = stack[:, ::4, ::4, 1].astype(np.int16) - background[None, ::4, ::4, 1]
     sigma = 1.4826 * float(np.median(np.abs(one)))
     threshold = max(NOISE_SIGMAS * sigma, MIN_THRESHOLD)
     kernel = np.ones((3, 3), np.uint8)
@@ -182,10 +190,17 @@ def _image_motion(moves: FloatArray, flows: list[FloatArray]) -> list[FloatArray
     the flow vectors of every move that agree with its prediction A m_k.
     """
     axes = [int(np.argmax(np.abs(m) / np.linalg.norm(m))) for m in moves]
-    pick = [
-        next((k for k, a in enumerate(axes) if a == axis and len(flows[k])), None)
-        for axis in range(3)
-    ]
+    pick = []
+    for axis in range(3):  # the move along each axis whose flow is the richest
+        along = [
+            k
+            for k, a in enumerate(axes)
+            if a == axis
+            and len(flows[k]) >= 3
+            and abs(moves[k, a]) > 0.99 * np.linalg.norm(moves[k])
+        ]
+        pick.append(max(along, key=lambda k: len(flows[k])) if along else None)
+
     if any(k is None for k in pick):
         return "the moving tool was not seen in three independent moves"
     chosen = [k for k in pick if k is not None]
@@ -210,6 +225,26 @@ def _image_motion(moves: FloatArray, flows: list[FloatArray]) -> list[FloatArray
         return "no flow shared by the moves: the moving tool was not found"
     scored.sort(key=lambda t: -t[0])
     return [A for _, A in scored[:HYPOTHESES]]
+
+
+def _rigid_fit(
+    X: FloatArray, centres: FloatArray, seen: NDArray[np.bool_]
+) -> tuple[FloatArray, FloatArray]:
+    """One rigid point's images fitted: the affine fit (rows c_0, A^T: (4, 2)) for the
+    frame-to-frame guesses, and (K, 2) the images at every frame from a pinhole fit
+    (normalised DLT, `core.selfcal.dlt`; with fewer than 8 frames, the affine fit)."""
+    from ..core.selfcal import dlt
+
+    design = np.hstack([np.ones((int(seen.sum()), 1)), X[seen] - X[0]])
+    sol = np.linalg.lstsq(design, centres[seen], rcond=None)[0]
+    affine = sol[0] + (X - X[0]) @ sol[1:]
+    if seen.sum() < 8:
+        return sol, affine
+    P = dlt(X[seen], centres[seen])
+    h = X @ P[:, :3].T + P[:, 3]
+    if not np.all(h[:, 2] > 0):
+        return sol, affine
+    return sol, h[:, :2] / h[:, 2:3]
 
 
 def _fit_circle(points: FloatArray) -> tuple[FloatArray, float, float]:
@@ -312,8 +347,6 @@ def _track(
     (K,) radii (NaN where not found), A refined by them, rms residual, (K, 2) the fitted
     rigid motion at every frame; or why not."""
     K = len(stack)
-    steps = np.diff(X, axis=0)
-    moving = np.linalg.norm(steps, axis=1) > 1e-6
     u = A @ a_axis
     if not np.linalg.norm(u) > 1e-6:
         return "the tool's axis points at the camera: its tip cannot be told apart"
@@ -361,14 +394,12 @@ def _track(
             return f"the tool's tip was found in {int(seen.sum())} of {K} frames" + (
                 f" ({why})" if isinstance(why, str) else ""
             )
-        # the ball's centre is one rigid point, c_k = c_0 + A X_k: fit it robustly,
-        # dropping frames where something else was taken for the ball
-        for _ in range(3):
-            design = np.hstack([np.ones((int(seen.sum()), 1)), X[seen] - X[0]])
-            sol = np.linalg.lstsq(design, centres[seen], rcond=None)[0]
-            residual = np.linalg.norm(centres[seen] - design @ sol, axis=1)
-            scale = float(np.median(np.linalg.norm(steps[moving] @ sol[1:], axis=1)))
-            bad = residual > max(MAX_TIP_RESIDUAL * scale, 1.5)
+        # the ball's centre is one rigid point seen by a pinhole camera: fit it robustly
+        # (`_rigid_fit`), dropping frames where something else was taken for the ball
+        for _ in range(4):
+            sol, fitted = _rigid_fit(X, centres, seen)
+            residual = np.linalg.norm(centres[seen] - fitted[seen], axis=1)
+            bad = residual > MAX_TIP_RESIDUAL_PX
             if not bad.any():
                 break
             drop = np.nonzero(seen)[0][bad]
@@ -385,7 +416,6 @@ def _track(
     radius_spread = float(np.nanstd(radii) / np.nanmedian(radii))
     if radius_spread > MAX_RADIUS_SPREAD:
         return f"the tip's size changes from frame to frame by {radius_spread:.0%}: no ball"
-    fitted = sol[0] + (X - X[0]) @ sol[1:]
     return centres, radii, A, float(np.sqrt(np.mean(residual**2))), fitted
 
 
@@ -413,11 +443,17 @@ def find_tool(
     greys = [_grey(i) for i in images]
     steps = np.diff(X, axis=0)
     moving = np.linalg.norm(steps, axis=1) > 1e-6
-    flows = [_flows(greys[k], greys[k + 1], masks[k]) for k in np.nonzero(moving)[0]]
-    hypotheses = _image_motion(steps[moving], flows)
+    first = np.nonzero(moving)[0][:FLOW_MOVES]
+    flows = [_flows(greys[k], greys[k + 1], masks[k]) for k in first]
+    hypotheses = _image_motion(steps[first], flows)
     if isinstance(hypotheses, str):
         return hypotheses
-    tracks = [_track(stack, masks, threshold, X, A, a_axis) for A in hypotheses]
+    tracks: list[tuple[FloatArray, FloatArray, FloatArray, float, FloatArray] | str] = []
+    for A in hypotheses:  # best first; a track through most frames ends the search
+        tracks.append(_track(stack, masks, threshold, X, A, a_axis))
+        last = tracks[-1]
+        if not isinstance(last, str) and np.isfinite(last[1]).mean() >= 0.5:
+            break
     good = [t for t in tracks if not isinstance(t, str)]
     if not good:
         return str(tracks[0])
