@@ -115,14 +115,16 @@ def _models(
 ) -> tuple[list[Camera | None], FloatArray, list[str | None]]:
     """Each camera's model for the transfer (None: not determined, with the reason)."""
     J = world.n_cameras
-    rms, reasons = np.full(J, np.nan), [None] * J
+    rms: FloatArray = np.full(J, np.nan)
+    out_reasons: list[str | None] = [None] * J
     models: list[Camera | None] = [None] * J
     if marking.cameras == "true":
         world._mj.mj_forward(world.model, world.data)
         start = world.position_mm()[0] - X[-1]
         origin = np.asarray(world.config.task_origin_mm)
-        return [world.rig.true_camera(world.data, j, origin, start) for j in range(J)], rms, reasons
-    out_reasons: list[str | None] = list(reasons)
+        for j in range(J):
+            models[j] = world.rig.true_camera(world.data, j, origin, start)
+        return models, rms, out_reasons
     for j in range(J):
         valid = np.all(np.isfinite(tool_px[:, j]), axis=1)
         cal = calibrate(X, tool_px[:, j], valid, settings=SURVEY_CALIBRATION)

@@ -44,14 +44,13 @@ Image = NDArray[np.uint8]
 
 
 class Camera(Protocol):
-    """What epipolar transfer needs of a camera model (e.g. `core.selfcal.CameraModel`).
+    """What epipolar transfer needs of a camera model (e.g. `core.selfcal.CameraModel`)."""
 
-    Attributes:
-        P: (3, 4) projection of points (any metric frame shared by the cameras) to
-            undistorted pixels.
-    """
-
-    P: FloatArray
+    @property
+    def P(self) -> FloatArray:
+        """(3, 4) projection of points (any metric frame the cameras share) to
+        undistorted pixels."""
+        ...
 
     def project(self, X: FloatArray) -> FloatArray:
         """(..., 3) points -> (..., 2) distorted (observed) pixels."""
@@ -367,8 +366,11 @@ def _one_view(
     if best.score > -1.0:
         best = _search(feat, strip.inside, patch, _refined_warps(best, config), side, config, best)
     nan2 = np.full(2, np.nan)
-    if best.profile is None or best.score <= -1.0:
+    if best.profile is None:
         return Transfer(k, nan2, False, reason="the epipolar line misses the image"), None
+    if best.score <= -1.0:
+        why = "no match on the epipolar line (no window there has the mark's contrast)"
+        return Transfer(k, nan2, False, reason=why), None
     # the best other peak: farther than the mark's size along the line
     profile = best.profile.copy()
     centre_col = round(best.col - side // 2)
@@ -378,20 +380,23 @@ def _one_view(
     off_line = abs(best.row - strip.half)
     ideal = strip.ideal(best.col, best.row)
     px = distort(camera, ideal)
-    common = {"score": best.score, "line_px": off_line, "second_score": second, "scale": best.scale}
+
+    def refused(why: str) -> tuple[Transfer, None]:
+        return Transfer(k, nan2, False, best.score, off_line, second, best.scale, (), why), None
+
     if best.score < config.min_score:
         why = f"no match on the epipolar line (best score {best.score:.2f} < {config.min_score})"
-        return Transfer(k, nan2, False, **common, reason=why), None
+        return refused(why)
     if second >= best.score - config.ambiguity:
         why = (
             f"ambiguous: two matches on the epipolar line (scores {best.score:.2f} "
             f"and {second:.2f})"
         )
-        return Transfer(k, nan2, False, **common, reason=why), None
+        return refused(why)
     if off_line >= band - 0.5:
         why = f"the best match lies {off_line:.1f} px off the epipolar line (band +-{band})"
-        return Transfer(k, nan2, False, **common, reason=why), None
-    return Transfer(k, px, True, **common), ideal
+        return refused(why)
+    return Transfer(k, px, True, best.score, off_line, second, best.scale), ideal
 
 
 def transfer(
@@ -521,10 +526,10 @@ def _confirm(
         ok = agree[k]
         bad = disagree[k]
         if bad and not ok:
-            worst = max(bad, key=lambda t: t[1])
+            view, gap = max(bad, key=lambda t: t[1])
             why = (
-                f"not confirmed: the matches in views {k} and {worst[0]} disagree by "
-                f"{worst[1]:.1f} px (each triangulated with the marked view and projected "
+                f"not confirmed: the matches in views {k} and {view} disagree by "
+                f"{gap:.1f} px (each triangulated with the marked view and projected "
                 f"into the other; > {config.confirm_px} px)"
             )
             out.append(

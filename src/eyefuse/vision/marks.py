@@ -174,13 +174,12 @@ class MarkTracker:
             if target is not None
             else self._target(image)
         )
-        for found in (found_tool, found_target):
-            if isinstance(found, str):
-                self.problem = found
-                return found
+        if isinstance(found_tool, str) or isinstance(found_target, str):
+            self.problem = found_tool if isinstance(found_tool, str) else str(found_target)
+            return self.problem
         (tool_px, tool_size, tool_colour), (target_px, target_size, target_colour) = (
-            found_tool,  # type: ignore[misc]
-            found_target,  # type: ignore[misc]
+            found_tool,
+            found_target,
         )
         self.tool = TemplateTracker(image, tool_px, tool_size, tool_colour, self.tracking)
         self.target = TemplateTracker(

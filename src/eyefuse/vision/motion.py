@@ -171,7 +171,7 @@ def _flows(a: NDArray[np.uint8], b: NDArray[np.uint8], mask_a: NDArray[np.bool_]
 
 def _modes(flow: FloatArray, radius: float = 1.5, most: int = MODES) -> list[FloatArray]:
     """The densest clusters of flow vectors (each the mean of its members), densest first."""
-    left, out = flow.copy(), []
+    left, out = flow.copy(), list[FloatArray]()
     while len(left) >= 3 and len(out) < most:
         near = np.linalg.norm(left[:, None] - left[None], axis=2) < radius
         best = int(np.argmax(near.sum(axis=1)))
@@ -212,7 +212,9 @@ def _image_motion(moves: FloatArray, flows: list[FloatArray]) -> list[FloatArray
     for d0 in modes[0]:
         for d1 in modes[1]:
             for d2 in modes[2]:
-                A = np.linalg.solve(M3, np.stack([d0, d1, d2])).T
+                A: FloatArray = np.asarray(
+                    np.linalg.solve(M3, np.stack([d0, d1, d2])).T, dtype=float
+                )
                 score = 0.0
                 for m, f in zip(moves, flows, strict=True):
                     pred = A @ m
@@ -236,15 +238,16 @@ def _rigid_fit(
     from ..core.selfcal import dlt
 
     design = np.hstack([np.ones((int(seen.sum()), 1)), X[seen] - X[0]])
-    sol = np.linalg.lstsq(design, centres[seen], rcond=None)[0]
-    affine = sol[0] + (X - X[0]) @ sol[1:]
+    sol: FloatArray = np.asarray(np.linalg.lstsq(design, centres[seen], rcond=None)[0], dtype=float)
+    affine: FloatArray = sol[0] + (X - X[0]) @ sol[1:]
     if seen.sum() < 8:
         return sol, affine
     P = dlt(X[seen], centres[seen])
     h = X @ P[:, :3].T + P[:, 3]
     if not np.all(h[:, 2] > 0):
         return sol, affine
-    return sol, h[:, :2] / h[:, 2:3]
+    pinhole: FloatArray = h[:, :2] / h[:, 2:3]
+    return sol, pinhole
 
 
 def _fit_circle(points: FloatArray) -> tuple[FloatArray, float, float]:
