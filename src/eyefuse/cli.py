@@ -111,6 +111,12 @@ def _parser() -> argparse.ArgumentParser:
         help="table4 only: the procedure run beside the paper's (default km-rls; selfcal: "
         "the self-calibrating perspective estimator, docs/selfcal.md)",
     )
+    rep.add_argument(
+        "--no-paper",
+        action="store_true",
+        help="table4 only: run the --method procedure alone, not beside the paper's (half "
+        "the runs)",
+    )
     demo = sub.add_parser("demo", help="the main job: position a tool with uncalibrated cameras")
     demo.add_argument(
         "--config",
@@ -202,7 +208,7 @@ def _reproduce(args: argparse.Namespace) -> int:
         (key, value)
         for key in ("target", "tool", "method")
         if (value := getattr(args, key)) is not None
-    )
+    ) + ((("paper", "no"),) if args.no_paper else ())
     if scene and experiment.name != "table4":
         from .errors import ConfigError
 

@@ -33,7 +33,7 @@ def test_a_partial_file_keeps_the_other_defaults(tmp_path):
     ("text", "key", "allowed"),
     [
         ("[scene]\nhole_radius = 8.0\n", "scene.hole_radius", "hole_radius_mm"),
-        ("[sceen]\n", "sceen", "scene, tracking, procedure"),
+        ("[sceen]\n", "sceen", "scene, tracking, marking, procedure"),
         ("scene = 3\n", "scene", "a table with the keys hole_mm"),
         ("[scene]\npeg_radius_mm = 9.0\n", "scene.peg_radius_mm", "less than hole_radius_mm"),
         ("[scene]\nhole_mm = [1, 2]\n", "scene.hole_mm", "a list of 3 numbers, each in [-1000"),

@@ -156,3 +156,29 @@ def test_marking_config_is_checked():
 
 def test_default_marking_makes_no_survey(world):
     assert world.marking is None and SceneConfig().n_cameras == 3
+
+
+def test_table4_options_reach_the_sweep(tmp_path, monkeypatch, capsys):
+    from eyefuse.cli import main
+    from eyefuse.experiments.paper import table4
+
+    seen = {}
+
+    def record(runs, seed, out, progress, pool, resume, base=None, eyefuse=True):
+        seen.update(base=base, eyefuse=eyefuse)
+        return table4.Report("", (), {})
+
+    monkeypatch.setattr(table4, "run_table4", record)
+    args = ["reproduce", "table4", "--runs", "1", "--out", str(tmp_path), "--no-progress"]
+    assert main([*args, "--target", "one-view", "--tool", "motion", "--method", "selfcal"]) == 0
+    assert seen["base"].marking == MarkingConfig(target="one-view", tool="motion")
+    assert seen["eyefuse"] == "selfcal" and seen["base"].procedure.estimator == "kalman"
+    assert main([*args, "--method", "selfcal", "--no-paper"]) == 0
+    assert seen["eyefuse"] is False and seen["base"].procedure.estimator == "selfcal"
+    assert seen["base"].procedure.calibration_moves and not seen["base"].marking.surveys
+    # another experiment does not take them
+    assert (
+        main(["reproduce", "table1", "--runs", "1", "--target", "one-view", "--out", str(tmp_path)])
+        == 2
+    )
+    assert "only with table4" in capsys.readouterr().err

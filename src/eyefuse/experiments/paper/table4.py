@@ -379,9 +379,15 @@ def run_table4(
     figure = _figure(
         rows["paper"],
         out / "figure5.png",
-        "Figure 5: end points relative to the goal, 1σ ellipse per series (paper's procedure)",
+        "Figure 5: end points relative to the goal, 1σ ellipse per series "
+        + (
+            "(paper's procedure)"
+            if base.procedure.estimator == "kalman"
+            else f"({base.procedure.estimator})"
+        ),
     )
-    blocks = [("paper procedure (KF)", paper)]
+    first = base.procedure.estimator
+    blocks = [("paper procedure (KF)" if first == "kalman" else f"procedure ({first})", paper)]
     if "eyefuse" in rows:
         assert isinstance(eyefuse, ProcedureConfig)
         ours = _block(rows["eyefuse"])
@@ -429,7 +435,11 @@ def _table_text(blocks: list[tuple[str, dict[str, Any]]]) -> str:
     """The table: per series d, n_i and insertions of every configuration beside the paper's."""
     header = ["series", "runs"]
     for name, _ in blocks:
-        short = "paper-proc" if name.startswith("paper") else "eyefuse"
+        short = (
+            "paper-proc"
+            if name.startswith("paper")
+            else ("eyefuse" if name.startswith("eyefuse") else name.split("(")[-1].rstrip(")"))
+        )
         header += [f"d {short}", f"n_i {short}", f"ins {short}"]
     header += ["d paper", "n_i paper"]
     table = []
@@ -469,19 +479,28 @@ def table4(options: Options) -> Report:
     from msgspec.structs import replace
 
     from ...scene.config import DemoConfig
+    from ...scene.procedure import with_method
 
     variant = dict(options.scene)
-    base = DemoConfig()
-    marking = {k: variant[k] for k in ("target", "tool") if k in variant}
-    if marking:
-        base = replace(base, marking=replace(base.marking, **marking))
+    chosen: dict[str, Any] = {}
+    if variant:  # --target, --tool, --method (docs/scene.md)
+        base = DemoConfig()
+        marking = {k: variant[k] for k in ("target", "tool") if k in variant}
+        if marking:
+            base = replace(base, marking=replace(base.marking, **marking))
+        chosen = {"base": base, "eyefuse": variant.get("method", True)}
+        if variant.get("paper") == "no":  # the chosen procedure alone, as the only block
+            method = variant.get("method", "km-rls")
+            chosen = {
+                "base": replace(base, procedure=with_method(base.procedure, method)),
+                "eyefuse": False,
+            }
     return run_table4(
         options.n_runs,
         options.seed,
         options.out,
         options.progress,
-        base=base,
-        eyefuse=variant.get("method", True),
         pool=Pool(options.workers, options.ray, env=RENDERING),
         resume=options.resume,
+        **chosen,
     )
