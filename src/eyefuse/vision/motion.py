@@ -316,26 +316,32 @@ def _ball(
 def _learn_colour(
     images: Sequence[Image], centres: FloatArray, radii: FloatArray, masks: NDArray[np.bool_]
 ) -> LearntColour:
-    """Fisher's discriminant of the ball's pixels against those around it."""
+    """Fisher's discriminant of the ball's pixels against the whole scene's.
+
+    The background is every 4th pixel of the frames, away from the ball (the wood, the
+    table, the arm, the other mark: whatever the tool will pass over); the offset puts
+    the scene's 99.5th percentile at 0 and the ball's mean at 200, so that the channel is
+    dark nearly everywhere but on the tool.
+    """
     inner, outer = [], []
-    for image, c, r, m in zip(images, centres, radii, masks, strict=True):
+    for image, c, r in zip(images, centres, radii, strict=True):
         if not np.all(np.isfinite(c)):
             continue
-        h, w = m.shape
+        h, w = image.shape[:2]
         vv, uu = np.mgrid[0:h, 0:w]
         d = np.hypot(uu - c[0], vv - c[1])
         inner.append(image[(d < 0.6 * r)].astype(float))
-        outer.append(image[(d > 1.6 * r) & (d < 3.5 * r) & ~m].astype(float))
+        far = d > 2.5 * r
+        outer.append(image[::4, ::4][far[::4, ::4]].astype(float))
     a, b = np.vstack(inner), np.vstack(outer)
     cov = np.cov(a.T) + np.cov(b.T) + np.eye(3)
     w = np.linalg.solve(cov, a.mean(axis=0) - b.mean(axis=0))
-    # scale: the ball's mean to 200, the surroundings' to 0
-    span = float(w @ (a.mean(axis=0) - b.mean(axis=0)))
+    top = float(np.percentile(b @ w, 99.5))
+    span = max(float(a.mean(axis=0) @ w) - top, 1e-6)
     w *= 200.0 / span
-    offset = -float(w @ b.mean(axis=0))
-    return LearntColour(
-        "tool (learnt from its motion)", (float(w[0]), float(w[1]), float(w[2])), 100, offset
-    )
+    offset = -top * 200.0 / span
+    weights = (float(w[0]), float(w[1]), float(w[2]))
+    return LearntColour("tool (learnt from its motion)", weights, 100, offset)
 
 
 def _track(
