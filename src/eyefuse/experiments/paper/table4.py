@@ -146,6 +146,11 @@ def _marking_row(res: Any) -> dict[str, Any]:
     return row
 
 
+def _floats(values: Any) -> np.ndarray:
+    """A row's per-camera numbers as floats (a checkpoint read back holds None for NaN)."""
+    return np.array([np.nan if v is None else v for v in values], dtype=float)
+
+
 def _marking_summary(rows: list[dict[str, Any]]) -> dict[str, Any] | None:
     """Over the runs: the target found in every other camera (and within 1 px of the full
     marking), the tool found in every camera; failed runs count as misses."""
@@ -155,7 +160,7 @@ def _marking_summary(rows: list[dict[str, Any]]) -> dict[str, Any] | None:
     surveyed = [r for r in rows if "marked" in r]
     out["all_cameras_marked"] = sum(all(r["marked"]) for r in surveyed)
     out["tool_found_everywhere"] = sum(all(r["tool_found"]) for r in surveyed)
-    tool = np.concatenate([r["tool_true_px"] for r in surveyed])
+    tool = np.concatenate([_floats(r["tool_true_px"]) for r in surveyed])
     out["tool_true_px_mean"] = float(np.nanmean(tool)) if np.isfinite(tool).any() else None
     out["tool_true_px_max"] = float(np.nanmax(tool)) if np.isfinite(tool).any() else None
     views = [r for r in surveyed if "target_found" in r]
@@ -167,13 +172,13 @@ def _marking_summary(rows: list[dict[str, Any]]) -> dict[str, Any] | None:
             all(r["target_found"][j] for j in js) for r, js in others
         )
         within = [
-            all(r["target_found"][j] and r["target_full_px"][j] <= 1.0 for j in js)
+            all(r["target_found"][j] and _floats(r["target_full_px"])[j] <= 1.0 for j in js)
             for r, js in others
         ]
         out["target_within_1px_of_full"] = int(sum(within))
-        full = np.concatenate([np.asarray(r["target_full_px"])[js] for r, js in others])
-        true = np.concatenate([np.asarray(r["target_true_px"])[js] for r, js in others])
-        base = np.concatenate([np.asarray(r["full_true_px"])[js] for r, js in others])
+        full = np.concatenate([_floats(r["target_full_px"])[js] for r, js in others])
+        true = np.concatenate([_floats(r["target_true_px"])[js] for r, js in others])
+        base = np.concatenate([_floats(r["full_true_px"])[js] for r, js in others])
         for name, values in (("from_full", full), ("from_true", true), ("full_from_true", base)):
             ok = values[np.isfinite(values)]
             out[f"target_{name}_px_mean"] = float(ok.mean()) if len(ok) else None
