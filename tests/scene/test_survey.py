@@ -86,7 +86,7 @@ def test_survey_moves_stay_in_the_box_and_return():
     assert moves[1, 0] == -100.0  # +x would leave the box: flipped
     corners = {tuple(np.round(p - start)) for p in path}
     assert len(corners) == 8  # every corner of the box
-    with pytest.raises(ValueError, match="does not fit"):
+    with pytest.raises(ConfigError, match=r"marking\.survey_mm"):
         survey_moves(
             100.0,
             start,

@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 
 from ..core.safety import SafetyLimits, orient_test_move
 from ..core.selfcal import CalibrationSettings, calibrate, spread_moves
+from ..errors import ConfigError
 from ..vision.epipolar import Camera, Transfer, transfer
 from ..vision.features import GREEN_MARK
 from ..vision.marks import GivenMark, MarkTracker
@@ -64,13 +65,18 @@ def survey_moves(side_mm: float, start_mm: FloatArray, limits: SafetyLimits) -> 
     and back to the start.
 
     Raises:
-        ValueError: a direction fits the box neither way from the start.
+        ConfigError: a direction fits the box neither way from the start.
     """
     start = np.asarray(start_mm, dtype=float).reshape(1, 3)
     D = np.array([[0.0, 0.0, side_mm], [side_mm, 0.0, 0.0], [0.0, side_mm, 0.0]]).T
     signs = np.array([float(orient_test_move(d, start, limits)[0]) for d in D.T])
     if np.any(signs == 0):
-        raise ValueError(f"a {side_mm:g} mm survey does not fit the workspace box at {start}")
+        raise ConfigError(
+            "marking.survey_mm",
+            side_mm,
+            f"a side whose moves fit the workspace box from the start {start.ravel().tolist()}"
+            " along each axis, one way or the other",
+        )
     tests = (D * signs).T
     return np.vstack([tests, spread_moves(D, signs), -tests.sum(axis=0, keepdims=True)])
 
