@@ -33,6 +33,7 @@ from ..errors import ConfigError
 from ..world import Observation, PointsObservation
 from .camera import ParallelCamera, PinholeCamera
 from .faults import CameraMeasurement, Fault
+from .world import checked_rig
 
 if TYPE_CHECKING:  # scipy.spatial costs 0.3-0.5 s to import: on use, not with the registry
     from scipy.spatial.transform import Rotation
@@ -180,17 +181,7 @@ class PoseSimWorld:
         rng: np.random.Generator,
         faults: Mapping[int, Fault] | None = None,
     ) -> None:
-        if not (np.isfinite(noise_px) and noise_px >= 0):
-            raise ConfigError("noise_px", noise_px, "a standard deviation in px >= 0")
-        self.cameras = list(cameras)
-        if not self.cameras:
-            raise ConfigError("cameras", self.cameras, "at least one camera (the servo needs two)")
-        self.faults = dict(faults or {})
-        for j, fault in self.faults.items():
-            if not (isinstance(j, int) and 0 <= j < len(self.cameras)):
-                raise ConfigError("faults", j, f"a camera index in 0..{len(self.cameras) - 1}")
-            if not isinstance(fault, Fault):
-                raise ConfigError(f"faults[{j}]", fault, "a Fault from eyefuse.sim.faults")
+        self.cameras, self.faults = checked_rig(cameras, noise_px, faults)
         self.marks = marks
         self.tool = np.array(scenario.start, dtype=float)
         self.target = np.array(scenario.target, dtype=float)

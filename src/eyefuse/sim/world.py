@@ -19,6 +19,32 @@ FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
 
+def checked_rig(
+    cameras: Sequence[PinholeCamera | ParallelCamera],
+    noise_px: float,
+    faults: Mapping[int, Fault] | None,
+) -> tuple[list[PinholeCamera | ParallelCamera], dict[int, Fault]]:
+    """A simulated world's cameras and faults, checked (shared by `SimWorld` and
+    `sim.pose.PoseSimWorld`).
+
+    Raises:
+        ConfigError: a negative or non-finite noise, no camera, a fault on a camera that
+            is not there or not a `Fault`.
+    """
+    if not (np.isfinite(noise_px) and noise_px >= 0):
+        raise ConfigError("noise_px", noise_px, "a standard deviation in px >= 0")
+    checked = list(cameras)
+    if not checked:
+        raise ConfigError("cameras", checked, "at least one camera (the servo needs two)")
+    by_camera = dict(faults or {})
+    for j, fault in by_camera.items():
+        if not (isinstance(j, int) and 0 <= j < len(checked)):
+            raise ConfigError("faults", j, f"a camera index in 0..{len(checked) - 1}")
+        if not isinstance(fault, Fault):
+            raise ConfigError(f"faults[{j}]", fault, "a Fault from eyefuse.sim.faults")
+    return checked, by_camera
+
+
 class SimWorld:
     """B independent runs of a tool point seen by J true pinhole cameras.
 
@@ -46,17 +72,7 @@ class SimWorld:
         rng: np.random.Generator,
         faults: Mapping[int, Fault] | None = None,
     ) -> None:
-        if not (np.isfinite(noise_px) and noise_px >= 0):
-            raise ConfigError("noise_px", noise_px, "a standard deviation in px >= 0")
-        self.cameras = list(cameras)
-        if not self.cameras:
-            raise ConfigError("cameras", self.cameras, "at least one camera (the servo needs two)")
-        self.faults = dict(faults or {})
-        for j, fault in self.faults.items():
-            if not (isinstance(j, int) and 0 <= j < len(self.cameras)):
-                raise ConfigError("faults", j, f"a camera index in 0..{len(self.cameras) - 1}")
-            if not isinstance(fault, Fault):
-                raise ConfigError(f"faults[{j}]", fault, "a Fault from eyefuse.sim.faults")
+        self.cameras, self.faults = checked_rig(cameras, noise_px, faults)
         self.frame = 0
         self.tool = np.array(scenario.start, dtype=float)
         self.target = np.array(scenario.target, dtype=float)
