@@ -88,9 +88,11 @@ def test_no_orphans_after_ctrl_c_or_a_killed_launcher(tmp_path: Path, how: int) 
             time.sleep(60)
         """
     )
+    errors = (tmp_path / "launcher.err").open("w")
     parent = subprocess.Popen(
         [sys.executable, "-c", script],
         stdout=subprocess.PIPE,
+        stderr=errors,
         text=True,
         env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)},
     )
@@ -99,8 +101,15 @@ def test_no_orphans_after_ctrl_c_or_a_killed_launcher(tmp_path: Path, how: int) 
         pids = [int(p) for p in parent.stdout.readline().split()]
         assert len(pids) == 2 and all(_alive(p) for p in pids)
         parent.send_signal(how)
-        parent.wait(timeout=20)
+        # the launcher's stop takes at most 5 s of grace + 10 s; once, in CI on a machine at
+        # load 15+ (2026-12-23), it had not exited after 20 s (cause not found: its stderr
+        # is shown if it happens again)
+        try:
+            parent.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            pytest.fail("the launcher did not exit: " + (tmp_path / "launcher.err").read_text())
         assert _gone(pids), "a node outlived its launcher"
     finally:
         parent.kill()
         parent.wait(timeout=10)
+        errors.close()
