@@ -78,8 +78,10 @@ def test_the_key_reaches_nodes_in_the_environment_not_the_command_line(tmp_path:
 def test_no_orphans_after_ctrl_c_or_a_killed_launcher(tmp_path: Path, how: int) -> None:
     script = textwrap.dedent(
         f"""
-        import sys, time
+        import signal, sys, time
         from pathlib import Path
+        signal.signal(signal.SIGINT, signal.default_int_handler)  # as in a terminal (a
+        # background job of a shell starts with SIGINT ignored)
         from eyefuse.nodes.launch import Launcher, NodeSpec
         with Launcher(Path({str(tmp_path)!r}), command={SLEEPER!r}) as launcher:
             launcher.start(NodeSpec("a", ("60",)))

@@ -100,10 +100,12 @@ def test_a_killed_camera_is_left_out_and_the_servo_finishes_with_the_others(
 
 def test_a_delayed_camera_s_frames_are_not_used(tmp_path: Path) -> None:
     after = 6  # frames before the delay starts (the test moves' among them)
-    rig = fault_rig(tmp_path, servo_args=("--frame-deadline-ms", "200"))
+    # a 400 ms deadline, not 200: four rendering cameras on two loaded cores missed 200 ms
+    # now and then (2026-12-23); the delayed camera's 600 ms stay well beyond it
+    rig = fault_rig(tmp_path, servo_args=("--frame-deadline-ms", "400"))
     out = tmp_path / "out"
     specs = rig.nodes(out)
-    specs[3] = fr.with_args(specs[3], "--delay-ms", "300", "--delay-after", str(after))
+    specs[3] = fr.with_args(specs[3], "--delay-ms", "600", "--delay-after", str(after))
     assert specs[3].name == "cam1"
     with running_rig(rig, out, new_key(), specs) as (launcher, watcher):
         assert servo_exit(launcher) == 0, launcher.tail("servo")
@@ -117,7 +119,7 @@ def test_a_delayed_camera_s_frames_are_not_used(tmp_path: Path) -> None:
     assert cam1["late"] >= cam1["missed"] - 2  # the last may come after the servo stopped
     captured = [s for s in watcher.points("cam1") if s.message.points]
     delays = [(s.wall_ns - s.message.capture_ns) / 1e6 for s in captured]
-    assert min(delays[after:]) >= 300.0 and max(delays[:after]) < 300.0
+    assert min(delays[after:]) >= 600.0 and max(delays[:after]) < 600.0
     for name in ("cam0", "cam2", "cam3"):
         assert data["network"]["cameras"][name]["used"] == data["frames"]
     print(

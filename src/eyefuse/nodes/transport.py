@@ -13,12 +13,13 @@ refused unless the node is told `allow_remote` (`--allow-remote`), and may then 
 `eyefuse/<rig>/`: it encodes and decodes `schema` messages, and drops (and counts, and
 logs once per key) everything that does not decode, so garbage never reaches a node's logic.
 
-Each message type has its own priority and congestion control (`QOS`): what controls
-the arm (halts first, then commands, heartbeats and the robot's state, then triggers and
-tracked points) blocks rather than being dropped when a link is congested, and goes ahead
-of the camera previews, which are dropped under congestion. Zenoh's default for every
-put is "drop": a burst of previews then also drops commands (tests/nodes/test_transport.py
-shows both).
+Each message type has its own congestion control (`QOS`): what controls the arm
+(halts, commands, heartbeats, the robot's state, triggers, tracked points) blocks rather
+than being dropped when a link is congested; camera previews and the live status are
+dropped. Halts alone go at real-time priority, ahead of everything; the rest share one
+priority, so that a camera never sees a trigger overtake the robot state it names.
+Zenoh's default for every put is "drop": a burst of previews then also drops commands
+(tests/nodes/test_transport.py shows both).
 """
 
 from __future__ import annotations
@@ -53,16 +54,16 @@ DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
 QOS: dict[str, tuple[str, str]] = {
     "halt": ("REAL_TIME", "BLOCK"),
-    "command": ("INTERACTIVE_HIGH", "BLOCK"),
-    "heartbeat": ("INTERACTIVE_HIGH", "BLOCK"),
-    "robot_state": ("INTERACTIVE_HIGH", "BLOCK"),
-    "operator": ("INTERACTIVE_HIGH", "BLOCK"),
-    "trigger": ("INTERACTIVE_LOW", "BLOCK"),
-    "points": ("INTERACTIVE_LOW", "BLOCK"),
-    "target_mark": ("INTERACTIVE_LOW", "BLOCK"),
+    "command": ("DATA", "BLOCK"),
+    "heartbeat": ("DATA", "BLOCK"),
+    "robot_state": ("DATA", "BLOCK"),
+    "operator": ("DATA", "BLOCK"),
+    "trigger": ("DATA", "BLOCK"),
+    "points": ("DATA", "BLOCK"),
+    "target_mark": ("DATA", "BLOCK"),
     "frame": ("DATA", "BLOCK"),
     "servo_status": ("DATA", "DROP"),
-    "image": ("DATA_LOW", "DROP"),
+    "image": ("DATA", "DROP"),
 }
 """Zenoh priority and congestion control (names in `zenoh.Priority`,
 `zenoh.CongestionControl`) by message tag; a type not listed gets Zenoh's defaults."""
