@@ -36,6 +36,7 @@ from numpy.typing import NDArray
 from .._optional import import_cv2
 from ..errors import ConfigError
 from .features import MarkColour
+from .template import subpixel_peak
 
 __all__ = ["Camera", "EpipolarConfig", "Transfer", "distort", "epipolar_line", "transfer"]
 
@@ -307,21 +308,10 @@ def _search(
             np.maximum(best.profile, column_best, out=best.profile)
         _, top, _, (ix, iy) = cv2.minMaxLoc(scores)
         if top > best.score:
-            sub = _subpixel(scores, iy, ix)
+            sub = subpixel_peak(scores, iy, ix)
             best.score, best.linear, best.scale = float(top), linear, scale
             best.col, best.row = sub[0] + half, sub[1] + half
     return best
-
-
-def _subpixel(scores: NDArray[np.float32], iy: int, ix: int) -> tuple[float, float]:
-    def vertex(a: float, b: float, c: float) -> float:
-        den = a - 2.0 * b + c
-        return 0.0 if den >= 0.0 else float(np.clip(0.5 * (a - c) / den, -0.5, 0.5))
-
-    h, w = scores.shape
-    dx = vertex(scores[iy, ix - 1], scores[iy, ix], scores[iy, ix + 1]) if 0 < ix < w - 1 else 0.0
-    dy = vertex(scores[iy - 1, ix], scores[iy, ix], scores[iy + 1, ix]) if 0 < iy < h - 1 else 0.0
-    return ix + dx, iy + dy
 
 
 def _refined_warps(best: _Best, config: EpipolarConfig) -> list[tuple[FloatArray, float]]:

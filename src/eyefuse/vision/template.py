@@ -85,7 +85,7 @@ class TrackResult:
     valid: bool
 
 
-def _subpixel(scores: NDArray[np.float32], iy: int, ix: int) -> tuple[float, float]:
+def subpixel_peak(scores: NDArray[np.float32], iy: int, ix: int) -> tuple[float, float]:
     """Parabolic refinement of an integer peak (ix, iy) of a score map, in map pixels."""
 
     def vertex(a: float, b: float, c: float) -> float:
@@ -174,7 +174,7 @@ class TemplateTracker:
         if on_border and best > -1.0 and recentre:
             # the peak may lie beyond the window: look again around it (and refine there)
             return self._match(image, found, 3, recentre=False)
-        fx, fy = _subpixel(scores, iy, ix)
+        fx, fy = subpixel_peak(scores, iy, ix)
         return np.array([u0 + fx + half, v0 + fy + half]), float(best)
 
     def _reacquire(self, image: Image, centre: FloatArray, radius: int) -> FloatArray | None:
