@@ -5,7 +5,7 @@ In a cell every method sees the same starts, targets, cameras and pixel noise dr
 (common random numbers: the same seed, and every method draws the same arrays), runs
 `MOVES` correction moves in the servo loop at the reproduced gain s with no early
 termination, and is scored by the TRUE residual ‖m − g‖ after n moves (the simulator's
-tool position when frame n is taken, recorded by `_TruePositions`: exact also when the
+tool position when frame n is taken, recorded by `TruePositions`: exact also when the
 servo splits long moves or makes new test moves). Runs whose test moves give an
 undetermined H (status UNDETERMINED before any correction, identical for every method)
 are left out of every statistic and counted in `undetermined`.
@@ -104,7 +104,7 @@ class CellResult:
     seconds: dict[str, float]
 
 
-class _TruePositions(EstimatorWrapper):
+class TruePositions(EstimatorWrapper):
     """Evaluation only: hands every call on to `inner` and notes the simulator's true tool
     position (B, 3) mm each time a frame is estimated, i.e. after 0, 1, 2, ... moves."""
 
@@ -214,7 +214,7 @@ def run_block(
         world = SimWorld(cameras, scenario, noise, rng)
         t0 = time.perf_counter()
         estimator = make_estimator(method, cameras=cameras, kalman=settings.kalman)
-        recorder = _TruePositions(estimator, world)
+        recorder = TruePositions(estimator, world)
         result = servo(world, recorder, configs[method])
         seconds[method] = time.perf_counter() - t0
         positions = [*recorder.positions, world.tool.copy()]

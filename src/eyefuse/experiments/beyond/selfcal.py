@@ -34,7 +34,6 @@ from typing import Any
 
 import numpy as np
 
-from ...core.estimators import Estimate, Estimator, EstimatorWrapper, Frame
 from ...core.termination import Termination
 from ...methods import make_estimator, method_spec
 from ...servo import ServoConfig, servo
@@ -46,7 +45,7 @@ from ..common import Options, Report, compare_table, progress, write_csv, write_
 from ..paper.settings import REPRODUCED
 from ..plots import selfcal_figure
 from ..streams import RunStreams
-from .compare import _bounds
+from .compare import TruePositions, _bounds
 
 __all__ = ["AFFINE", "CELLS", "METHODS", "Cell", "arc_cameras", "run_block", "travel_mm"]
 
@@ -96,19 +95,6 @@ def arc_cameras(n: int, distance_mm: float, baseline_deg: float) -> list[Pinhole
     return cameras
 
 
-class _TruePositions(EstimatorWrapper):
-    """Evaluation only: the simulator's true tool position at every estimated frame."""
-
-    def __init__(self, inner: Estimator, world: SimWorld) -> None:
-        super().__init__(inner)
-        self.world = world
-        self.positions: list[np.ndarray] = []
-
-    def update(self, frame: Frame) -> Estimate:
-        self.positions.append(self.world.tool.copy())
-        return super().update(frame)
-
-
 def _config(method: str) -> ServoConfig:
     own = method_spec(method).gain
     D = REPRODUCED.test_move_mm * np.eye(3)
@@ -136,7 +122,7 @@ def run_block(
         world = SimWorld(cameras, scenario, cell.noise_px, rng)
         t0 = time.perf_counter()
         estimator = make_estimator(method, cameras=cameras)
-        recorder = _TruePositions(estimator, world)
+        recorder = TruePositions(estimator, world)
         result = servo(world, recorder, _config(method))
         seconds[method] = time.perf_counter() - t0
         positions = [*recorder.positions, world.tool.copy()]
