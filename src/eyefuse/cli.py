@@ -81,13 +81,14 @@ def _parser() -> argparse.ArgumentParser:
         "--workers",
         type=_positive_int,
         default=None,
-        help="worker processes for the scene experiments' runs (default: one per core)",
+        help="worker processes for the scene experiments' runs and the chunks of Tables 1-2 "
+        "and Figures 2-3 (default: one per core; the numbers do not depend on it)",
     )
     rep.add_argument(
         "--ray",
         default=None,
         metavar="ADDRESS",
-        help="run the scene experiments' runs on Ray: auto (a local Ray with --workers CPUs) "
+        help="run those runs or chunks on Ray: auto (a local Ray with --workers CPUs) "
         "or a cluster's HOST:PORT (the `cluster` extra)",
     )
     rep.add_argument(

@@ -1,4 +1,5 @@
-"""Every simulation experiment gives the same numbers whatever its chunk size."""
+"""Every simulation experiment gives the same numbers whatever its chunk size and
+wherever its chunks run."""
 
 import pytest
 
@@ -10,9 +11,12 @@ from eyefuse.experiments.chunks import COUPLED_CHUNK
 load_all()
 
 
-def _json(name, runs, tmp_path, chunk_runs):
-    out = tmp_path / f"{name}-{chunk_runs}"
-    get(name).run(Options(runs=runs, seed=3, out=out, progress=False, chunk_runs=chunk_runs))
+def _json(name, runs, tmp_path, chunk_runs, workers=None):
+    out = tmp_path / f"{name}-{chunk_runs}-{workers}"
+    options = Options(
+        runs=runs, seed=3, out=out, progress=False, chunk_runs=chunk_runs, workers=workers
+    )
+    get(name).run(options)
     return (out / f"{name}.json").read_text()
 
 
@@ -23,6 +27,17 @@ def _json(name, runs, tmp_path, chunk_runs):
 def test_the_json_is_bit_identical_for_two_chunk_sizes(tmp_path, name, runs, small):
     """One chunk of every run against chunks of `small` runs (the last one shorter)."""
     assert _json(name, runs, tmp_path, None) == _json(name, runs, tmp_path, small)
+
+
+@pytest.mark.parametrize(
+    ("name", "runs", "small"), [("table1", 40, 7), ("table2", 12, 12), ("fig2", 25, 4)]
+)
+def test_the_json_is_bit_identical_on_one_or_two_workers(tmp_path, name, runs, small):
+    """Chunks (and a chunk's groups) on two forked workers, folded in run order, against
+    every run in this process."""
+    here = _json(name, runs, tmp_path, None, workers=1)
+    assert here == _json(name, runs, tmp_path, small, workers=2)
+    assert here == _json(name, runs, tmp_path, None, workers=2)
 
 
 @pytest.mark.cli

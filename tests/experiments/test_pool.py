@@ -8,7 +8,7 @@ import time
 import pytest
 
 from eyefuse.errors import ConfigError
-from eyefuse.experiments.pool import Pool, WorkerLost, available_cores
+from eyefuse.experiments.pool import IMAP_AHEAD, Pool, WorkerLost, available_cores
 
 
 def square_late(x: int) -> tuple[int, int, str | None]:
@@ -44,6 +44,43 @@ def test_results_come_back_in_task_order_from_worker_processes():
     assert len({r[1] for r in results}) <= 2
     assert {r[2] for r in results} == {"set in the worker"}
     assert sorted(done) == [(x, x * x) for x in range(8)]  # every task reported once
+
+
+def started_at(x: int) -> tuple[int, float]:
+    """x and when this task started (the first tasks take longest)."""
+    begun = time.monotonic()
+    time.sleep(0.05 * (4 - x) if x < 4 else 0)
+    return x, begun
+
+
+@pytest.mark.parametrize("start", ["spawn", "fork"])
+def test_imap_yields_in_task_order_with_a_bounded_window(start):
+    """imap hands out at most IMAP_AHEAD tasks per worker beyond the next to yield, and
+    yields in task order although the first tasks finish last."""
+    pool = Pool(workers=2, start=start)
+    seen = []
+    for x, begun in pool.imap(started_at, range(12)):
+        seen.append((x, begun, time.monotonic()))
+    assert [x for x, _, _ in seen] == list(range(12))
+    window = IMAP_AHEAD * 2
+    for x, begun, _ in seen:
+        if x > window:  # task x started only after task x - window - 1 was yielded
+            assert begun >= seen[x - window - 1][2]
+
+
+def test_imap_of_one_worker_runs_here_and_closing_it_stops_early():
+    calls = []
+    gen = Pool(workers=1).imap(lambda x: calls.append(x) or x, range(10))
+    assert [next(gen), next(gen)] == [0, 1]
+    gen.close()
+    assert calls == [0, 1]
+
+
+def test_fork_workers_inherit_this_process_s_modules():
+    """A forked worker starts as a copy of this process (no import of its own)."""
+    results = Pool(workers=2, start="fork").map(square_late, range(4))
+    assert [r[0] for r in results] == [0, 1, 4, 9]
+    assert {r[1] for r in results} != {os.getpid()}
 
 
 def test_one_worker_runs_here_in_order():
@@ -91,6 +128,7 @@ def test_the_default_is_every_core_this_process_may_use():
         ("workers", 0),
         ("workers", 2.0),
         ("workers", True),
+        ("start", "forkserver"),
         ("ray", "localhost"),
         ("ray", ""),
         ("ray", "host:port"),

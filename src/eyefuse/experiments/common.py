@@ -59,7 +59,8 @@ class Options:
         out: directory the experiment writes its JSON, CSV and PNG files into.
         progress: show a progress bar.
         workers: worker processes for the experiments made of independent tasks (the
-            scene's, `experiments.pool`); None: one per core.
+            scene's runs; the chunks of Tables 1-2 and Figures 2-3; `experiments.pool`);
+            None: one per core.
         ray: run those tasks on Ray instead: "auto" (a local Ray) or a cluster's address.
         resume: take the cells an interrupted run of the same settings has saved
             (`experiments.checkpoint`).

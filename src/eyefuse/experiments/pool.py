@@ -4,11 +4,17 @@
 results in the order of `tasks`, whichever order they finish in. An experiment whose
 tasks each carry their own random seed (a `numpy.random.SeedSequence`) therefore gives the
 same output in this process, on N worker processes or on a Ray cluster.
+`Pool.imap(fn, tasks)` yields the same results one by one in task order, with at most a
+few tasks per worker handed out or finished and not yet taken (`IMAP_AHEAD`): a Monte
+Carlo experiment folds its chunks' statistics in run order in bounded memory.
 
 - one worker: the tasks run here, one after another, with `env` set here as in a worker
   (so that one worker uses one core: `RENDERING` asks for one llvmpipe render thread);
 - N workers: N processes started with "spawn" (a fresh interpreter each: a process that
-  renders owns its own EGL context, none is inherited from a fork);
+  renders owns its own EGL context, none is inherited from a fork), or with "fork"
+  (`start="fork"`: a copy of this process, its modules already imported, which saves each
+  worker the ~0.3 s of importing eyefuse; for tasks that only compute, such as the
+  simulation's chunks, never for a process that renders or holds a connection);
 - `ray="auto"`: a local Ray with N CPUs (started here, on loopback, without dashboard or
   usage statistics, and shut down afterwards; or the Ray this process is connected to);
   `ray=ADDRESS`: the Ray cluster there. A task whose worker process dies is run again, up
@@ -35,7 +41,7 @@ from typing import Any, TypeVar
 from ..errors import ConfigError, EyefuseError, NotInstalledError
 from .common import progress
 
-__all__ = ["RENDERING", "Pool", "WorkerLost", "available_cores"]
+__all__ = ["IMAP_AHEAD", "RENDERING", "START_METHODS", "Pool", "WorkerLost", "available_cores"]
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -46,6 +52,14 @@ RENDERING: Mapping[str, str] = {"MUJOCO_GL": "egl", "LP_NUM_THREADS": "1"}
 """The environment of a worker that renders the MuJoCo scene: EGL offscreen rendering
 (set before mujoco is imported) and one llvmpipe thread, so that N workers on N cores do
 not each start a render thread per core (docs/benchmarks.md, "Table 4 on all cores")."""
+
+START_METHODS = ("spawn", "fork")
+"""How local worker processes start (`Pool.start`)."""
+
+IMAP_AHEAD = 2
+"""Tasks per worker that `Pool.imap` hands out ahead of the one it yields next: enough to
+keep every worker busy while one result waits for an earlier one, few enough that the
+results waiting to be taken stay a handful."""
 
 _ADDRESS = re.compile(r"^(ray://)?[A-Za-z0-9._\-\[\]:]+:\d+$")
 
@@ -73,12 +87,16 @@ class Pool:
             ("HOST:PORT" or "ray://HOST:PORT").
         max_retries: times Ray runs a task again whose worker process died.
         env: environment variables set in every worker before its first task.
+        start: how local worker processes start, one of `START_METHODS` ("spawn": a
+            fresh interpreter; "fork": a copy of this process, for tasks that neither
+            render nor hold connections).
     """
 
     workers: int | None = None
     ray: str | None = None
     max_retries: int = 3
     env: Mapping[str, str] = field(default_factory=dict)
+    start: str = "spawn"
 
     def __post_init__(self) -> None:
         if self.workers is not None and (
@@ -95,6 +113,8 @@ class Pool:
             raise ConfigError("max_retries", self.max_retries, "an integer >= 0")
         if self.max_retries < 0:
             raise ConfigError("max_retries", self.max_retries, "an integer >= 0")
+        if self.start not in START_METHODS:
+            raise ConfigError("start", self.start, "one of " + ", ".join(START_METHODS))
 
     @property
     def n_workers(self) -> int:
@@ -127,43 +147,76 @@ class Pool:
             Exception: whatever `fn` raised, for the first task that raised.
         """
         results: list[Any] = [None] * len(tasks)
-        finished: _Finished[R]
-        if self.ray is not None:
-            finished = self._on_ray(fn, tasks)
-        elif min(self.n_workers, len(tasks)) <= 1:
-            _set_env(self.env)
-            finished = ((i, fn(task)) for i, task in enumerate(tasks))
-        else:
-            finished = self._on_processes(fn, tasks)
-        with closing(finished):  # stops the workers at once if `done` or a task raises
+        with closing(self._finished(fn, tasks, ordered=False)) as finished:
+            # closing: stops the workers at once if `done` or a task raises
             for i, result in progress(finished, len(tasks), desc, show_progress):
                 results[i] = result
                 if done is not None:
                     done(i, result)
         return results
 
-    def _on_processes(self, fn: Callable[[T], R], tasks: Sequence[T]) -> _Finished[R]:
+    def imap(
+        self,
+        fn: Callable[[T], R],
+        tasks: Sequence[T],
+        desc: str = "tasks",
+        show_progress: bool = False,
+    ) -> Generator[R, None, None]:
+        """`fn(t) for t in tasks`, computed where this pool says, yielded in task order.
+
+        At most `IMAP_AHEAD` tasks per worker are out (running, or finished and waiting
+        for an earlier one) beyond the one yielded next, so the results held here stay
+        few however many tasks there are. Closing the generator stops the workers.
+
+        Raises:
+            WorkerLost, Exception: as `map`.
+        """
+        with closing(self._finished(fn, tasks, ordered=True)) as finished:
+            for _, result in progress(finished, len(tasks), desc, show_progress):
+                yield result
+
+    def _finished(self, fn: Callable[[T], R], tasks: Sequence[T], ordered: bool) -> _Finished[R]:
+        """(index, result) of every task: in task order if `ordered` (a bounded window of
+        tasks out), else as they finish (every task handed out at once)."""
+        if self.ray is None and min(self.n_workers, len(tasks)) <= 1:
+            _set_env(self.env)
+            return ((i, fn(task)) for i, task in enumerate(tasks))
+        ahead = IMAP_AHEAD * self.n_workers if ordered else len(tasks)
+        runner = self._on_ray if self.ray is not None else self._on_processes
+        return _in_window(runner(fn, tasks), len(tasks), ahead, ordered)
+
+    def _on_processes(self, fn: Callable[[T], R], tasks: Sequence[T]) -> _Runner[R]:
         executor = cf.ProcessPoolExecutor(
             max_workers=min(self.n_workers, len(tasks)),
-            mp_context=multiprocessing.get_context("spawn"),
+            mp_context=multiprocessing.get_context(self.start),
             initializer=_start_worker,
             initargs=(dict(self.env),),
         )
+        futures: dict[cf.Future[R], int] = {}
+        finished = 0
         try:
-            futures = {executor.submit(fn, task): i for i, task in enumerate(tasks)}
-            for count, future in enumerate(cf.as_completed(futures)):
-                try:
-                    result = future.result()
-                except cf.process.BrokenProcessPool as error:
-                    raise WorkerLost(
-                        f"a worker process died after {count} of {len(tasks)} tasks had "
-                        f"finished ({error}); to survive lost workers, run on Ray (--ray)"
-                    ) from None
-                yield futures[future], result
+            wanted = yield []
+            while True:
+                for i in wanted:
+                    futures[executor.submit(fn, tasks[i])] = i
+                done, _ = cf.wait(futures, return_when=cf.FIRST_COMPLETED)
+                out = []
+                for future in done:
+                    i = futures.pop(future)
+                    try:
+                        out.append((i, future.result()))
+                    except cf.process.BrokenProcessPool as error:
+                        raise WorkerLost(
+                            f"a worker process died after {finished} of {len(tasks)} tasks "
+                            f"had finished ({error}); to survive lost workers, run on Ray "
+                            "(--ray)"
+                        ) from None
+                    finished += 1
+                wanted = yield out
         finally:
             executor.shutdown(wait=True, cancel_futures=True)
 
-    def _on_ray(self, fn: Callable[[T], R], tasks: Sequence[T]) -> _Finished[R]:
+    def _on_ray(self, fn: Callable[[T], R], tasks: Sequence[T]) -> _Runner[R]:
         ray = _import_ray(local=self.ray == "auto")
         started = False
         if not ray.is_initialized():
@@ -177,29 +230,59 @@ class Pool:
             else:
                 ray.init(address=self.ray, log_to_driver=False)
             started = True
-        pending: list[Any] = []
+        index: dict[Any, int] = {}
         try:
             remote = ray.remote(_call).options(num_cpus=1, max_retries=self.max_retries)
             env = dict(self.env)
-            refs = [remote.remote(fn, task, env) for task in tasks]
-            index = {ref: i for i, ref in enumerate(refs)}
-            pending = list(refs)
-            while pending:  # what finished within half a second: Ctrl-C stays responsive
-                ready, pending = ray.wait(pending, num_returns=len(pending), timeout=0.5)
+            wanted = yield []
+            while True:
+                for i in wanted:
+                    index[remote.remote(fn, tasks[i], env)] = i
+                # what finished within half a second: Ctrl-C stays responsive
+                ready, _ = ray.wait(list(index), num_returns=len(index), timeout=0.5)
+                out = []
                 for ref in ready:
+                    i = index.pop(ref)
                     try:
-                        result = ray.get(ref)
+                        out.append((i, ray.get(ref)))
                     except _lost_errors(ray) as error:
                         raise WorkerLost(
-                            f"task {index[ref]} of {len(tasks)} lost its worker "
+                            f"task {i} of {len(tasks)} lost its worker "
                             f"{self.max_retries + 1} times ({error})"
                         ) from None
-                    yield index[ref], result
+                wanted = yield out
         finally:
-            for ref in pending:
+            for ref in index:
                 ray.cancel(ref, force=True)
             if started:
                 ray.shutdown()
+
+
+_Runner = Generator[list[tuple[int, R]], list[int], None]
+"""A running pool: sent the indices of tasks to start, it yields the (index, result) pairs
+that have finished since (at least one while any task is out)."""
+
+
+def _in_window(runner: _Runner[R], n: int, ahead: int, ordered: bool) -> _Finished[R]:
+    """Drive `runner` through `n` tasks with at most `ahead` tasks out beyond the next one
+    to yield; yield (index, result) in task order if `ordered`, else as they finish."""
+    with closing(runner):
+        next(runner)
+        started = taken = 0
+        waiting: dict[int, R] = {}
+        while taken < n:
+            limit = min(n, taken + ahead + 1)
+            finished = runner.send(list(range(started, limit)))
+            started = max(started, limit)
+            if not ordered:
+                for pair in finished:
+                    taken += 1
+                    yield pair
+                continue
+            waiting.update(finished)
+            while taken in waiting:
+                yield taken, waiting.pop(taken)
+                taken += 1
 
 
 def _lost_errors(ray: ModuleType) -> tuple[type[BaseException], ...]:

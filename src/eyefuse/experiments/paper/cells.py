@@ -35,6 +35,7 @@ __all__ = [
     "run_bytes",
     "run_cell",
     "run_uncapped",
+    "stops_of_criteria",
     "stops_on_trajectory",
     "summarise",
 ]
@@ -190,7 +191,21 @@ def add_cells_on_one_trajectory(
     streams: RunStreams,
 ) -> None:
     """Add `streams`' runs to the tally of every criterion of `tallies` (criterion text ->
-    tally), from one uncapped batch.
+    tally), from one uncapped batch (`stops_of_criteria`)."""
+    stops = stops_of_criteria(settings, method, n_cameras, streams, tuple(tallies))
+    for tally, (status, at, residual) in zip(tallies.values(), stops, strict=True):
+        tally.add(status, at, residual)
+
+
+def stops_of_criteria(
+    settings: PaperSettings,
+    method: str,
+    n_cameras: int,
+    streams: RunStreams,
+    criteria: Sequence[str],
+) -> list[Stop]:
+    """Where each criterion of `criteria` stops each of `streams`' runs, from one
+    uncapped batch (`run_uncapped`, `stops_on_trajectory`).
 
     Bit for bit what one `run_cell` per criterion gives (tests/experiments/test_fit.py):
     a criterion only stops runs, and the world draws its noise for all runs alike.
@@ -198,13 +213,11 @@ def add_cells_on_one_trajectory(
     result, world, config = run_uncapped(settings, method, n_cameras, streams)
     terminations = [
         Termination.parse(criterion, settings.correction_limit, settings.step_measure)
-        for criterion in tallies
+        for criterion in criteria
     ]
-    stops = stops_on_trajectory(
+    return stops_on_trajectory(
         result, world.target, config.D, terminations, config.require_evidence
     )
-    for tally, (status, at, residual) in zip(tallies.values(), stops, strict=True):
-        tally.add(status, at, residual)
 
 
 def cells_on_one_trajectory(

@@ -1,8 +1,9 @@
 """The paper's Section 3 figures: one approach (Figure 1) and end-position distributions
 with 2 and 3 cameras (Figures 2-3), at the `REPRODUCED` reading.
 
-Figures 2-3 run in chunks (`experiments.chunks`); they keep every run's end position
-(24 bytes a run), which their CSV lists, and scatter the first `FIGURE_RUNS`."""
+Figures 2-3 run in chunks (`experiments.chunks`) on the experiment's pool (`--workers`,
+`--ray`: the same numbers wherever they run); they keep every run's end position (24
+bytes a run), which their CSV lists, and scatter the first `FIGURE_RUNS`."""
 
 from __future__ import annotations
 
@@ -10,8 +11,9 @@ import numpy as np
 
 from .. import register
 from ..chunks import chunks
-from ..common import Options, Report, progress, settings_record, write_csv_rows, write_json
+from ..common import Options, Report, settings_record, write_csv_rows, write_json
 from ..plots import approach_figure, end_distribution_figure
+from ..pool import Pool
 from ..streams import RunStreams
 from .cells import CellTally, run_bytes, run_cell
 from .settings import REPRODUCED
@@ -50,18 +52,26 @@ FIGURE_RUNS = 10_000
 """The most end positions a figure scatters (the first runs); the statistics use all."""
 
 
+def _ends(task: tuple[int, range, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """One chunk (seed, runs, cameras) of Figures 2-3: its runs' final status, correction
+    moves, true residual (mm) and end position relative to the target (mm)."""
+    seed, runs, cameras = task
+    _, result, world = run_cell(REPRODUCED, "KF", "5p|5mm", cameras, RunStreams(seed, runs))
+    return result.status, result.iterations, world.residual_mm(), world.tool - world.target
+
+
 def _end_distribution(name: str, cameras: int, options: Options) -> Report:
     runs, settings = options.n_runs, REPRODUCED
+    pool = Pool(options.workers, options.ray, start="fork")
     tally = CellTally(settings.iteration_offset)
     end = np.empty((runs, 3))  # every run's end position: the CSV lists them all
-    parts = chunks(runs, run_bytes(settings, cameras), options.chunk_runs)
-    for part in progress(parts, len(parts), name, options.progress):
-        _, result, world = run_cell(
-            settings, "KF", "5p|5mm", cameras, RunStreams(options.seed, part)
-        )
-        tally.add(result.status, result.iterations, world.residual_mm())
-        end[part.start : part.stop] = world.tool - world.target
-        del result, world  # free the chunk before the next one is made
+    need = run_bytes(settings, cameras) * pool.n_workers  # a chunk in every worker
+    tasks = [(options.seed, part, cameras) for part in chunks(runs, need, options.chunk_runs)]
+    for (_, part, _), (status, iterations, residual, ends) in zip(
+        tasks, pool.imap(_ends, tasks, name, options.progress), strict=True
+    ):
+        tally.add(status, iterations, residual)
+        end[part.start : part.stop] = ends
     cell = tally.cell()
     shown = min(runs, FIGURE_RUNS)
     png = end_distribution_figure(

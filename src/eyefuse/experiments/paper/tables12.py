@@ -7,7 +7,7 @@ always on view; docs/reproduction.md gives the evidence for each reading.
 
 from __future__ import annotations
 
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 from typing import Any
 
 from .. import register
@@ -16,14 +16,14 @@ from ..common import (
     Options,
     Report,
     compare_table,
-    progress,
     relative_difference,
     settings_record,
     write_csv,
     write_json,
 )
+from ..pool import Pool
 from ..streams import RunStreams
-from .cells import Cell, CellTally, add_cells_on_one_trajectory, run_bytes
+from .cells import Cell, CellTally, Stop, run_bytes, stops_of_criteria
 from .settings import AS_PRINTED, REPRODUCED, PaperSettings
 
 __all__ = ["CRITERIA", "PAPER_RUNS", "PAPER_TABLE1", "PAPER_TABLE2"]
@@ -81,18 +81,46 @@ Group = tuple[PaperSettings, str, int]
 """(reading, method, cameras): the cells of one uncapped trajectory per chunk."""
 
 
+@dataclass(frozen=True)
+class _Task:
+    """The uncapped batches of some groups on one chunk of runs, every group drawing from
+    the chunk's one set of per-run random streams (every cell sees the same starts,
+    targets and noise)."""
+
+    seed: int
+    runs: range
+    groups: tuple[Group, ...]
+
+
+def _stops(task: _Task) -> list[list[Stop]]:
+    """Per group of `task`: where every criterion of `CRITERIA` stops each run."""
+    streams = RunStreams(task.seed, task.runs)
+    return [
+        stops_of_criteria(settings, method, cameras, streams, CRITERIA)
+        for settings, method, cameras in task.groups
+    ]
+
+
 def _cells(groups: list[Group], options: Options, label: str) -> dict[Group, dict[str, Cell]]:
     """Every criterion for every group, in chunks of runs: per chunk one uncapped batch
-    per group (`add_cells_on_one_trajectory`), all groups drawing from the chunk's one
-    set of per-run random streams (every cell sees the same starts, targets and noise)."""
+    per group (`stops_of_criteria`), the chunks' batches on the experiment's pool
+    (`--workers`, `--ray`; the same numbers wherever they run) and folded here in run
+    order. Where there are fewer chunks than workers, a chunk's groups are split between
+    tasks (each task draws its runs' streams itself)."""
+    pool = Pool(options.workers, options.ray, start="fork")
     tallies = {g: {c: CellTally(g[0].iteration_offset) for c in CRITERIA} for g in groups}
     need = max(run_bytes(settings, cameras) for settings, _, cameras in groups)
-    parts = chunks(options.n_runs, need, options.chunk_runs)
-    for runs in progress(parts, len(parts), label, options.progress):
-        streams = RunStreams(options.seed, runs)
-        for group in groups:
-            settings, method, cameras = group
-            add_cells_on_one_trajectory(tallies[group], settings, method, cameras, streams)
+    parts = chunks(options.n_runs, need * pool.n_workers, options.chunk_runs)
+    split = min(len(groups), -(-pool.n_workers // len(parts)))
+    tasks = [
+        _Task(options.seed, runs, tuple(groups[i::split])) for runs in parts for i in range(split)
+    ]
+    for task, stops in zip(tasks, pool.imap(_stops, tasks, label, options.progress), strict=True):
+        for group, by_criterion in zip(task.groups, stops, strict=True):
+            for tally, (status, at, residual) in zip(
+                tallies[group].values(), by_criterion, strict=True
+            ):
+                tally.add(status, at, residual)
     return {g: {c: t.cell() for c, t in by.items()} for g, by in tallies.items()}
 
 
