@@ -1,20 +1,21 @@
 """Time whole `eyefuse reproduce NAME` commands of several source trees side by side.
 
-    python benchmarks/bench_versus.py [TREE ...] [--name table1] [--repeat 5] [--json FILE]
+    python benchmarks/bench_versus.py [TREE[,ARG...] ...] [--name table1] [--repeat 5] [--json FILE]
 
 Each TREE is a source folder (its `src`, e.g. `src` for this checkout) or a git revision
 (e.g. `e23fa37`), which is extracted with `git archive` into a temporary folder (no
-worktree is made; the repository is only read). Default: `e23fa37 src`, main at the
-start of issue 13 against this checkout. Every repetition runs each tree once, in turn
-(interleaved, so that they share the machine's load), as the user would: a fresh
-interpreter, `python -m eyefuse.cli reproduce NAME --seed 1 --no-progress`, imports
-included, after one untimed run of each tree that writes its bytecode caches (as an
-installed package has them; PYTHONDONTWRITEBYTECODE is unset for the runs, or every run
-would compile its ~180 modules, about 0.25 s). BLAS threads are pinned to 1 (and every
-run to one CPU with `--pin`: on a machine shared with other work, leave the choice of
-core to the scheduler). The best wall time and the best CPU time (user + system, of the
-child) of `--repeat` are kept, and each tree is compared with the first. Figures go in
-docs/benchmarks.md.
+worktree is made; the repository is only read); arguments after commas are added to that
+tree's command (e.g. `src,--workers,1`: this checkout on one core). Default: `e23fa37
+src`, main at the start of issue 13 against this checkout. Every repetition runs each
+tree once, in turn (interleaved, so that they share the machine's load), as the user
+would: a fresh interpreter, `python -m eyefuse.cli reproduce NAME --seed 1
+--no-progress`, imports included, after one untimed run of each tree that writes its
+bytecode caches (as an installed package has them; PYTHONDONTWRITEBYTECODE is unset for
+the runs, or every run would compile its ~180 modules, about 0.25 s). BLAS threads are
+pinned to 1 (and every run to one CPU with `--pin`: on a machine shared with other work,
+leave the choice of core to the scheduler). The best wall time and the best CPU time
+(user + system, of the child and its workers) of `--repeat` are kept, and each tree is
+compared with the first. Figures go in docs/benchmarks.md.
 """
 
 from __future__ import annotations
@@ -59,14 +60,16 @@ def source(tree: str, scratch: Path) -> tuple[str, Path]:
     return commit, out / "src"
 
 
-def run_once(src: Path, name: str, out: Path, cpu: int | None) -> tuple[float, float]:
+def run_once(
+    src: Path, name: str, out: Path, cpu: int | None, extra: tuple[str, ...] = ()
+) -> tuple[float, float]:
     """(wall s, CPU s) of one whole command."""
     env = dict(os.environ, PYTHONPATH=str(src), MUJOCO_GL="egl")
     env.pop("PYTHONDONTWRITEBYTECODE", None)  # as installed: the bytecode cached, not compiled
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         env[var] = "1"
     command = [sys.executable, "-m", "eyefuse.cli", "reproduce", name, "--seed", "1"]
-    command += ["--no-progress", "--out", str(out)]
+    command += ["--no-progress", "--out", str(out), *extra]
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
     subprocess.run(
@@ -94,14 +97,18 @@ def main() -> None:
     if args.pin and hasattr(os, "sched_getaffinity"):
         cpu = min(os.sched_getaffinity(0))
     with tempfile.TemporaryDirectory(prefix="eyefuse-versus-") as scratch:
-        trees = [source(t, Path(scratch)) for t in args.trees]
-        times: dict[str, list[tuple[float, float]]] = {label: [] for label, _ in trees}
-        for _, src in trees:  # untimed: writes each tree's bytecode caches
-            run_once(src, args.name, Path(scratch) / "warm-up", cpu)
+        trees = []
+        for spec in args.trees:
+            tree, *extra = spec.split(",")
+            label, src = source(tree, Path(scratch))
+            trees.append((" ".join([label, *extra]), src, tuple(extra)))
+        times: dict[str, list[tuple[float, float]]] = {label: [] for label, _, _ in trees}
+        for _, src, extra in trees:  # untimed: writes each tree's bytecode caches
+            run_once(src, args.name, Path(scratch) / "warm-up", cpu, extra)
         for _ in range(args.repeat):
-            for label, src in trees:
-                out = Path(scratch) / "out" / label.replace("/", "_")
-                times[label].append(run_once(src, args.name, out, cpu))
+            for label, src, extra in trees:
+                out = Path(scratch) / "out" / label.replace("/", "_").replace(" ", "_")
+                times[label].append(run_once(src, args.name, out, cpu, extra))
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
     best = {k: (min(w for w, _ in v), min(c for _, c in v)) for k, v in times.items()}
     first = trees[0][0]
