@@ -35,7 +35,7 @@ def test_a_block_is_philox_keyed_by_run_and_seed_word():
     for stream, index, draw in ((0, 2, "standard_normal"), (1, 0, "random")):
         bits = np.random.Philox(key=[4, word], counter=[0, index, stream, 0])
         expected = getattr(np.random.Generator(bits), draw)(BLOCK)
-        np.testing.assert_array_equal(streams.block(stream, index)[1], expected)
+        np.testing.assert_array_equal(streams.block(stream, index)[:, 1], expected)  # run 4
 
 
 def test_seeds_keys_and_runs_give_other_numbers_and_generators_start_over():

@@ -80,10 +80,13 @@ class RunStreams:
         return RunGenerator(self)
 
     def block(self, stream: int, index: int) -> FloatArray:
-        """(B, BLOCK) block `index` of sub-stream `stream` of every run, drawn once."""
+        """(BLOCK, B) block `index` of sub-stream `stream` of every run, drawn once: column
+        r is run r's values, kept value-major so that a frame's few values of every run
+        are one contiguous slab (a (B, BLOCK) block's columns would be read with a stride
+        of 8 kB, a cache line or more per value)."""
         key = (stream, index)
         if key not in self._blocks:
-            self._blocks[key] = self._fill(stream, index)
+            self._blocks[key] = np.ascontiguousarray(self._fill(stream, index).T)
         return self._blocks[key]
 
     def _fill(self, stream: int, index: int) -> FloatArray:
@@ -129,11 +132,11 @@ class RunGenerator(np.random.Generator):
         start = self._position[stream]
         stop = self._position[stream] = start + m
         parts = [
-            self.streams.block(stream, b)[:, max(start - b * BLOCK, 0) : stop - b * BLOCK]
+            self.streams.block(stream, b)[max(start - b * BLOCK, 0) : stop - b * BLOCK]
             for b in range(start // BLOCK, -(-stop // BLOCK))
         ]
-        values = parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1)
-        return values.reshape(shape).copy()  # never a view of the kept block
+        values = parts[0] if len(parts) == 1 else np.concatenate(parts, axis=0)
+        return np.array(values.T, order="C").reshape(shape)  # a copy, never a view
 
     def standard_normal(self, size: Any = None, dtype: Any = np.float64, out: Any = None) -> Any:
         if out is not None or np.dtype(dtype) != np.float64:

@@ -41,6 +41,9 @@ __all__ = [
 ]
 
 _CONVERGED = [int(s) for s in Status if s.converged]
+_IS_CONVERGED = np.zeros(max(Status) + 1, dtype=bool)  # indexed by a status code
+_IS_CONVERGED[_CONVERGED] = True
+_RUNNING, _MAX_ITERATIONS = int(Status.RUNNING), int(Status.MAX_ITERATIONS)
 
 
 @dataclass(frozen=True)
@@ -295,11 +298,14 @@ def stops_on_trajectory(
     in_use = log.weights > 0
     ended, ended_at = result.status, result.iterations
     B = ended.size
-    status = [np.full(B, Status.RUNNING, dtype=np.int8) for _ in shared]
+    # the iteration at which the batch's safety checks stopped a run (-1: they did not)
+    safety_at = np.where(ended != _MAX_ITERATIONS, ended_at, -1)
+    status = [np.full(B, _RUNNING, dtype=np.int8) for _ in shared]
     at = [np.full(B, t.max_iterations, dtype=np.int64) for t in shared]
+    running_runs = [B] * len(shared)
     for k in range(max(t.max_iterations for t in shared) + 1):
         open_ = [
-            i for i, t in enumerate(shared) if k <= t.max_iterations and (status[i] == 0).any()
+            i for i, t in enumerate(shared) if k <= t.max_iterations and running_runs[i] > 0
         ]
         if not open_:
             break
@@ -311,19 +317,19 @@ def stops_on_trajectory(
             log.move_mm[:k],
             affine,
         )
-        safety_stop = (ended != Status.MAX_ITERATIONS) & (ended_at == k)
+        safety_stop = safety_at == k
         for i in open_:
-            running = status[i] == Status.RUNNING
+            running = status[i] == _RUNNING
             fire = shared[i].check(progress)
             if require_evidence:  # as the servo does: a claim stands only on evidence
-                claims = np.isin(fire, [s for s in Status if s.converged])
-                fire[claims & ~log.evidence[k]] = Status.RUNNING
-            new = running & (fire != Status.RUNNING)
+                fire[_IS_CONVERGED[fire] & ~log.evidence[k]] = _RUNNING
+            new = running & (fire != _RUNNING)
             status[i][new] = fire[new]
             at[i][new] = k
-            late = running & safety_stop & (status[i] == Status.RUNNING)
+            late = running & safety_stop & (status[i] == _RUNNING)
             status[i][late] = ended[late]
             at[i][late] = k
+            running_runs[i] -= np.count_nonzero(new) + np.count_nonzero(late)
     positions = result.trajectory_mm[3:]  # after k correction moves: positions[k]
     return [
         (s, a, np.linalg.norm(positions[a, np.arange(B)] - target_mm, axis=1))
