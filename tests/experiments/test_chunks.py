@@ -107,3 +107,15 @@ def test_a_quantile_keeps_only_the_top_it_needs():
         q.add(part)
     assert q._held <= 2 * (5000 + 2)  # never more than twice the kept top 5 %
     assert q.percentile(95) == np.percentile(np.arange(100_000, dtype=float), 95)
+
+
+def test_chunk_tasks_split_groups_only_where_chunks_are_fewer_than_workers():
+    from eyefuse.experiments.chunks import chunk_tasks
+
+    groups = ["a", "b", "c", "d"]
+    one = [range(0, 10)]
+    assert chunk_tasks(one, groups, 1) == [(range(0, 10), ("a", "b", "c", "d"))]
+    assert chunk_tasks(one, groups, 2) == [(range(0, 10), ("a", "c")), (range(0, 10), ("b", "d"))]
+    assert len(chunk_tasks(one, groups, 9)) == 4  # never more tasks than groups
+    two = [range(0, 5), range(5, 10)]
+    assert chunk_tasks(two, groups, 2) == [(r, tuple(groups)) for r in two]

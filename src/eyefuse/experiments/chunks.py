@@ -26,7 +26,8 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -43,6 +44,7 @@ __all__ = [
     "Quantile",
     "Sum",
     "chunk_size",
+    "chunk_tasks",
     "chunks",
     "memory_budget",
     "plan",
@@ -67,6 +69,7 @@ therefore always cut their runs the same way, into chunks of at most this many (
 memory per chunk is a few hundred MB at most), whatever `--chunk-runs` says."""
 
 FloatArray = NDArray[np.float64]
+G = TypeVar("G")
 
 
 def memory_budget(available: int | None = None) -> int:
@@ -107,6 +110,18 @@ def chunk_size(bytes_per_run: int, chunk_runs: int | None = None, budget: int | 
 def chunks(runs: int, bytes_per_run: int, chunk_runs: int | None = None) -> list[range]:
     """Runs 0 .. runs - 1 in chunks of at most `chunk_size(bytes_per_run, chunk_runs)`."""
     return plan(runs, chunk_size(bytes_per_run, chunk_runs))
+
+
+def chunk_tasks(
+    parts: Sequence[range], groups: Sequence[G], workers: int
+) -> list[tuple[range, tuple[G, ...]]]:
+    """The (chunk, groups) tasks of an experiment whose every chunk of runs is simulated
+    once per group (a method, a reading, a cell) from the chunk's one set of streams:
+    one task per chunk with all its groups, or, where there are fewer chunks than
+    `workers`, each chunk's groups dealt round-robin into as many tasks as keep every
+    worker busy (each task then draws its runs' streams itself), in run order."""
+    split = max(1, min(len(groups), -(-workers // max(1, len(parts)))))
+    return [(runs, tuple(groups[i::split])) for runs in parts for i in range(split)]
 
 
 def plan(runs: int, size: int, start: int = 0) -> list[range]:

@@ -329,7 +329,7 @@ def stops_on_trajectory(
             late = running & safety_stop & (status[i] == _RUNNING)
             status[i][late] = ended[late]
             at[i][late] = k
-            running_runs[i] -= np.count_nonzero(new) + np.count_nonzero(late)
+            running_runs[i] -= int(np.count_nonzero(new)) + int(np.count_nonzero(late))
     positions = result.trajectory_mm[3:]  # after k correction moves: positions[k]
     return [
         (s, a, np.linalg.norm(positions[a, np.arange(B)] - target_mm, axis=1))

@@ -34,18 +34,18 @@ from ...servo import servo
 from ...servo.memory import servo_run_bytes
 from ...sim import Scenario, SimWorld, paper_cameras
 from .. import register
-from ..chunks import Mean, Quantile, chunks
+from ..chunks import Mean, Quantile, chunk_tasks, chunks
 from ..common import (
     Options,
     Report,
     compare_table,
-    progress,
     relative_difference,
     settings_record,
     write_csv,
     write_json,
 )
 from ..plots import table3_figure
+from ..pool import Pool
 from ..streams import RunStreams, stream_bytes
 from .settings import REPRODUCED
 from .tables12 import CRITERIA
@@ -84,33 +84,50 @@ def _runs_bytes() -> int:
     return servo_run_bytes(3, iterations) + stream_bytes(12 * (iterations + 10))
 
 
-def _cells(keys: list[Key], runs: int, seed: int, options: Options | None = None) -> list[dict]:
-    """The statistics of every cell of `keys`, the runs in chunks; every cell of a chunk
-    draws from its one set of per-run streams (the same noise in every cell)."""
-    stats = {k: (Mean(), Quantile(runs), Mean(), Mean()) for k in keys}  # d, d, n_i, conv.
-    chunk_runs = options.chunk_runs if options is not None else None
-    parts = chunks(runs, _runs_bytes(), chunk_runs)
-    show = options is not None and options.progress
+_Task = tuple[int, range, tuple[Key, ...]]
+"""(seed, runs, cells): the cells of one chunk of runs, from the chunk's one set of
+per-run streams (the same noise in every cell)."""
+
+
+def _chunk(task: _Task) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Per cell of `task`: each run's distance to the goal (mm), correction moves and
+    whether it converged."""
+    seed, part, keys = task
+    streams = RunStreams(seed, part)
     goal = np.asarray(HOLE_MM) + np.asarray(GOAL_OFFSET_MM)
     centre = tuple((np.asarray(START_MM) + goal) / 2)
     cameras = paper_cameras(3, distance_mm=CAMERA_DISTANCE_MM, centre_mm=centre)
-    for part in progress(parts, len(parts), "table3", show):
-        streams = RunStreams(seed, part)
-        start, hole = np.tile(START_MM, (len(part), 1)), np.tile(HOLE_MM, (len(part), 1))
-        for criterion, retest, noise_px in keys:
-            world = SimWorld(cameras, Scenario(start, hole), noise_px, streams.generator())
-            config = replace(
-                REPRODUCED.servo_config(criterion),
-                goal_offset_mm=GOAL_OFFSET_MM,
-                retest_after=RETEST_AFTER if retest else None,
-            )
-            result = servo(world, make_estimator("KF", kalman=REPRODUCED.kalman), config)
-            d_mean, d_order, n_i, converged = stats[(criterion, retest, noise_px)]
-            d = np.linalg.norm(world.tool - goal, axis=1)
+    start, hole = np.tile(START_MM, (len(part), 1)), np.tile(HOLE_MM, (len(part), 1))
+    out = []
+    for criterion, retest, noise_px in keys:
+        world = SimWorld(cameras, Scenario(start, hole), noise_px, streams.generator())
+        config = replace(
+            REPRODUCED.servo_config(criterion),
+            goal_offset_mm=GOAL_OFFSET_MM,
+            retest_after=RETEST_AFTER if retest else None,
+        )
+        result = servo(world, make_estimator("KF", kalman=REPRODUCED.kalman), config)
+        d = np.linalg.norm(world.tool - goal, axis=1)
+        out.append((d, result.iterations, np.isin(result.status, _CONVERGED)))
+    return out
+
+
+def _cells(keys: list[Key], runs: int, seed: int, options: Options | None = None) -> list[dict]:
+    """The statistics of every cell of `keys`, the runs in chunks on the experiment's pool
+    (`--workers`, `--ray`; the same numbers wherever they run), folded here in run order."""
+    stats = {k: (Mean(), Quantile(runs), Mean(), Mean()) for k in keys}  # d, d, n_i, conv.
+    chunk_runs = options.chunk_runs if options is not None else None
+    pool = Pool(options.workers if options else 1, options.ray if options else None, start="fork")
+    parts = chunks(runs, _runs_bytes() * pool.n_workers, chunk_runs)
+    tasks: list[_Task] = [(seed, r, k) for r, k in chunk_tasks(parts, keys, pool.n_workers)]
+    show = options is not None and options.progress
+    for (_, _, cells), found in zip(tasks, pool.imap(_chunk, tasks, "table3", show), strict=True):
+        for key, (d, iterations, converged) in zip(cells, found, strict=True):
+            d_mean, d_order, n_i, conv = stats[key]
             d_mean.add(d)
             d_order.add(d)
-            n_i.add(result.iterations)
-            converged.add(np.isin(result.status, _CONVERGED))
+            n_i.add(iterations)
+            conv.add(converged)
     return [
         {
             "criterion": criterion,

@@ -11,7 +11,7 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 from .. import register
-from ..chunks import chunks
+from ..chunks import chunk_tasks, chunks
 from ..common import (
     Options,
     Report,
@@ -105,16 +105,13 @@ def _cells(groups: list[Group], options: Options, label: str) -> dict[Group, dic
     """Every criterion for every group, in chunks of runs: per chunk one uncapped batch
     per group (`stops_of_criteria`), the chunks' batches on the experiment's pool
     (`--workers`, `--ray`; the same numbers wherever they run) and folded here in run
-    order. Where there are fewer chunks than workers, a chunk's groups are split between
-    tasks (each task draws its runs' streams itself)."""
+    order (`chunk_tasks`: a chunk's groups split between tasks where there are fewer
+    chunks than workers)."""
     pool = Pool(options.workers, options.ray, start="fork")
     tallies = {g: {c: CellTally(g[0].iteration_offset) for c in CRITERIA} for g in groups}
     need = max(run_bytes(settings, cameras) for settings, _, cameras in groups)
     parts = chunks(options.n_runs, need * pool.n_workers, options.chunk_runs)
-    split = min(len(groups), -(-pool.n_workers // len(parts)))
-    tasks = [
-        _Task(options.seed, runs, tuple(groups[i::split])) for runs in parts for i in range(split)
-    ]
+    tasks = [_Task(options.seed, r, g) for r, g in chunk_tasks(parts, groups, pool.n_workers)]
     for task, stops in zip(tasks, pool.imap(_stops, tasks, label, options.progress), strict=True):
         for group, by_criterion in zip(task.groups, stops, strict=True):
             for tally, (status, at, residual) in zip(
