@@ -16,7 +16,10 @@ With `--operator-marks` (the operator's page, `eyefuse ui`) the camera cuts the 
 template where the servo's `TargetMark` says the operator clicked (`nodes.operator_target`): a
 triggered camera answers the servo's probes before the run with a preview image to click
 in; a free-running one sends its images as always and marks nothing until the mark (or
-the word to mark automatically) comes with the operator's start.
+the word to mark automatically) comes with the operator's start. Before it has marked, a
+camera answers the survey's triggers (`Trigger.survey`, `nodes.survey`) with the tool
+found by its colour in that frame and no target (a free-running camera waiting for the
+start does the same with every frame).
 
 A fault for the rig's fault tests: `--delay-ms MS` (from the `--delay-after`-th captured
 frame on) publishes every `Points` MS later than it would, with its true capture time (a
@@ -47,7 +50,7 @@ from .._optional import import_cv2
 from ..errors import ConfigError
 from ..vision.marks import ManualMarks, Marks, MarkTracker
 from .cli import add_network_arguments, network_from_args, numbers
-from .operator_target import OperatorTarget
+from .operator_target import OperatorTarget, survey_marks
 from .schema import Image, Message, Points, RobotState, TrackedPoint, Trigger
 from .sources import SPECS, Capture, Source, SourceError, open_source
 from .transport import Bus
@@ -292,6 +295,11 @@ class CameraNode:
             problem += f"{self.settings.state_timeout_s:g} s"
             self._publish(Capture(time.time_ns(), problem=problem), trigger.seq)
             return
+        if trigger.survey and self.tracker.frames == 0:  # the tool only; no marking yet
+            capture = self.source.capture(state)
+            if capture is not None:
+                self._publish(capture, trigger.seq, survey_marks(capture))
+            return
         if self.operator is not None and self.tracker.frames == 0:
             if not self.operator.wait(self.settings.state_timeout_s):
                 log.warning(
@@ -334,7 +342,7 @@ class CameraNode:
         if self.operator is not None and self.tracker.frames == 0 and capture.image is not None:
             if not (self.source.triggered or self.operator.decided):  # free-running: wait
                 self._report("waiting for the operator's start (the target's mark)")
-                return Marks.invalid()
+                return survey_marks(capture)  # the tool for a survey meanwhile
             self.tracker = self.operator.tracker(self.tracker)
         if capture.marks is not None:
             self._report(None)
@@ -361,8 +369,8 @@ class CameraNode:
                 log.warning("camera %s: frame %d: %s", name, self.seq, problem)
             self._problem = problem
 
-    def _publish(self, capture: Capture, trigger: int) -> None:
-        marks = self._marks(capture)
+    def _publish(self, capture: Capture, trigger: int, marks: Marks | None = None) -> None:
+        marks = self._marks(capture) if marks is None else marks
         image = capture.image
         h, w = image.shape[:2] if image is not None else (0, 0)
         points = (

@@ -13,9 +13,11 @@ the same commands as one without (`tests/ui/test_operator.py`).
 with `--operator` the servo waits for "start" (probing the cameras meanwhile, so that
 camera nodes started with `--operator-marks` send preview images to click in), sends
 each camera the target the operator clicked (`TargetMark`), and holds before the next
-move while paused. Stopping the arm is not the servo's business: the page sends the
-robot node a signed `Halt` itself, and the servo stops at its next move when the robot
-says it halted (`nodes.world`).
+move while paused. A "survey" before the start (a servo with --survey-mm) makes the
+survey's moves there and then (`nodes.survey`), and the servo waits for the start again.
+Stopping the arm is not the servo's business: the page sends the robot node a signed
+`Halt` itself, and the servo stops at its next move when the robot says it halted
+(`nodes.world`).
 
 The camera use shown is what the estimate's weights and the frame's validity say
 ("in_use", "unseen", "weighed_out"); the camera monitor's finer states (rejected,
@@ -45,7 +47,7 @@ __all__ = ["LiveEstimator", "LiveStatus", "OperatorChannel", "OperatorWorld", "S
 
 log = logging.getLogger(__name__)
 
-Phase = Literal["waiting", "test_moves", "coarse", "fine", "inserting", "paused", "done"]
+Phase = Literal["waiting", "survey", "test_moves", "coarse", "fine", "inserting", "paused", "done"]
 _NAN3 = (math.nan, math.nan, math.nan)
 _MAX_AGE_NS = 30_000_000_000  # an operator action stamped longer ago than this is refused
 
@@ -290,6 +292,7 @@ class OperatorChannel:
         self._cond = threading.Condition()
         self._last_seq = -1
         self.started: Operator | None = None
+        self.surveys = 0  # "survey" actions taken (each asks for one survey)
         self.paused = False
         self.halted = ""  # the robot's reason once it reported halted or a fault
         self.refused: list[str] = []
@@ -307,6 +310,8 @@ class OperatorChannel:
             self._last_seq = message.seq
             if message.action == "start" and self.started is None:
                 self.started = message
+            elif message.action == "survey" and self.started is None:
+                self.surveys += 1
             elif message.action == "pause":
                 self.paused = True
             elif message.action == "resume":
@@ -343,11 +348,18 @@ class OperatorChannel:
             return self._cond.wait_for(lambda: not self.paused, timeout_s)
 
     def wait_start(
-        self, world: Any, live: LiveStatus, timeout_s: float
+        self,
+        world: Any,
+        live: LiveStatus,
+        timeout_s: float,
+        survey: Any = None,
     ) -> tuple[OperatorMark, ...]:
         """Wait for the operator's "start"; meanwhile probe the cameras every 0.5 s (their
-        previews) and publish "waiting". Then send every camera its `TargetMark` (NaN
-        where the operator clicked none: that camera marks the target automatically).
+        previews) and publish "waiting", and make the survey each time the operator asks
+        for one (`survey`, a `nodes.survey.Survey`: called to survey, `republish`ed while
+        waiting; None: this servo makes none, a request is logged and ignored).
+        Then send every camera its `TargetMark` (NaN where the operator clicked none: that
+        camera marks the target automatically).
 
         Returns:
             The operator's marks.
@@ -359,13 +371,23 @@ class OperatorChannel:
             raise ConfigError("--operator-wait-s", timeout_s, "seconds in (0, 86400]")
         end = time.monotonic() + timeout_s
         log.info("waiting for the operator's start (at most %.0f s)", timeout_s)
+        surveyed = 0
         while True:
             with self._cond:
-                started, halted = self.started, self.halted
+                started, halted, asked = self.started, self.halted, self.surveys
             if halted:
                 raise StartRefused(f"the robot halted before the start: {halted}")
             if started is not None:
                 break
+            if asked > surveyed:
+                surveyed = asked
+                if survey is None:
+                    log.warning("the operator asked for a survey: this servo makes none")
+                else:
+                    survey()
+                continue
+            if survey is not None:
+                survey.republish()
             if time.monotonic() > end:
                 raise StartRefused(f"the operator did not start the run within {timeout_s:g} s")
             world.probe()

@@ -6,7 +6,8 @@ image, or NaN (no click here: mark automatically). A camera node started with
 `--operator-marks` keeps it in an `OperatorTarget` (on Zenoh's thread) and, before its
 first marking, swaps its `MarkTracker` for one that marks the tool as before and cuts the
 target's template at the click. A free-running camera waits for the mark before it marks
-(`nodes.camera`); a camera that has marked already ignores it.
+(`nodes.camera`); a camera that has marked already ignores it. Until it marks, its frames
+of the survey (`nodes.survey`) carry the tool found by its colour alone (`survey_marks`).
 """
 
 from __future__ import annotations
@@ -20,11 +21,12 @@ import numpy as np
 
 from ..vision.detect import detect_mark
 from ..vision.features import GREEN_MARK, ORANGE_MARK
-from ..vision.marks import ManualMarks, MarkTracker
+from ..vision.marks import ManualMarks, Marks, MarkTracker
 from ..vision.template import TrackerConfig
 from .schema import Message, TargetMark
+from .sources import Capture
 
-__all__ = ["OperatorTarget"]
+__all__ = ["OperatorTarget", "survey_marks"]
 
 log = logging.getLogger(__name__)
 
@@ -107,3 +109,18 @@ class _ClickedTarget(MarkTracker):
         target = detect_mark(image, GREEN_MARK)
         size = target.size_px if target is not None else np.array([default, default])
         return tool_found, (np.array([u, v], dtype=float), size)
+
+
+def survey_marks(capture: Capture) -> Marks:
+    """The tool in a frame of the survey, before the camera has marked: found by its colour
+    in this image alone (as `scene.survey` finds it), or the source's own points; no
+    target (the operator has not marked it yet)."""
+    if capture.marks is not None:
+        m = capture.marks
+        return Marks(m.tool_px, np.full(2, np.nan), m.tool_valid, False, m.tool_score)
+    if capture.image is None:
+        return Marks.invalid()
+    found = MarkTracker._tool(capture.image)
+    if isinstance(found, str):
+        return Marks.invalid()
+    return Marks(np.asarray(found[0], dtype=float), np.full(2, np.nan), True, False)

@@ -125,6 +125,8 @@ class RecordedRun:
         answers: command seq -> the robot state answering it.
         alarms: "halted" / "fault" states the robot published unasked.
         result: how the recorded run ended (status, iterations, ...), if recorded.
+        commands_before: commands the servo's survey sent before the procedure (not in
+            `commands`; the procedure's are numbered after them).
     """
 
     config: DemoConfig
@@ -137,6 +139,7 @@ class RecordedRun:
     answers: dict[int, RobotState]
     alarms: tuple[RobotState, ...]
     result: dict[str, str] = field(default_factory=dict)
+    commands_before: int = 0
 
     @classmethod
     def of(cls, recording: Recording) -> RecordedRun:
@@ -146,7 +149,7 @@ class RecordedRun:
             RecordingError: the metadata lacks the configuration, or no frame was recorded.
         """
         from ..scene.config import DemoConfig
-        from .servo import RESULT
+        from .servo import RESULT, SURVEYED
 
         try:
             config = msgspec.convert(recording.setting("config"), DemoConfig)
@@ -159,11 +162,13 @@ class RecordedRun:
         )
         if not frames:
             raise RecordingError(f"{recording.path}: no servo/frame message was recorded")
+        surveyed = [m for m in recording.notes if m[0] == SURVEYED]
+        before = int(surveyed[-1][1].get("commands", 0)) if surveyed else 0
         commands = sorted(
             (
                 m
                 for m in recording.decoded("robot/command")
-                if isinstance(m, Command) and m.servo == servo_id
+                if isinstance(m, Command) and m.servo == servo_id and m.seq > before
             ),
             key=lambda c: c.seq,
         )
@@ -193,6 +198,7 @@ class RecordedRun:
             answers=answers,
             alarms=tuple(alarms),
             result=result,
+            commands_before=before,
         )
 
 
@@ -266,7 +272,7 @@ class ReplayWorld:
         """Issue one command the way `NetworkWorld` does; compare; the robot's answer."""
         if self.stop_reason:
             return None
-        seq = len(self.issued) + 1
+        seq = len(self.issued) + 1 + self.run.commands_before
         issued = Issued(seq, kind, (float(delta[0]), float(delta[1]), float(delta[2])), force_n)
         if self.open_loop:
             self.issued.append(issued)

@@ -28,6 +28,7 @@ PTP; `docs/nodes.md`). Positions are in the robot's task frame, mm, as in `World
 | `servo/status` | `ServoStatus` | servo → the operator's page (one per event) |
 | `operator/command` | `Operator` | the operator's page → servo (signed) |
 | `camera/<name>/mark` | `TargetMark` | servo → camera (the operator's click) |
+| `servo/survey` | `SurveyStatus` | servo → the operator's page (the survey, the calibrations) |
 """
 
 from __future__ import annotations
@@ -56,6 +57,8 @@ __all__ = [
     "RobotState",
     "SchemaError",
     "ServoStatus",
+    "SurveyCamera",
+    "SurveyStatus",
     "TargetMark",
     "TrackedPoint",
     "Trigger",
@@ -148,12 +151,15 @@ class Trigger(_Message, frozen=True, tag="trigger"):
         probe: only asks who is there: a camera answers at once with `Points` holding no
             points and captures nothing (a simulated camera's noise stream, like a real
             camera's exposure count, advances only with the frames the servo uses).
+        survey: a frame of the survey (`nodes.survey`): a camera that has not marked yet
+            answers with the tool found by its colour and no target, and does not mark.
     """
 
     seq: int
     state_seq: int
     stamp_ns: int
     probe: bool = False
+    survey: bool = False
 
 
 class Command(_Message, frozen=True, tag="command"):
@@ -292,8 +298,9 @@ class ServoStatus(_Message, frozen=True, tag="servo_status"):
         servo: the servo's id.
         seq: status sequence number, +1 per message.
         stamp_ns: when it was sent.
-        phase: "waiting" (for the operator's start), "test_moves", "coarse" (before the
-            new test moves near the target), "fine", "inserting", "paused", "done".
+        phase: "waiting" (for the operator's start), "survey" (its moves, before the
+            start), "test_moves", "coarse" (before the new test moves near the target),
+            "fine", "inserting", "paused", "done".
         iteration: correction iterations so far.
         error_mm: (3,) the estimated remaining error d_e = m - g, mm (NaN: none yet).
         sigma_mm: its uncertainty, sqrt(trace of its covariance), mm (NaN: the estimator
@@ -312,7 +319,9 @@ class ServoStatus(_Message, frozen=True, tag="servo_status"):
     servo: str
     seq: int
     stamp_ns: int
-    phase: Literal["waiting", "test_moves", "coarse", "fine", "inserting", "paused", "done"]
+    phase: Literal[
+        "waiting", "survey", "test_moves", "coarse", "fine", "inserting", "paused", "done"
+    ]
     iteration: int = 0
     error_mm: tuple[float, float, float] = (math.nan, math.nan, math.nan)
     sigma_mm: float = math.nan
@@ -345,14 +354,15 @@ class Operator(_Message, frozen=True, tag="operator"):
     the rig key; stopping the arm is a `Halt` to the robot, not this).
 
     Attributes:
-        action: "start" (with the marks), "pause" (after the move in progress) or "resume".
+        action: "start" (with the marks), "pause" (after the move in progress), "resume",
+            or "survey" (before the start: the survey's moves, `nodes.survey`).
         seq: sequence number of the sender.
         stamp_ns: when it was sent.
         marks: the target clicked per camera (cameras not named mark automatically).
         signature: as in `Command`.
     """
 
-    action: Literal["start", "pause", "resume"]
+    action: Literal["start", "pause", "resume", "survey"]
     seq: int
     stamp_ns: int
     marks: tuple[OperatorMark, ...] = ()
@@ -377,6 +387,58 @@ class TargetMark(_Message, frozen=True, tag="target_mark"):
     stamp_ns: int
 
 
+class SurveyCamera(msgspec.Struct, frozen=True):
+    """One camera as the survey calibrated it (`core.selfcal.CameraModel`'s fields).
+
+    Attributes:
+        camera: its name.
+        seen: survey frames in which its tool was found.
+        rms_px: the calibration's reprojection rms, px (NaN: none).
+        reason: why it was not calibrated ("" it was).
+        P: (12,) the projection matrix row by row, on points relative to the survey's
+            start, mm -> undistorted px (empty: not calibrated).
+        k: (2,) radial distortion; c: (2,) its centre, px; scale_px: its radius unit.
+    """
+
+    camera: str
+    seen: int = 0
+    rms_px: float = math.nan
+    reason: str = ""
+    P: tuple[float, ...] = ()
+    k: tuple[float, float] = (0.0, 0.0)
+    c: tuple[float, float] = (0.0, 0.0)
+    scale_px: float = 1.0
+
+
+class SurveyStatus(_Message, frozen=True, tag="survey_status"):
+    """The survey's progress and, once done, every camera's calibration (`nodes.survey`).
+
+    Attributes:
+        servo: the servo's id.
+        seq: +1 per message.
+        stamp_ns: when it was sent.
+        stage: "available" (the servo surveys on the operator's request, `steps` frames),
+            "moving" (frame `step` of `steps`), "done" (back at the start, the cameras
+            calibrated or not, each says), "failed" (`reason`: the survey stopped).
+        step: survey frames taken so far.
+        steps: survey frames in all.
+        cameras: per camera, its calibration (empty while moving).
+        settled_ns: done: when the robot settled back at the start (images captured
+            since show the pose the models are calibrated about).
+        reason: why the survey failed ("" it did not).
+    """
+
+    servo: str
+    seq: int
+    stamp_ns: int
+    stage: Literal["available", "moving", "done", "failed"]
+    step: int = 0
+    steps: int = 0
+    cameras: tuple[SurveyCamera, ...] = ()
+    settled_ns: int = 0
+    reason: str = ""
+
+
 Message = (
     Points
     | Image
@@ -389,6 +451,7 @@ Message = (
     | ServoStatus
     | Operator
     | TargetMark
+    | SurveyStatus
 )
 
 _encoder = msgspec.msgpack.Encoder()

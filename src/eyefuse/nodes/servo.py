@@ -11,7 +11,9 @@ monitor's view of each camera (`health`: its decisions, its last state) are adde
 --record FILE.mcap records every message of the rig (`eyefuse replay FILE` re-runs it).
 The servo's status goes to `servo/status` for the operator's page (`eyefuse ui`; off with
 --no-status); with --operator it waits for the page's start, takes the target the operator
-clicked in each camera and holds while paused (`nodes.operator`).
+clicked in each camera and holds while paused (`nodes.operator`); with --survey-mm as well,
+the operator's "survey" makes the survey before the start (`nodes.survey`: the cameras
+self-calibrated from it, for marking the target in one view).
 
 Exit status: 0 the goal was reached (the approach converged, and for peg-in-hole the peg
 went in); 1 the procedure ran but did not reach it (summary.json says how it ended and,
@@ -54,6 +56,10 @@ log = logging.getLogger(__name__)
 
 RESULT = "eyefuse.result"
 """The metadata record in which a recording keeps how the run ended."""
+
+SURVEYED = "eyefuse.survey"
+"""The metadata record in which a recording keeps how many commands the survey sent before
+the procedure (`{"commands": N}`; the procedure's commands are numbered after them)."""
 
 TASKS = ("peg-in-hole", "servo")
 """peg-in-hole: approach then insertion; servo: the approach alone (to the configured goal)."""
@@ -153,6 +159,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=float,
         default=3600.0,
         help="how long to wait for the operator's start (default 3600)",
+    )
+    page.add_argument(
+        "--survey-mm",
+        type=float,
+        metavar="MM",
+        help="with --operator: on the operator's request before the start, move the tool "
+        "through the corners of a box of this side (10-150 mm; free space around the tool "
+        "needed) and self-calibrate every camera from it (default: no survey)",
     )
     page.add_argument(
         "--no-status", action="store_true", help="publish no status for the operator's page"
@@ -360,6 +374,9 @@ def _on_rig(bus: Bus, args: argparse.Namespace, config: DemoConfig, signals: _Si
         try:
             world.wait_ready(args.wait_s)
             live, rig = _live(bus, args, config, world, cameras)
+            before = world.stats.robot.commands  # the survey's
+            if recorder is not None and before:
+                recorder.note(SURVEYED, {"commands": str(before)})
             setup_s = time.perf_counter() - t0
             done = run_task(rig, config, args.task, live)
             if live is not None:
@@ -405,7 +422,12 @@ def _live(
     if args.operator:
         channel = OperatorChannel(bus, load_key(args.key_file), cameras)
         try:
-            channel.wait_start(world, live, args.operator_wait_s)
+            survey = None
+            if args.survey_mm is not None:
+                from .survey import Survey
+
+                survey = Survey(world, args.survey_mm, config.procedure.safety(), live)
+            channel.wait_start(world, live, args.operator_wait_s, survey)
         except BaseException:
             live.close()
             raise
@@ -435,6 +457,8 @@ def run(args: argparse.Namespace) -> int:
             config, procedure=with_method(config.procedure, args.method)
         )
     config.procedure.servo_config()  # contradicting settings are refused before the rig
+    if args.survey_mm is not None and not (args.operator and 10 <= args.survey_mm <= 150):
+        raise ConfigError("--survey-mm", args.survey_mm, "a side in [10, 150] mm, with --operator")
     check_goal(config)
     load_key(args.key_file)  # a missing key is refused before the rig, too
     network = network_from_args(args)

@@ -439,13 +439,27 @@ class NetworkWorld:
         stated = math.nan if self._start is None else self._start.repeatability_mm
         return float(stated) if math.isfinite(stated) else DEFAULT_REPEATABILITY_MM
 
+    @property
+    def settled_ns(self) -> int:
+        """When the robot reported the last move settled (`time.time_ns()`; frames captured
+        since show the arm there)."""
+        with self._cond:
+            return self._settled_ns
+
     def position_mm(self) -> FloatArray:
         """(1, 3) the position the robot reported in its answer to the last command (before
         the first: the state the run started from), mm; NaN once the robot was stopped."""
         return np.array([_NAN3 if self.stop_reason else self._position], dtype=float)
 
-    def observe(self) -> Observation:
-        """Trigger the cameras and gather one frame from each within the frame deadline."""
+    def observe(self, survey: bool = False) -> Observation:
+        """Trigger the cameras and gather one frame from each within the frame deadline.
+
+        Args:
+            survey: a frame of the survey before the run (`nodes.survey`): the trigger says
+                so (an unmarked camera answers with its tool alone), and the frame is
+                neither published as a `Frame` nor kept in `frames` or the latencies
+                (what a replay feeds the loop are the loop's frames only).
+        """
         latency = self.stats.latency
         with self._cond:
             self._trigger_seq += 1
@@ -454,7 +468,8 @@ class NetworkWorld:
             position = self._position
         triggered_perf = time.perf_counter_ns()
         self.bus.publish(
-            "servo/trigger", Trigger(seq=trigger, state_seq=state_seq, stamp_ns=self._clock())
+            "servo/trigger",
+            Trigger(seq=trigger, state_seq=state_seq, stamp_ns=self._clock(), survey=survey),
         )
         deadline = time.monotonic() + self.settings.frame_deadline_s
         silent_after = self.settings.silent_after
@@ -485,14 +500,35 @@ class NetworkWorld:
                         latency.capture_to_arrival, cam.arrived_ns - cam.candidate.capture_ns
                     )
                     cam.candidate = None
+        if survey:
+            self._frame_perf_ns = 0  # no latency for the survey's moves either
+            return observation(
+                self._frame(taken, state_seq, position, complete_ns, len(self.frames))
+            )
         if None in taken or not complete_perf:  # completed by the deadline
             latency.partial += 1
             complete_perf = time.perf_counter_ns()
         latency.add(latency.trigger_to_frame, complete_perf - triggered_perf)
+        frame = self._frame(taken, state_seq, position, complete_ns, len(self.frames))
+        self.frames.append(frame)
+        self.bus.publish("servo/frame", frame)
+        seen = observation(frame)
+        self._frame_perf_ns, self._observed_perf_ns = complete_perf, time.perf_counter_ns()
+        latency.add(latency.frame_to_observed, self._observed_perf_ns - complete_perf)
+        return seen
+
+    def _frame(
+        self,
+        taken: list[Points | None],
+        state_seq: int,
+        position: tuple[float, float, float],
+        complete_ns: int,
+        seq: int,
+    ) -> Frame:
         tool = [_pixel(p, "tool") for p in taken]
         target = [_pixel(p, "target") for p in taken]
-        frame = Frame(
-            seq=len(self.frames),
+        return Frame(
+            seq=seq,
             state_seq=state_seq,
             cameras=self.cameras,
             used=tuple(-1 if p is None else p.seq for p in taken),
@@ -504,12 +540,6 @@ class NetworkWorld:
             complete_ns=complete_ns or self._clock(),
             repeatability_mm=self.repeatability_mm,
         )
-        self.frames.append(frame)
-        self.bus.publish("servo/frame", frame)
-        seen = observation(frame)
-        self._frame_perf_ns, self._observed_perf_ns = complete_perf, time.perf_counter_ns()
-        latency.add(latency.frame_to_observed, self._observed_perf_ns - complete_perf)
-        return seen
 
     def move(self, delta_mm: FloatArray, active: BoolArray) -> None:
         """Send the move `delta_mm` (1, 3) mm and wait for the robot's answer (run 0 active)."""

@@ -7,8 +7,11 @@
 | `GET /api/state` | `RigView.snapshot()` once |
 | `GET /api/image/{camera}` | the camera's latest JPEG |
 | `WS /ws` | the snapshot each time it changes (at most every `push_s`); STOP from the page |
-| `POST /api/control` | `{"action": "stop"/"start"/"pause"/"resume", "marks": {cam: [u, v]}}` |
+| `POST /api/control` | `{"action": "stop"/"start"/"pause"/"resume"/"survey", "marks": {...}}` |
 | `POST /api/suggest` | `{"camera": name, "px": [u, v]}`: the other views' suggestions |
+
+A suggestion (`ui.marking`) is computed in a worker thread, so that it holds up neither
+the snapshots nor a STOP on the socket.
 
 Security: a control action needs the rig key in this process (`Control`) and, when the
 page has a token, the token in the `X-Eyefuse-Token` header (compared in constant time);
@@ -142,8 +145,8 @@ def make_app(
             action = data.get("action")
             if action == "stop":  # first, before anything else is looked at
                 return JSONResponse({"ok": True, "action": "stop", "sent_ns": control.stop()})
-            if action not in ("start", "pause", "resume"):
-                raise ConfigError("action", action, "stop, start, pause or resume")
+            if action not in ("start", "pause", "resume", "survey"):
+                raise ConfigError("action", action, "stop, start, pause, resume or survey")
             marks = parse_marks(data.get("marks")) if action == "start" else ()
             sent = control.act(action, marks)
         except NoKey as error:
@@ -162,11 +165,21 @@ def make_app(
         except ConfigError as error:
             return JSONResponse({"error": str(error)}, 400)
         mark = marks[0]
-        found = suggester.suggest(mark.camera, (mark.u, mark.v))
+        try:
+            found = await asyncio.to_thread(suggester.suggest, mark.camera, (mark.u, mark.v))
+        except Exception as error:  # nothing a click brings may take the page down
+            log.exception("the suggestion failed")
+            return JSONResponse({"error": f"no suggestion: {error}"}, 500)
         return JSONResponse(
             {
                 "suggestions": {
-                    name: {"line": s.line, "point_px": s.point_px} for name, s in found.items()
+                    name: {
+                        "line": s.line,
+                        "point_px": s.point_px,
+                        "curve_px": s.curve_px,
+                        "reason": s.reason,
+                    }
+                    for name, s in found.items()
                 }
             }
         )

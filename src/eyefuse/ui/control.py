@@ -4,7 +4,7 @@ Stop is a signed `Halt` to the robot node on `robot/halt`, published by this pro
 moment the page's request arrives: the robot halts the arm (interrupting a move in
 progress), unpairs the servo and executes nothing more from it, and answers with a
 "halted" `RobotState`, which `RigView` records as the confirmation. It does not go
-through the servo, which may be busy or hung. Start, pause and resume are signed
+through the servo, which may be busy or hung. Start, pause, resume and survey are signed
 `Operator` actions for the servo (`nodes.operator.OperatorChannel`).
 
 Every message is stamped with `time.time_ns()` and numbered with it too, so that the
@@ -104,13 +104,15 @@ class Control:
         return stamp
 
     def act(
-        self, action: Literal["start", "pause", "resume"], marks: Sequence[OperatorMark] = ()
+        self,
+        action: Literal["start", "pause", "resume", "survey"],
+        marks: Sequence[OperatorMark] = (),
     ) -> int:
         """Send the servo a signed `Operator` action; returns its stamp."""
         if self._key is None:
             raise NoKey()
-        if action not in ("start", "pause", "resume"):
-            raise ConfigError("action", action, "start, pause, resume or stop")
+        if action not in ("start", "pause", "resume", "survey"):
+            raise ConfigError("action", action, "start, pause, resume, survey or stop")
         stamp = self._stamp()
         message = Operator(action=action, seq=stamp, stamp_ns=stamp, marks=tuple(marks))
         self.bus.publish("operator/command", sign(message, self._key))

@@ -1,6 +1,8 @@
 """`eyefuse demo --ui`: the simulated rig of `demo --nodes`, run from the operator's page.
 
-The servo node starts with `--operator` (it waits for the page's START), the camera nodes
+The servo node starts with `--operator` (it waits for the page's START) and
+`--survey-mm` (the operator's SURVEY before it, for marking the target in one view), the
+camera nodes
 with `--operator-marks` (previews to click in; the target where the operator clicked)
 and `--image-rate` the page's image rate. The page runs in this process: it holds the
 rig key the launcher made, so its STOP is a signed `Halt` this process sends the robot
@@ -27,6 +29,7 @@ from ..nodes.transport import Bus, Network
 from ..scene.config import load_demo_config
 from .app import PageSettings, make_app
 from .control import Control
+from .marking import EpipolarSuggester
 from .server import PageServer, check_binding
 from .view import RigView
 
@@ -55,6 +58,8 @@ class UiDemo:
             frame missed in two cameras leaves H undetermined).
         robot_pace: the simulated arm's moves take this many times their simulated time
             (1: real time, as the operator would see a real arm move; `--scene-pace`).
+        survey_mm: the servo's --survey-mm: the survey the operator may ask for before the
+            start, for marking the target in one view (None: no survey; a click per camera).
     """
 
     host: str = "127.0.0.1"
@@ -65,6 +70,7 @@ class UiDemo:
     linger_s: float | None = None
     frame_deadline_ms: float = 2000.0
     robot_pace: float = 1.0
+    survey_mm: float | None = 100.0
 
 
 def _wait_listening(endpoint: str, timeout_s: float) -> None:
@@ -125,6 +131,8 @@ def ui_rig(
     servo_args: tuple[str, ...] = ("--operator", "--operator-wait-s", str(page.operator_wait_s))
     servo_args += ("--frame-deadline-ms", str(page.frame_deadline_ms))
     servo_args += ("--record", str(out / "rig.mcap"), *(("--method", method) if method else ()))
+    if page.survey_mm is not None:
+        servo_args += ("--survey-mm", str(page.survey_mm))
     rig = SimulatedRig(
         n_cameras=n_cameras,
         seed=seed,
@@ -141,7 +149,8 @@ def ui_rig(
             view = RigView(bus, rig.camera_names, image_hz=page.image_hz)
             control = Control(bus, key, view)
             settings = PageSettings(token=page.token, endpoints=(rig.endpoint,))
-            server = PageServer(make_app(view, control, settings), page.host, page.port).start()
+            app = make_app(view, control, settings, EpipolarSuggester(view))
+            server = PageServer(app, page.host, page.port).start()
             try:
                 launcher.start(rig.robot())
                 for j in range(n_cameras):  # rendering yields the CPU to the robot's halt

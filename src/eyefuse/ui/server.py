@@ -183,6 +183,7 @@ def run(args: argparse.Namespace) -> int:
     from ..nodes.transport import Bus
     from .app import PageSettings, make_app
     from .control import Control
+    from .marking import EpipolarSuggester
     from .view import RigView
 
     logging.basicConfig(level=args.log_level, format="%(asctime)s ui %(levelname)s %(message)s")
@@ -197,7 +198,7 @@ def run(args: argparse.Namespace) -> int:
         with Bus(network) as bus:
             view = RigView(bus, cameras, image_hz=args.image_hz)
             settings = PageSettings(token=token, endpoints=network.connect)
-            app = make_app(view, Control(bus, key, view), settings)
+            app = make_app(view, Control(bus, key, view), settings, EpipolarSuggester(view))
             page = PageServer(app, args.host, args.port).start()
             print(
                 f"the operator's page of rig '{network.rig}': {page.url}"

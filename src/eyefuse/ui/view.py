@@ -10,6 +10,9 @@ Images reach the page at most `image_hz` per camera: a newer JPEG replaces the s
 at once, but the snapshot announces it (its `image_seq`) no more often, and the page
 loads an image only when its `image_seq` changed.
 
+The servo's survey (`SurveyStatus`, `nodes.survey`) is kept as it last came: its stage
+for the page, its camera models for one-view marking (`ui.marking`).
+
 A camera is "lost" when it has sent nothing for `lost_s` while another camera of the rig
 has (the servo is asking and it does not answer); when no camera has sent anything for
 that long the rig is "quiet" (a triggered camera sends only when the servo asks).
@@ -25,7 +28,16 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from ..nodes.schema import Command, Halt, Image, Message, Points, RobotState, ServoStatus
+from ..nodes.schema import (
+    Command,
+    Halt,
+    Image,
+    Message,
+    Points,
+    RobotState,
+    ServoStatus,
+    SurveyStatus,
+)
 from ..nodes.transport import Bus
 
 __all__ = ["HISTORY", "RigView"]
@@ -48,6 +60,7 @@ class _Camera:
     name: str
     jpeg: bytes = b""
     jpeg_seq: int = -1  # the stored image's Points seq
+    jpeg_capture_ns: int = 0  # when it was captured (the camera's clock)
     shown_seq: int = -1  # the image the snapshot announces
     shown_at: float = -math.inf  # monotonic, when it was announced
     image_size: tuple[int, int] = (0, 0)
@@ -105,6 +118,7 @@ class RigView:
         self._robot = _Robot()
         self._halt = _Halt()
         self._halts_seen: list[dict[str, Any]] = []
+        self._survey: SurveyStatus | None = None
         self.version = 0
         self._listeners: list[tuple[asyncio.AbstractEventLoop, asyncio.Event]] = []
         bus.subscribe("camera/*/points", self._on_points)
@@ -113,6 +127,7 @@ class RigView:
         bus.subscribe("robot/state", self._on_state)
         bus.subscribe("robot/command", self._on_command)
         bus.subscribe("robot/halt", self._on_halt)
+        bus.subscribe("servo/survey", self._on_survey)
 
     # --- the page's event loops ----------------------------------------------------------
 
@@ -175,6 +190,7 @@ class RigView:
                 return
             cam.last_mono = time.monotonic()
             cam.jpeg, cam.jpeg_seq = bytes(message.jpeg), message.seq
+            cam.jpeg_capture_ns = message.capture_ns
             self._changed()
 
     def _on_status(self, key: str, message: Message) -> None:
@@ -241,7 +257,35 @@ class RigView:
                 )
             self._changed()
 
+    def _on_survey(self, key: str, message: Message) -> None:
+        if not isinstance(message, SurveyStatus):
+            return
+        with self._lock:
+            last = self._survey
+            if last is not None and message.servo == last.servo and message.seq <= last.seq:
+                return
+            self._survey = message
+            self._changed()
+
     # --- reading -------------------------------------------------------------------------
+
+    @property
+    def survey(self) -> SurveyStatus | None:
+        """The servo's last `SurveyStatus` (None: none heard: the servo makes no survey)."""
+        with self._lock:
+            return self._survey
+
+    def camera_names(self) -> list[str]:
+        """The cameras the page knows, the servo's order first."""
+        with self._lock:
+            names = list(self._status.cameras) if self._status is not None else []
+            return names + [n for n in self._cams if n not in names]
+
+    def images(self) -> dict[str, tuple[int, bytes]]:
+        """Every camera's latest JPEG with its capture time (`time.time_ns()`, the
+        camera's clock), by name (cameras without one left out)."""
+        with self._lock:
+            return {n: (c.jpeg_capture_ns, c.jpeg) for n, c in self._cams.items() if c.jpeg}
 
     def image(self, camera: str) -> tuple[int, bytes] | None:
         """The latest JPEG of `camera` and its seq (None: none yet)."""
@@ -280,6 +324,7 @@ class RigView:
                     "positions": list(robot.positions),
                     "commands": robot.commands,
                 },
+                "survey": self._survey_json(),
                 "halt": {
                     "sent_ns": halt.sent_ns or None,
                     "confirmed_ns": halt.confirmed_ns or None,
@@ -326,6 +371,21 @@ class RigView:
             if j < len(status.goal_px):
                 out["goal_px"] = _vec(status.goal_px[j])
         return out
+
+    def _survey_json(self) -> dict[str, Any] | None:
+        survey = self._survey
+        if survey is None:
+            return None
+        return {
+            "stage": survey.stage,
+            "step": survey.step,
+            "steps": survey.steps,
+            "reason": survey.reason,
+            "cameras": {
+                c.camera: {"seen": c.seen, "rms_px": _finite(c.rms_px), "reason": c.reason}
+                for c in survey.cameras
+            },
+        }
 
     def _status_json(self, status: ServoStatus | None, now: float) -> dict[str, Any] | None:
         if status is None:
