@@ -232,3 +232,73 @@ def test_pause_holds_the_next_move_until_resume_or_the_robot_halts() -> None:
     bus.deliver("robot/state", halted)
     mover.join(timeout=5)
     assert not mover.is_alive() and channel.halted
+
+
+class _Survey:
+    """A survey that records when it was made (and which start had come by then)."""
+
+    def __init__(self, channel: OperatorChannel, bus: FakeBus, key: bytes) -> None:
+        self.channel, self.bus, self.key = channel, bus, key
+        self.made: list[bool] = []
+        self.republished = 0
+
+    def __call__(self) -> None:
+        self.made.append(self.channel.started is not None)
+        start = Operator(action="start", seq=time.time_ns(), stamp_ns=time.time_ns())
+        self.bus.deliver("operator/command", sign(start, self.key))  # the page's next step
+
+    def republish(self) -> None:
+        self.republished += 1
+
+
+def test_a_survey_is_made_on_the_operators_request_before_the_start() -> None:
+    key = new_key()
+    bus = FakeBus()
+    channel = OperatorChannel(bus, key, CAMERAS)
+    live = LiveStatus(bus, "s", CAMERAS)
+    survey = _Survey(channel, bus, key)
+    asked = Operator(action="survey", seq=1, stamp_ns=time.time_ns())
+    bus.deliver("operator/command", sign(asked, key))
+    bus.deliver("operator/command", Operator(action="survey", seq=2, stamp_ns=time.time_ns()))
+    assert channel.surveys == 1 and "unsigned" in channel.refused[-1]
+    assert channel.wait_start(_Probed(), live, 5.0, survey) == ()
+    assert survey.made == [False]  # once, before the start
+    # a survey asked for after the start is not made
+    bus.deliver(
+        "operator/command",
+        sign(Operator(action="survey", seq=2**62, stamp_ns=time.time_ns()), key),
+    )
+    assert channel.surveys == 1
+
+
+def test_without_a_survey_a_request_for_one_is_ignored_and_waiting_goes_on() -> None:
+    key = new_key()
+    bus = FakeBus()
+    channel = OperatorChannel(bus, key, CAMERAS)
+    live = LiveStatus(bus, "s", CAMERAS)
+    bus.deliver(
+        "operator/command", sign(Operator(action="survey", seq=1, stamp_ns=time.time_ns()), key)
+    )
+    with pytest.raises(StartRefused, match=r"within 0\.6 s"):
+        channel.wait_start(_Probed(), live, 0.6, None)
+
+
+def test_before_it_marks_a_camera_reports_the_tool_of_a_survey_frame_alone() -> None:
+    from eyefuse.nodes.operator_target import survey_marks
+    from eyefuse.nodes.sources import Capture
+    from eyefuse.vision.marks import Marks
+
+    pytest.importorskip("cv2")
+    import cv2
+
+    image = np.full((120, 160, 3), 120, np.uint8)
+    cv2.circle(image, (60, 50), 8, (255, 120, 0), -1)  # the orange tool ball
+    cv2.circle(image, (110, 80), 10, (30, 200, 40), -1)  # and a green target
+    marks = survey_marks(Capture(0, image))
+    assert marks.tool_valid and not marks.target_valid and np.isnan(marks.target_px).all()
+    assert np.hypot(*(marks.tool_px - (60, 50))) < 1.0
+    assert not survey_marks(Capture(0, np.full((120, 160, 3), 120, np.uint8))).tool_valid
+    given = Marks(np.array([1.0, 2.0]), np.array([3.0, 4.0]), True, True)
+    from_source = survey_marks(Capture(0, None, marks=given))
+    assert from_source.tool_valid and not from_source.target_valid
+    assert not survey_marks(Capture(0, None)).tool_valid

@@ -103,42 +103,135 @@ def _pids_gone(pids: list[int]) -> bool:
     return all(not Path(f"/proc/{pid}").exists() for pid in pids)
 
 
-def test_the_operator_marks_the_target_starts_and_the_peg_goes_in(tmp_path: Path) -> None:
+def _tiles_render(page: Any) -> None:
+    tiles = page.query_selector_all(".tile .frame")
+    assert len(tiles) == 3
+    for tile in tiles:  # rendered views, not blank tiles
+        pixels = screenshot_rgb(tile).astype(float)
+        assert pixels.std() > 15, "a blank camera tile"
+        assert (pixels.max(axis=2) - pixels.min(axis=2)).mean() > 3, "no colour in a tile"
+
+
+def _run_to_insertion(
+    page: Any, running: RunningRig, marks: dict[str, tuple[float, float]], shots: Path, name: str
+) -> dict[str, Any]:
+    """START with the page's marks, run to the end, screenshots at the start and the end;
+    the cameras tracked the targets marked. Returns summary.json."""
+    page.screenshot(path=str(shots / f"{name}-start.png"))
+    _keep(shots / f"{name}-start.png")
+    page.click("#start")
+    _until("the servo starts", lambda: _phase(page) not in ("", "waiting"), 20)
+    _until("the run ends", lambda: _phase(page) == "done", 180, 0.2)
+    code = running.launcher.wait("servo", 60)
+    time.sleep(0.5)  # the last snapshot reaches the page
+    page.screenshot(path=str(shots / f"{name}-end.png"))
+    _keep(shots / f"{name}-end.png")
+    summary = json.loads((running.out / "summary.json").read_text())
+    assert code == 0, summary
+    assert summary["inserted"] is True and summary["status"] in ("IMAGE_STEP", "CART_STEP")
+    # the cameras tracked the target marked on the page (each says it took the mark;
+    # automatic marking would find nearly the same centre)
+    for camera in running.rig.camera_names:
+        log = (running.out / "logs" / f"{camera}.log").read_text()
+        assert "the operator's target at" in log, camera
+    snap = running.view.snapshot()
+    for cam in snap["cameras"]:
+        target = cam["points"]["target"]
+        u, v = marks[cam["name"]]
+        assert target["valid"] and np.hypot(target["u"] - u, target["v"] - v) < 1.5
+    assert len(snap["history"]) == summary["iterations"]
+    assert page.inner_text("#message").startswith(summary["status"])
+    return dict(summary)
+
+
+def test_the_operator_marks_the_target_in_each_view_without_a_survey(tmp_path: Path) -> None:
+    """The fallback: no survey asked for, so no suggestion; the page says why, and the
+    operator clicks every camera."""
     with ui_rig(out_dir=tmp_path / "rig", page=PAGE) as running, chromium(tmp_path / "p") as page:
         pids = list(running.launcher.pids())
         _open(page, running)
-        tiles = page.query_selector_all(".tile .frame")
-        assert len(tiles) == 3
-        for tile in tiles:  # rendered views, not blank tiles
-            pixels = screenshot_rgb(tile).astype(float)
-            assert pixels.std() > 15, "a blank camera tile"
-            assert (pixels.max(axis=2) - pixels.min(axis=2)).mean() > 3, "no colour in a tile"
+        _tiles_render(page)
         assert _phase(page) == "waiting"
-        clicks = {name: _click_target(page, running, name) for name in running.rig.camera_names}
-        page.screenshot(path=str(tmp_path / "ui-start.png"))
-        _keep(tmp_path / "ui-start.png")
-        page.click("#start")
-        _until("the servo starts", lambda: _phase(page) not in ("", "waiting"), 20)
-        _until("the run ends", lambda: _phase(page) == "done", 180, 0.2)
-        code = running.launcher.wait("servo", 60)
-        time.sleep(0.5)  # the last snapshot reaches the page
-        page.screenshot(path=str(tmp_path / "ui-end.png"))
-        _keep(tmp_path / "ui-end.png")
-        summary = json.loads((running.out / "summary.json").read_text())
-        assert code == 0, summary
-        assert summary["inserted"] is True and summary["status"] in ("IMAGE_STEP", "CART_STEP")
-        # the cameras tracked the target the operator clicked (each says it took the click;
-        # automatic marking would find nearly the same centre)
-        for name in running.rig.camera_names:
-            log = (running.out / "logs" / f"{name}.log").read_text()
-            assert "the operator's target at" in log, name
-        snap = running.view.snapshot()
-        for cam in snap["cameras"]:
-            target = cam["points"]["target"]
-            u, v = clicks[cam["name"]]
-            assert target["valid"] and np.hypot(target["u"] - u, target["v"] - v) < 1.5
-        assert len(snap["history"]) == summary["iterations"]
-        assert page.inner_text("#message").startswith(summary["status"])
+        assert page.get_attribute("#survey-info", "data-stage") == "available"
+        names = running.rig.camera_names
+        clicks = {names[0]: _click_target(page, running, names[0])}
+        for other in names[1:]:  # each says why it has no suggestion
+            tile = f".tile[data-camera='{other}']"
+            _until("the reason", lambda t=tile: page.get_attribute(t, "data-suggestion"), 10)
+            assert "refused: no survey yet" in page.inner_text(f"{tile} .foot")
+        clicks |= {name: _click_target(page, running, name) for name in names[1:]}
+        _run_to_insertion(page, running, clicks, tmp_path, "ui")
+    assert _until("every node ended", lambda: _pids_gone(pids), 10)
+
+
+def test_one_click_in_one_view_marks_the_target_after_the_survey(tmp_path: Path) -> None:
+    """SURVEY, the target clicked in cam0 only, the suggestions in cam1 and cam2
+    confirmed, START, the peg goes in. Measures how far each transferred target lies from
+    where a click in that camera would put it (the green annulus' centre in its image)."""
+    slow_wait = replace(PAGE, operator_wait_s=900.0)
+    with (
+        ui_rig(out_dir=tmp_path / "rig", page=slow_wait) as running,
+        chromium(tmp_path / "p") as page,
+    ):
+        pids = list(running.launcher.pids())
+        _open(page, running)
+        names = running.rig.camera_names
+        _until("the survey offered", lambda: _phase(page) == "waiting", 30)
+        assert page.get_attribute("#survey-info", "data-stage") == "available"
+        t0 = time.monotonic()
+        page.click("#survey")
+        stage = lambda: page.get_attribute("#survey-info", "data-stage")  # noqa: E731
+        _until("the survey moves", lambda: stage() in ("moving", "done"), 30)
+        _until("the survey ends", lambda: stage() in ("done", "failed"), 600, 0.5)
+        survey_s = time.monotonic() - t0
+        assert stage() == "done", page.inner_text("#survey-info")
+        survey = running.view.survey
+        assert survey is not None and [c.reason for c in survey.cameras] == ["", "", ""]
+        # every camera's image shows the arm back at the start (what the models describe)
+        _until(
+            "images after the survey",
+            lambda: all(t >= survey.settled_ns for t, _ in running.view.images().values()),
+            20,
+        )
+        for name in names:
+            tile = f".tile[data-camera='{name}']"
+            _until("calibrated", lambda t=tile: page.get_attribute(t, "data-calibrated"), 10)
+            assert page.get_attribute(tile, "data-calibrated") == "true"
+        time.sleep(0.5)  # the tiles load the last images
+        clicked = _click_target(page, running, names[0])
+        for other in names[1:]:
+            tile = f".tile[data-camera='{other}']"
+            _until("a suggestion", lambda t=tile: page.get_attribute(t, "data-suggestion"), 60)
+            assert page.get_attribute(tile, "data-suggestion") == "point", page.inner_text(
+                f"{tile} .foot"
+            )
+        suggested = page.evaluate("window.eyefuse.suggestions")
+        off = {}
+        for other in names[1:]:
+            u, v = _target_px(running, other)  # where a click there would go
+            su, sv = suggested[other]["point_px"]
+            off[other] = float(np.hypot(su - u, sv - v))
+        numbers = {
+            "survey_s": survey_s,
+            "calibration_rms_px": {c.camera: c.rms_px for c in survey.cameras},
+            "clicked": {names[0]: clicked},
+            "suggested_px": {n: suggested[n]["point_px"] for n in names[1:]},
+            "transferred_from_click_target_px": off,
+        }
+        print("ONE VIEW:", json.dumps(numbers))
+        (tmp_path / "one-view.json").write_text(json.dumps(numbers, indent=1))
+        assert all(d < 3.0 for d in off.values()), numbers
+        page.click("#confirm-all")
+        marks = page.evaluate("window.eyefuse.marks")
+        how = page.evaluate("window.eyefuse.markedHow")
+        assert set(marks) == set(names) and how == {
+            names[0]: "clicked",
+            **{n: "confirmed" for n in names[1:]},
+        }
+        summary = _run_to_insertion(
+            page, running, {n: tuple(marks[n]) for n in names}, tmp_path, "ui-one-view"
+        )
+        print("ONE VIEW RUN:", summary["status"], summary["iterations"], summary["residual_mm"])
     assert _until("every node ended", lambda: _pids_gone(pids), 10)
 
 

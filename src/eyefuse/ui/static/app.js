@@ -9,7 +9,10 @@ const ui = {
   info: null,           // /api/info
   token: null,          // the page's token (from the address's #token=...)
   marks: {},            // camera -> [u, v], the operator's clicks (image pixels)
-  suggestions: {},      // camera -> {line, point_px}, from /api/suggest
+  markedHow: {},        // camera -> "clicked" | "confirmed" (a suggestion taken)
+  markedIn: null,       // the camera clicked first: the others get its suggestions
+  suggestions: {},      // camera -> {line, point_px, curve_px, reason}, from /api/suggest
+  suggesting: false,    // a /api/suggest is under way
   tiles: {},            // camera -> DOM parts
   stopClickMs: null,    // epoch ms of the STOP click (event time)
   stopSentNs: null,     // what the server says it sent
@@ -58,7 +61,7 @@ function tile(name) {
   el.className = "tile";
   el.dataset.camera = name;
   el.innerHTML = `<div class="head"><b>${name}</b><span class="presence"></span>
-    <span class="use"></span><span class="weight"></span></div>
+    <span class="cal"></span><span class="use"></span><span class="weight"></span></div>
     <div class="frame"><img alt="${name}"><canvas></canvas><div class="gone hidden"></div></div>
     <div class="foot"></div>`;
   $("tiles").appendChild(el);
@@ -67,6 +70,7 @@ function tile(name) {
     gone: el.querySelector(".gone"), foot: el.querySelector(".foot"),
     presence: el.querySelector(".presence"), use: el.querySelector(".use"),
     weight: el.querySelector(".weight"), frame: el.querySelector(".frame"),
+    cal: el.querySelector(".cal"),
     seq: -1, loading: false, size: [0, 0],
   };
   t.img.addEventListener("load", () => {
@@ -78,6 +82,9 @@ function tile(name) {
   });
   t.img.addEventListener("error", () => { t.loading = false; });
   t.frame.addEventListener("click", (ev) => mark(t, ev));
+  t.foot.addEventListener("click", (ev) => {
+    if (ev.target.dataset && ev.target.dataset.confirm) confirmSuggestion(t.name);
+  });
   ui.tiles[name] = t;
   return t;
 }
@@ -95,16 +102,43 @@ function mark(t, ev) {
   const u = ((ev.clientX - r.left) / r.width) * size[0];
   const v = ((ev.clientY - r.top) / r.height) * size[1];
   ui.marks[t.name] = [Math.round(u * 10) / 10, Math.round(v * 10) / 10];
-  suggest(t.name, ui.marks[t.name]);
+  ui.markedHow[t.name] = "clicked";
+  if (!ui.markedIn || ui.markedIn === t.name) {  // the one view: suggest in the others
+    ui.markedIn = t.name;
+    for (const k of Object.keys(ui.marks)) if (ui.markedHow[k] === "confirmed") { delete ui.marks[k]; delete ui.markedHow[k]; }
+    suggest(t.name, ui.marks[t.name]);
+  } else {
+    delete ui.suggestions[t.name];  // clicked here instead of its suggestion
+  }
   refresh();
 }
 
-// The seam for one-view marking (ui.marking): what a click suggests in the other views.
+// One-view marking (ui.marking): what a click suggests in the other views.
 async function suggest(name, px) {
+  ui.suggestions = {};
+  ui.suggesting = true;
+  refresh();
   const data = await post("/api/suggest", { camera: name, px });
-  for (const k of Object.keys(ui.suggestions)) if (ui.suggestions[k].from === name) delete ui.suggestions[k];
-  for (const [other, s] of Object.entries(data.suggestions || {})) ui.suggestions[other] = { ...s, from: name };
+  ui.suggesting = false;
+  if (ui.markedIn !== name) { refresh(); return; }  // cleared meanwhile
+  for (const [other, s] of Object.entries(data.suggestions || {})) {
+    if (ui.markedHow[other] !== "clicked") ui.suggestions[other] = { ...s, from: name };
+  }
+  ui.log.push(`suggestions from ${name}: ` + JSON.stringify(data.suggestions || data.error || {}));
+  refresh();
   Object.values(ui.tiles).forEach(draw);
+}
+
+function confirmSuggestion(name) {
+  const s = ui.suggestions[name];
+  if (!s || !s.point_px || !markingOpen()) return;
+  ui.marks[name] = [s.point_px[0], s.point_px[1]];
+  ui.markedHow[name] = "confirmed";
+  refresh();
+}
+
+function confirmable() {
+  return Object.keys(ui.suggestions).filter((n) => ui.suggestions[n].point_px && !ui.marks[n]);
 }
 
 function camera(name) {
@@ -138,7 +172,11 @@ function draw(t) {
   if (pts.tool && pts.tool.valid) circle(g, ...at([pts.tool.u, pts.tool.v]), 7, "#ff9a2e");
   if (cam && cam.goal_px && cam.goal_px[0] !== null) cross(g, ...at(cam.goal_px), 7, "#ff4fd8");
   const s = ui.suggestions[t.name];
-  if (s && s.line) {  // a·u + b·v + c = 0 across the image
+  if (s && s.curve_px && s.curve_px.length > 1) {  // the epipolar line through the lens
+    g.setLineDash([6, 4]); g.strokeStyle = "#3fc1e0"; g.lineWidth = 1.5; g.beginPath();
+    s.curve_px.forEach((p, i) => (i ? g.lineTo(...at(p)) : g.moveTo(...at(p))));
+    g.stroke(); g.setLineDash([]);
+  } else if (s && s.line) {  // a·u + b·v + c = 0 across the image
     const [a, b, cc] = s.line;
     g.setLineDash([6, 4]); g.strokeStyle = "#3fc1e0"; g.beginPath();
     if (Math.abs(b) > Math.abs(a)) {
@@ -158,6 +196,10 @@ function draw(t) {
   }
 }
 
+function escapeHtml(text) {
+  return String(text).replace(/[&<>"]/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;" }[c]));
+}
+
 function setText(el, text) {
   if (el.textContent !== text) el.textContent = text;
 }
@@ -172,7 +214,10 @@ function updateTile(cam) {
   }
   const { silent_s, ...shown } = cam;
   const lostFor = cam.presence === "lost" ? Math.round(silent_s) : 0;
-  const sig = JSON.stringify([shown, lostFor, ui.marks[cam.name] || null, ui.suggestions[cam.name] || null]);
+  const survey = ui.state.survey;
+  const cal = survey && survey.stage === "done" ? survey.cameras[cam.name] || null : null;
+  const sig = JSON.stringify([shown, lostFor, ui.marks[cam.name] || null, ui.markedHow[cam.name] || null,
+    ui.suggestions[cam.name] || null, cal, ui.suggesting && ui.markedIn !== cam.name, markingOpen()]);
   if (sig === t.sig) return;
   t.sig = sig;
   t.el.dataset.presence = cam.presence;
@@ -184,15 +229,28 @@ function updateTile(cam) {
   t.use.textContent = cam.state ? cam.state.replace("_", " ") : "";
   t.use.className = "use state-" + (cam.state || "none");
   t.weight.textContent = cam.weight === null ? "" : `w ${fmt(cam.weight, 3)}`;
+  t.cal.textContent = cal ? (cal.reason ? "not calibrated" : `calibrated ${fmt(cal.rms_px, 2)} px`) : "";
+  t.cal.title = cal ? cal.reason || `tool seen in ${cal.seen} survey frames; reprojection rms` : "";
+  t.cal.className = "cal " + (cal ? (cal.reason ? "bad" : "ok") : "");
+  t.el.dataset.calibrated = cal ? String(!cal.reason) : "";
   const lost = cam.presence === "lost";
   t.gone.classList.toggle("hidden", !lost);
   if (lost) t.gone.textContent = `CAMERA LOST\nnothing for ${fmt(cam.silent_s, 0)} s`;
   const p = cam.points || {};
   const px = (q) => (q && q.valid ? `(${fmt(q.u, 1)}, ${fmt(q.v, 1)})` : "not seen");
   const m = ui.marks[cam.name];
+  const how = ui.markedHow[cam.name] === "confirmed" ? "confirmed suggestion" : "clicked";
+  const s = ui.suggestions[cam.name];
+  let line = "";
+  if (m) line = `<br>marked target (${fmt(m[0], 1)}, ${fmt(m[1], 1)}) · ${how}`;
+  else if (ui.suggesting && ui.markedIn && ui.markedIn !== cam.name) line = "<br>finding the target along the epipolar line…";
+  else if (s && s.point_px && markingOpen()) {
+    line = `<br><span class="suggest">suggested (${fmt(s.point_px[0], 1)}, ${fmt(s.point_px[1], 1)}) from ${s.from}</span>` +
+      `<button data-confirm="1" class="confirm">confirm</button> or click the target here`;
+  } else if (s && s.reason) line = `<br><span class="suggest refused">refused: ${escapeHtml(s.reason)}</span> — click the target here`;
+  t.el.dataset.suggestion = s ? (s.point_px ? "point" : "refused") : "";
   t.foot.innerHTML = `tool ${px(p.tool)} · target ${px(p.target)}` +
-    (cam.goal_px && cam.goal_px[0] !== null ? ` · goal (${fmt(cam.goal_px[0], 1)}, ${fmt(cam.goal_px[1], 1)})` : "") +
-    (m ? `<br>marked target (${fmt(m[0], 1)}, ${fmt(m[1], 1)})` : "");
+    (cam.goal_px && cam.goal_px[0] !== null ? ` · goal (${fmt(cam.goal_px[0], 1)}, ${fmt(cam.goal_px[1], 1)})` : "") + line;
   draw(t);
 }
 
@@ -284,17 +342,39 @@ function refresh() {
   // the actions
   const can = ui.info && ui.info.has_key && ui.info.authorised;
   const waiting = s && s.phase === "waiting";
-  const moving = s && !["waiting", "done", "paused"].includes(s.phase);
+  const moving = s && !["waiting", "done", "paused", "survey"].includes(s.phase);
   $("start").disabled = !(can && waiting);
   $("pause").disabled = !(can && moving);
   $("resume").disabled = !(can && s && s.phase === "paused");
   $("stop").disabled = !can;
   $("clear-marks").disabled = !Object.keys(ui.marks).length || !markingOpen();
+  const sv = st.survey;
+  const surveying = sv && sv.stage === "moving";
+  $("survey").disabled = !(can && waiting && sv && ["available", "done", "failed"].includes(sv.stage) && sv.steps > 0);
+  $("survey").textContent = sv && sv.stage === "done" ? "SURVEY again" : "SURVEY";
+  $("start").disabled = $("start").disabled || !!surveying;
+  $("confirm-all").disabled = !(markingOpen() && confirmable().length);
+  const info = $("survey-info");
+  info.className = sv ? sv.stage : "";
+  info.dataset.stage = sv ? sv.stage : "none";
+  if (!sv) info.textContent = "no survey: this servo makes none (started without --survey-mm): click the target in each camera";
+  else if (sv.stage === "available") info.textContent = `survey available: ${sv.steps} frames at the corners of a box around the tool (the arm moves: free space needed); SURVEY, then click the target in one view`;
+  else if (sv.stage === "moving") info.textContent = `survey: frame ${sv.step} of ${sv.steps} — the arm is moving`;
+  else if (sv.stage === "failed") info.textContent = `survey failed: ${sv.reason} — click the target in each camera`;
+  else {
+    const cams = Object.entries(sv.cameras);
+    const ok = cams.filter(([, c]) => !c.reason).map(([n]) => n);
+    const bad = cams.filter(([, c]) => c.reason).map(([n, c]) => `${n} (${c.reason})`);
+    info.textContent = `survey done: ${ok.length ? ok.join(", ") + " calibrated" : "no camera calibrated"}` +
+      (bad.length ? `; not calibrated: ${bad.join("; ")} — click the target there` : "") +
+      (ok.length >= 2 ? "; click the target in one calibrated view and confirm the others" : "");
+  }
   const named = st.cameras.map((c) => c.name);
   const done = named.filter((n) => ui.marks[n]);
   $("marks-info").textContent = markingOpen()
     ? `target marked in ${done.length}/${named.length}` +
-      (done.length < named.length ? " (click it in each image; unmarked cameras mark it automatically)" : "")
+      (done.length < named.length ? (ui.markedIn ? " (confirm the suggestions or click the target in the others; unmarked cameras mark it automatically)"
+        : " (click it in one image; unmarked cameras mark it automatically)") : "")
     : `target marked in ${done.join(", ") || "no camera (automatic)"}`;
   // the halt and its confirmation
   const h = st.halt, box = $("halt");
@@ -336,7 +416,16 @@ $("start").addEventListener("click", async () => {
 });
 $("pause").addEventListener("click", () => post("/api/control", { action: "pause" }));
 $("resume").addEventListener("click", () => post("/api/control", { action: "resume" }));
-$("clear-marks").addEventListener("click", () => { ui.marks = {}; ui.suggestions = {}; refresh(); });
+$("clear-marks").addEventListener("click", () => {
+  ui.marks = {}; ui.markedHow = {}; ui.markedIn = null; ui.suggestions = {}; refresh();
+  Object.values(ui.tiles).forEach(draw);
+});
+$("confirm-all").addEventListener("click", () => confirmable().forEach(confirmSuggestion));
+$("survey").addEventListener("click", async () => {
+  ui.marks = {}; ui.markedHow = {}; ui.markedIn = null; ui.suggestions = {};  // new models
+  const data = await post("/api/control", { action: "survey" });
+  if (data.ok) notice("survey asked for: the arm will move");
+});
 
 // --- the live link -------------------------------------------------------------------------
 async function loadInfo() {
