@@ -205,18 +205,32 @@ def test_one_click_in_one_view_marks_the_target_after_the_survey(tmp_path: Path)
             assert page.get_attribute(tile, "data-suggestion") == "point", page.inner_text(
                 f"{tile} .foot"
             )
+        page.screenshot(path=str(tmp_path / "ui-one-view-suggested.png"))
+        _keep(tmp_path / "ui-one-view-suggested.png")
         suggested = page.evaluate("window.eyefuse.suggestions")
-        off = {}
+        # the same transfer from the exact centre (a click lands on whole CSS pixels)
+        exact = _target_px(running, names[0])
+        from_exact = page.evaluate(
+            """async ([camera, px]) => (await (await fetch("/api/suggest", {method: "POST",
+                headers: {"Content-Type": "application/json"},
+                body: JSON.stringify({camera, px})})).json()).suggestions""",
+            [names[0], list(exact)],
+        )
+        off, off_exact = {}, {}
         for other in names[1:]:
             u, v = _target_px(running, other)  # where a click there would go
             su, sv = suggested[other]["point_px"]
             off[other] = float(np.hypot(su - u, sv - v))
+            eu, ev = from_exact[other]["point_px"]
+            off_exact[other] = float(np.hypot(eu - u, ev - v))
         numbers = {
             "survey_s": survey_s,
             "calibration_rms_px": {c.camera: c.rms_px for c in survey.cameras},
             "clicked": {names[0]: clicked},
+            "clicked_from_centre_px": float(np.hypot(*np.subtract(clicked, exact))),
             "suggested_px": {n: suggested[n]["point_px"] for n in names[1:]},
             "transferred_from_click_target_px": off,
+            "transferred_from_exact_centre_px": off_exact,
         }
         print("ONE VIEW:", json.dumps(numbers))
         (tmp_path / "one-view.json").write_text(json.dumps(numbers, indent=1))
@@ -233,6 +247,16 @@ def test_one_click_in_one_view_marks_the_target_after_the_survey(tmp_path: Path)
         )
         print("ONE VIEW RUN:", summary["status"], summary["iterations"], summary["residual_mm"])
     assert _until("every node ended", lambda: _pids_gone(pids), 10)
+    # the recording replays exactly: the procedure's commands numbered after the survey's
+    from eyefuse.nodes.replay import replay
+
+    report = replay(running.out / "rig.mcap")
+    assert report.equal, report.mismatch
+    assert (
+        report.recorded_commands
+        == report.replayed_commands
+        < summary["network"]["robot"]["commands"]
+    )
 
 
 class _RobotWatch:

@@ -186,7 +186,10 @@ function draw(t) {
     }
     g.stroke(); g.setLineDash([]);
   }
-  if (s && s.point_px) circle(g, ...at(s.point_px), 11, "#3fc1e0", 1);
+  if (s && s.point_px) {  // the suggested point: a dashed ring and a dot, to confirm
+    g.setLineDash([3, 3]); circle(g, ...at(s.point_px), 16, "#3fc1e0", 2); g.setLineDash([]);
+    g.fillStyle = "#3fc1e0"; g.beginPath(); g.arc(...at(s.point_px), 2.5, 0, 2 * Math.PI); g.fill();
+  }
   const m = ui.marks[t.name];
   if (m) {
     const [x, y] = at(m);
@@ -373,8 +376,8 @@ function refresh() {
   const done = named.filter((n) => ui.marks[n]);
   $("marks-info").textContent = markingOpen()
     ? `target marked in ${done.length}/${named.length}` +
-      (done.length < named.length ? (ui.markedIn ? " (confirm the suggestions or click the target in the others; unmarked cameras mark it automatically)"
-        : " (click it in one image; unmarked cameras mark it automatically)") : "")
+      (done.length < named.length ? (ui.markedIn ? ": confirm the suggestions or click the target in the others"
+        : ": click it in one image (unmarked cameras mark it automatically)") : "")
     : `target marked in ${done.join(", ") || "no camera (automatic)"}`;
   // the halt and its confirmation
   const h = st.halt, box = $("halt");
