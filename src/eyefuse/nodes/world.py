@@ -496,9 +496,10 @@ class NetworkWorld:
                     cam.stats.used += 1
                     complete_ns = max(complete_ns, cam.arrived_ns)
                     complete_perf = max(complete_perf, cam.arrived_perf_ns)
-                    latency.add(
-                        latency.capture_to_arrival, cam.arrived_ns - cam.candidate.capture_ns
-                    )
+                    if not survey:
+                        latency.add(
+                            latency.capture_to_arrival, cam.arrived_ns - cam.candidate.capture_ns
+                        )
                     cam.candidate = None
         if survey:
             self._frame_perf_ns = 0  # no latency for the survey's moves either
