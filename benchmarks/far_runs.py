@@ -50,7 +50,9 @@ def main() -> None:
             d = world.residual_mm()
             for label, mask in (("all", d >= 0), ("> 100 mm", d > 100), ("> 10 m", d > 1e4)):
                 codes, n = np.unique(result.status[mask], return_counts=True)
-                counts[label].update({Status(c).name: int(k) for c, k in zip(codes, n)})
+                counts[label].update(
+                    {Status(c).name: int(k) for c, k in zip(codes, n, strict=True)}
+                )
         print(f"{name}, {args.runs} runs, seed {args.seed}:")
         for label, by in counts.items():
             print(f"  {label}: {dict(by)}")
