@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from eyefuse._optional import import_cv2
+from eyefuse.nodes.schema import new_key
 from eyefuse.vision.draw import draw_marks
 from eyefuse.vision.marks import MarkTracker
 
@@ -132,7 +133,9 @@ def bench_bus(path: Path) -> tuple[int, float]:
             time.sleep(1.0)  # let the link come up before the first frame
             source = VideoSource(str(path))
             try:
-                node = CameraNode(bus, source, CameraSettings("bench", image_rate_hz=1.0))
+                node = CameraNode(
+                    bus, source, CameraSettings("bench", image_rate_hz=1.0), key=new_key()
+                )
                 t0 = time.perf_counter()
                 node.run()
                 seconds = time.perf_counter() - t0

@@ -35,6 +35,7 @@ from eyefuse.nodes.schema import (
     TrackedPoint,
     Trigger,
     new_key,
+    sign,
     verify,
 )
 from eyefuse.nodes.transport import Bus, Network
@@ -198,6 +199,7 @@ class FakeRobot:
                 paired=self.paired,
                 repeatability_mm=self.repeatability_mm,
             )
+            state = sign(state, self.key)  # as the robot node signs its state
             self._state = state
         self.bus.publish("robot/state", state)
         return state
@@ -292,13 +294,14 @@ class FakeCamera:
     def __init__(
         self,
         bus: Bus,
+        key: bytes,
         name: str,
         camera: PinholeCamera,
         target_mm: tuple[float, float, float],
         rng: np.random.Generator,
         noise_px: float = 0.3,
     ) -> None:
-        self.bus, self.name, self.camera = bus, name, camera
+        self.bus, self.key, self.name, self.camera = bus, key, name, camera
         self.target = np.asarray(target_mm, dtype=float)
         self.rng, self.noise_px = rng, noise_px
         self.answering = True
@@ -358,7 +361,7 @@ class FakeCamera:
             return
         right = self.points(trigger.seq, np.asarray(state.position_mm))
         for message in self.script(trigger, right) if self.script else [right]:
-            self.bus.publish(f"camera/{self.name}/points", message)
+            self.bus.publish(f"camera/{self.name}/points", sign(message, self.key))
         self.answered += 1
 
 
@@ -374,7 +377,7 @@ def fake_rig(
     )  # fmt: skip
     rngs = np.random.default_rng(seed).spawn(scene.n_cameras)
     cams = [
-        FakeCamera(bus, f"cam{j}", cam, scene.hole_mm, rngs[j], noise_px)
+        FakeCamera(bus, key, f"cam{j}", cam, scene.hole_mm, rngs[j], noise_px)
         for j, cam in enumerate(scene_cameras(scene))
     ]
     try:

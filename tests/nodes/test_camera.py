@@ -26,7 +26,8 @@ import cv2
 
 from eyefuse.cli import main
 from eyefuse.nodes.camera import CameraNode, CameraSettings
-from eyefuse.nodes.schema import Image, Points, RobotState, Trigger
+from eyefuse.nodes.cli import KEY_ENV
+from eyefuse.nodes.schema import Image, Points, RobotState, Trigger, new_key, sign, verify
 from eyefuse.nodes.sources import Capture, FolderSource, PinholeSource, SourceError, VideoSource
 from eyefuse.nodes.transport import Bus, Network
 from eyefuse.sim.placements import paper6_cameras
@@ -36,17 +37,19 @@ from .test_sources import frame, write_video
 from .test_transport import free_port
 
 BOUND_S = 10.0  # no test waits longer than this for anything
+KEY = new_key()  # the rig key of every camera node here
 
 
 def robot_state(seq: int, position=(10.0, -20.0, 30.0), joints=()) -> RobotState:
     now = time.time_ns()
-    return RobotState(
+    state = RobotState(
         seq=seq, stamp_ns=now, settled_ns=now, position_mm=position, joints=tuple(joints)
     )
+    return sign(state, KEY)
 
 
 def trigger(seq: int, state_seq: int) -> Trigger:
-    return Trigger(seq=seq, state_seq=state_seq, stamp_ns=time.time_ns())
+    return sign(Trigger(seq=seq, state_seq=state_seq, stamp_ns=time.time_ns()), KEY)
 
 
 class Inbox:
@@ -102,7 +105,7 @@ def running(node: CameraNode) -> Iterator[dict[str, int]]:
 
 def pinhole_node(bus: Bus, **settings) -> CameraNode:
     source = PinholeSource(0, seed=3, noise_px=0.0)
-    return CameraNode(bus, source, CameraSettings("cam0", duration_s=30.0, **settings))
+    return CameraNode(bus, source, CameraSettings("cam0", duration_s=30.0, **settings), key=KEY)
 
 
 def wait_for_state(node: CameraNode, harness: Bus, state: RobotState) -> None:
@@ -156,7 +159,7 @@ def test_max_frames_counts_captured_frames_and_a_delay_holds_points_back():
         node = pinhole_node(bus, max_frames=2, delay_s=0.2, delay_after=1)
         with running(node) as result:
             wait_for_state(node, harness, robot_state(0))
-            probe = Trigger(seq=1, state_seq=0, stamp_ns=time.time_ns(), probe=True)
+            probe = sign(Trigger(seq=1, state_seq=0, stamp_ns=time.time_ns(), probe=True), KEY)
             harness.publish("servo/trigger", probe)
             assert inbox.answer(1).points == ()  # captures nothing, counts for nothing
             harness.publish("servo/trigger", trigger(2, 0))
@@ -180,10 +183,17 @@ def test_garbage_and_wrong_messages_on_its_subscriptions_do_not_stop_it():
                 harness.publish_bytes(key, b"")
                 harness.publish(key, Points(camera="x", seq=0, capture_ns=0, trigger=0, points=()))
             future = Trigger(seq=7, state_seq=0, stamp_ns=time.time_ns() + 3600 * 10**9)
-            harness.publish("servo/trigger", future)
+            harness.publish("servo/trigger", sign(future, KEY))
+            forged = Trigger(seq=8, state_seq=0, stamp_ns=time.time_ns())
+            harness.publish("servo/trigger", forged)  # unsigned
+            harness.publish("servo/trigger", sign(forged, new_key()))  # another rig's key
+            harness.publish(
+                "robot/state", sign(robot_state(99, position=(0.0, 0.0, 0.0)), new_key())
+            )
             t = trigger(1, 0)
             harness.publish("servo/trigger", t)
-            assert inbox.answer(1).points[0].valid
+            answer = inbox.answer(1)  # the forged trigger 8 was not answered: 1 is the first
+            assert answer.points[0].valid and verify(answer, KEY)  # signed with the rig key
             harness.publish("servo/trigger", t)  # the same trigger again: not answered
             harness.publish("servo/trigger", trigger(2, 0))
             assert inbox.answer(2).seq == 1  # one frame per trigger, 1 was not answered twice
@@ -194,6 +204,9 @@ def test_garbage_and_wrong_messages_on_its_subscriptions_do_not_stop_it():
         dropped = node.inbox.dropped
         assert dropped["stale trigger"] == 1 and dropped["trigger from the future"] == 1
         assert dropped["a Points on servo/trigger"] == 1 and dropped["a Points on robot/state"] == 1
+        assert dropped["a Trigger not signed with the rig key"] == 2
+        assert dropped["a RobotState not signed with the rig key"] == 1
+        assert node.inbox.state is not None and node.inbox.state.seq == 0  # not the forged 99
 
 
 def test_a_free_running_folder_camera_publishes_every_frame_and_survives_bad_images(tmp_path):
@@ -209,7 +222,9 @@ def test_a_free_running_folder_camera_publishes_every_frame_and_survives_bad_ima
     (tmp_path / "002.png").write_bytes(b"\x89PNG\r\n\x1a\n truncated")
     with rig() as (_, harness, bus):
         inbox = Inbox(harness)
-        node = CameraNode(bus, FolderSource(tmp_path), CameraSettings("cam0", image_rate_hz=1e6))
+        node = CameraNode(
+            bus, FolderSource(tmp_path), CameraSettings("cam0", image_rate_hz=1e6), key=KEY
+        )
         assert node.run() == 0  # the folder ends: the node stops by itself
         got = [inbox.next() for _ in range(6)]
         image = inbox.images.get(timeout=BOUND_S)
@@ -233,7 +248,7 @@ def test_a_video_camera_with_given_marks_stops_at_max_frames(tmp_path):
         inbox = Inbox(harness)
         source = VideoSource(str(path))
         try:
-            node = CameraNode(bus, source, CameraSettings("cam0", max_frames=4), tracker)
+            node = CameraNode(bus, source, CameraSettings("cam0", max_frames=4), tracker, key=KEY)
             assert node.run() == 0
         finally:
             source.close()
@@ -270,7 +285,7 @@ class Failing:
 def test_a_source_that_fails_gives_invalid_points_then_a_clear_error(caplog):
     with rig() as (_, harness, bus):
         inbox = Inbox(harness)
-        node = CameraNode(bus, Failing(), CameraSettings("cam0"))
+        node = CameraNode(bus, Failing(), CameraSettings("cam0"), key=KEY)
         with caplog.at_level(logging.WARNING, logger="eyefuse.nodes.camera"):
             assert node.run() == 1
         got = [inbox.next() for _ in range(3)]
@@ -291,16 +306,25 @@ def test_a_source_that_fails_gives_invalid_points_then_a_clear_error(caplog):
         (["--source", "pinhole", "--name", "a/b"], "--name = 'a/b'"),
     ],
 )
-def test_the_command_refuses_bad_options_naming_them(capsys, extra, says):
+def test_the_command_refuses_bad_options_naming_them(capsys, monkeypatch, extra, says):
+    monkeypatch.setenv(KEY_ENV, KEY.hex())
     args = ["node", "camera", "--name", "c", "--connect", "tcp/127.0.0.1:1", *extra]
     assert main(args) == 2
     assert says in capsys.readouterr().err
 
 
+def test_a_camera_without_the_rig_key_is_refused_before_its_source_opens(capsys, monkeypatch):
+    """Its points would be refused by the servo: it must hold the key to sign them."""
+    monkeypatch.delenv(KEY_ENV, raising=False)
+    args = ["node", "camera", "--name", "c", "--connect", "tcp/127.0.0.1:1", "--source", "pinhole"]
+    assert main(args) == 2
+    assert "the rig key" in capsys.readouterr().err
+
+
 def test_sigterm_stops_a_camera_process_cleanly():
     """A real process: it answers over the bus, then SIGTERM ends it with exit code 0."""
     net = Network(f"cam-{uuid.uuid4().hex[:8]}", (), (f"tcp/127.0.0.1:{free_port()}",))
-    env = {**os.environ, "PYTHONPATH": str(Path(__file__).parents[2] / "src")}
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).parents[2] / "src"), KEY_ENV: KEY.hex()}
     command = [sys.executable, "-m", "eyefuse.cli", "node", "camera", "--name", "cam0",
                "--source", "pinhole", "--rig", net.rig, "--connect", net.connect[0],
                "--duration", "60"]  # fmt: skip
@@ -329,8 +353,9 @@ def test_sigterm_stops_a_camera_process_cleanly():
 
 
 @pytest.mark.scene
-def test_a_scene_camera_node_tracks_what_the_scene_world_tracks():
+def test_a_scene_camera_node_tracks_what_the_scene_world_tracks(monkeypatch):
     """Camera j of a node rig, triggered at the arm's start, reports SceneWorld's pixels."""
+    monkeypatch.setenv(KEY_ENV, KEY.hex())
     if importlib.util.find_spec("mujoco") is None:  # not importorskip: MUJOCO_GL first
         pytest.skip("needs mujoco (the scene extra)")
     from eyefuse.nodes import camera as camera_node

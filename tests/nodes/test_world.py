@@ -243,14 +243,16 @@ def test_waiting_for_an_incomplete_rig_names_what_is_missing() -> None:
                 world.wait_ready(2.0)
 
 
-def test_waiting_for_a_robot_that_has_not_paired_says_so() -> None:
-    """The robot takes commands only from the servo it paired with: a servo that moved on
-    the robot's first state had its first command refused (the heartbeats had not reached
-    the robot yet); the wait is for the robot's state naming this servo as paired."""
-    with scene_rig(new_key()) as (bus, robot, _cams):  # the robot holds another key
+def test_a_rig_whose_nodes_hold_another_key_is_not_listened_to() -> None:
+    """The robot pairs only with a servo whose heartbeats verify, and this servo takes
+    only states and points that verify under its key: a rig of another key is refused,
+    and the wait says why."""
+    with scene_rig(new_key()) as (bus, robot, _cams):  # robot and cameras: another key
         with NetworkWorld(bus, CAMERAS, new_key()) as world:
-            with pytest.raises(RigError, match="the robot has not paired with this servo"):
+            with pytest.raises(RigError, match="not signed with this servo's rig key"):
                 world.wait_ready(1.5)
+            assert world.stats.forged["robot/state"] > 0
+            assert all(world.stats.forged[c] > 0 for c in CAMERAS)
     assert robot.paired == "" and robot.commands == []
 
 
@@ -281,7 +283,9 @@ def test_network_world_drives_the_camera_node_of_this_package() -> None:
         robot = FakeRobot(rig_bus, key, (120.0, -90.0, 60.0))
         stop = threading.Event()
         nodes = [
-            CameraNode(rig_bus, PinholeSource(j, seed=1, noise_px=0.5), CameraSettings(f"cam{j}"))
+            CameraNode(
+                rig_bus, PinholeSource(j, seed=1, noise_px=0.5), CameraSettings(f"cam{j}"), key=key
+            )
             for j in range(3)
         ]
         threads = [threading.Thread(target=n.run, args=(stop,), daemon=True) for n in nodes]
@@ -342,7 +346,7 @@ def test_network_world_drives_the_robot_node_of_this_package() -> None:
     rngs = np.random.default_rng(0).spawn(3)
     with loopback_rig() as (servo_bus, rig_bus):
         cams = [
-            FakeCamera(rig_bus, f"cam{j}", cam, SCENE.hole_mm, rngs[j])
+            FakeCamera(rig_bus, key, f"cam{j}", cam, SCENE.hole_mm, rngs[j])
             for j, cam in enumerate(scene_cameras(SCENE))
         ]
         try:

@@ -23,6 +23,7 @@ from eyefuse.nodes.schema import (
     ServoStatus,
     TrackedPoint,
     new_key,
+    sign,
     verify,
 )
 from eyefuse.ui.app import TOKEN_HEADER, PageSettings, make_app
@@ -38,7 +39,7 @@ TOKEN = "a-token-of-some-length-0123456789"
 
 def page(token: str | None = None, key: bytes | None = b"k" * 32):
     bus = FakeBus("cell1")
-    view = RigView(bus, ["cam0", "cam1"], image_hz=50.0)
+    view = RigView(bus, ["cam0", "cam1"], image_hz=50.0, key=key)  # as `eyefuse ui` makes it
     control = Control(bus, key, view)
     client = TestClient(make_app(view, control, PageSettings(token=token, push_s=0.0)))
     return bus, view, client
@@ -75,18 +76,21 @@ def test_stop_is_a_signed_halt_to_the_robot_from_this_process() -> None:
     assert halt.servo == "operator" and verify(halt, key)
     assert halt.stamp_ns == reply.json()["sent_ns"]
     # the robot's "halted" answer is the confirmation; a "ready" state after it a move
-    bus.deliver(
-        "robot/state",
-        RobotState(seq=5, stamp_ns=halt.stamp_ns + 1000, settled_ns=0,
-                   position_mm=(1.0, 2.0, 3.0), status="halted", reason="halt from 'operator'"),
+    halted = RobotState(
+        seq=5, stamp_ns=halt.stamp_ns + 1000, settled_ns=0, position_mm=(1.0, 2.0, 3.0),
+        status="halted", reason="halt from 'operator'",
     )  # fmt: skip
+    bus.deliver("robot/state", halted)  # unsigned: no confirmation from a forger
+    bus.deliver("robot/state", sign(halted, new_key()))
+    assert not client.get("/api/state").json()["halt"]["confirmed_ns"]
+    bus.deliver("robot/state", sign(halted, key))
     snap = client.get("/api/state").json()
     assert snap["halt"]["confirmed_ns"] == halt.stamp_ns + 1000
     assert snap["halt"]["moves_after"] == 0
     bus.deliver(
         "robot/state",
-        RobotState(seq=6, stamp_ns=halt.stamp_ns + 2000, settled_ns=0,
-                   position_mm=(1.0, 2.0, 4.0), status="ready"),
+        sign(RobotState(seq=6, stamp_ns=halt.stamp_ns + 2000, settled_ns=0,
+                        position_mm=(1.0, 2.0, 4.0), status="ready"), key),
     )  # fmt: skip
     assert client.get("/api/state").json()["halt"]["moves_after"] == 1
 
@@ -204,10 +208,12 @@ def test_images_and_points_reach_the_tile() -> None:
         TrackedPoint("tool", 1.0, 2.0, True),
         TrackedPoint("target", math.nan, math.nan, False),
     )
-    bus.deliver(
-        "camera/cam0/points",
-        Points(camera="cam0", seq=8, capture_ns=1, trigger=1, points=points, width=640, height=480),
+    tracked = Points(
+        camera="cam0", seq=8, capture_ns=1, trigger=1, points=points, width=640, height=480
     )
+    bus.deliver("camera/cam0/points", tracked)  # unsigned: this page holds the key, not shown
+    assert client.get("/api/state").json()["cameras"][0]["points"] == {}
+    bus.deliver("camera/cam0/points", sign(tracked, b"k" * 32))
     got = client.get("/api/image/cam0")
     assert got.content == b"\xff\xd8jpeg" and got.headers["x-seq"] == "7"
     cam0 = client.get("/api/state").json()["cameras"][0]
@@ -222,17 +228,18 @@ def test_images_and_points_reach_the_tile() -> None:
 def test_a_silent_camera_is_lost_while_another_speaks() -> None:
     bus, view, _ = page()
     view.lost_s = 0.05
-    points = Points(camera="cam0", seq=1, capture_ns=1, trigger=-1, points=())
+    points = sign(Points(camera="cam0", seq=1, capture_ns=1, trigger=-1, points=()), b"k" * 32)
     bus.deliver("camera/cam0/points", points)
     bus.deliver(
         "camera/cam1/points",
-        points.__class__(camera="cam1", seq=1, capture_ns=1, trigger=-1, points=()),
+        sign(Points(camera="cam1", seq=1, capture_ns=1, trigger=-1, points=()), b"k" * 32),
     )
     import time
 
     time.sleep(0.08)
     bus.deliver(
-        "camera/cam0/points", Points(camera="cam0", seq=2, capture_ns=2, trigger=-1, points=())
+        "camera/cam0/points",
+        sign(Points(camera="cam0", seq=2, capture_ns=2, trigger=-1, points=()), b"k" * 32),
     )
     presence = {c["name"]: c["presence"] for c in view.snapshot()["cameras"]}
     assert presence == {"cam0": "live", "cam1": "lost"}

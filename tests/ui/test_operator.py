@@ -27,6 +27,7 @@ from eyefuse.nodes.schema import (
     TargetMark,
     new_key,
     sign,
+    verify,
 )
 from eyefuse.servo import ServoConfig, servo
 from eyefuse.vision.marks import MarkTracker
@@ -117,7 +118,8 @@ def test_the_start_sends_each_camera_its_clicked_target() -> None:
     assert set(sent) == {f"camera/{c}/mark" for c in CAMERAS}
     assert sent["camera/cam2/mark"].px == (30.5, 40.0)
     assert all(map(math.isnan, sent["camera/cam1/mark"].px))  # not clicked: automatic
-    automatic = OperatorTarget("cam1")
+    assert all(verify(m, key) for m in sent.values())  # signed: the cameras take no other
+    automatic = OperatorTarget("cam1", key)
     assert not automatic.decided
     automatic.on_message("camera/cam1/mark", sent["camera/cam1/mark"])
     assert automatic.decided and automatic.target_px is None
@@ -127,7 +129,8 @@ def test_the_start_sends_each_camera_its_clicked_target() -> None:
 
 def test_waiting_for_the_start_probes_the_cameras_and_ends_when_the_robot_halts() -> None:
     bus = FakeBus()
-    channel = OperatorChannel(bus, new_key(), CAMERAS)
+    key = new_key()
+    channel = OperatorChannel(bus, key, CAMERAS)
     live = LiveStatus(bus, "s", CAMERAS)
     world = _Probed()
     with pytest.raises(StartRefused, match=r"within 0\.6 s"):
@@ -138,7 +141,10 @@ def test_waiting_for_the_start_probes_the_cameras_and_ends_when_the_robot_halts(
         seq=3, stamp_ns=1, settled_ns=0, position_mm=(0.0, 0.0, 0.0), status="halted",
         reason="halt from 'operator': STOP",
     )  # fmt: skip
-    bus.deliver("robot/state", halted)
+    bus.deliver("robot/state", halted)  # unsigned: not the robot's
+    bus.deliver("robot/state", sign(halted, new_key()))  # another rig's
+    assert not channel.halted
+    bus.deliver("robot/state", sign(halted, key))
     with pytest.raises(StartRefused, match="STOP"):
         channel.wait_start(world, live, 5.0)
 
@@ -157,11 +163,20 @@ def test_the_clicked_target_is_where_the_camera_tracks_the_target() -> None:
     image = _scene_image()
     auto = MarkTracker()
     assert auto.mark(image) is None, auto.problem
-    operator = OperatorTarget("cam0")
-    operator.on_message("camera/cam0/mark", TargetMark(camera="cam1", px=(1.0, 1.0), stamp_ns=0))
+    key = new_key()
+    operator = OperatorTarget("cam0", key)
+    operator.on_message(
+        "camera/cam0/mark", sign(TargetMark(camera="cam1", px=(1.0, 1.0), stamp_ns=0), key)
+    )
     assert operator.tracker(auto) is auto  # a mark for another camera is not taken
     clicked = (224.0, 157.0)  # beside the annulus' centre: the click, not the detection, counts
-    operator.on_message("camera/cam0/mark", TargetMark(camera="cam0", px=clicked, stamp_ns=0))
+    forged = TargetMark(camera="cam0", px=(10.0, 10.0), stamp_ns=0)
+    operator.on_message("camera/cam0/mark", forged)  # unsigned: refused
+    operator.on_message("camera/cam0/mark", sign(forged, new_key()))  # another key: refused
+    assert not operator.decided
+    operator.on_message(
+        "camera/cam0/mark", sign(TargetMark(camera="cam0", px=clicked, stamp_ns=0), key)
+    )
     assert operator.tracker(auto) is auto  # it marked already: too late
     fresh = operator.tracker(MarkTracker())
     assert fresh.mark(image) is None, fresh.problem
@@ -176,12 +191,17 @@ def test_the_clicked_target_is_where_the_camera_tracks_the_target() -> None:
 
 def test_a_click_outside_the_image_is_refused_not_tracked() -> None:
     image = _scene_image()
-    operator = OperatorTarget("cam0")
-    operator.on_message("camera/cam0/mark", TargetMark(camera="cam0", px=(900.0, 5.0), stamp_ns=0))
+    key = new_key()
+    operator = OperatorTarget("cam0", key)
+    operator.on_message(
+        "camera/cam0/mark", sign(TargetMark(camera="cam0", px=(900.0, 5.0), stamp_ns=0), key)
+    )
     tracker = operator.tracker(MarkTracker())
     assert "outside" in (tracker.mark(image) or "")
     assert not tracker.marked
-    operator.on_message("camera/cam0/mark", TargetMark(camera="cam0", px=(-1.0, 5.0), stamp_ns=0))
+    operator.on_message(
+        "camera/cam0/mark", sign(TargetMark(camera="cam0", px=(-1.0, 5.0), stamp_ns=0), key)
+    )
     assert operator.target_px == (900.0, 5.0)  # the negative one was refused
 
 
@@ -229,7 +249,7 @@ def test_pause_holds_the_next_move_until_resume_or_the_robot_halts() -> None:
     halted = RobotState(
         seq=9, stamp_ns=1, settled_ns=0, position_mm=(0.0, 0.0, 0.0), status="halted"
     )
-    bus.deliver("robot/state", halted)
+    bus.deliver("robot/state", sign(halted, key))
     mover.join(timeout=5)
     assert not mover.is_alive() and channel.halted
 

@@ -49,9 +49,9 @@ import numpy as np
 from .._optional import import_cv2
 from ..errors import ConfigError
 from ..vision.marks import ManualMarks, Marks, MarkTracker
-from .cli import add_network_arguments, network_from_args, numbers
+from .cli import add_network_arguments, load_key, network_from_args, numbers
 from .operator_target import OperatorTarget, survey_marks
-from .schema import Image, Message, Points, RobotState, TrackedPoint, Trigger
+from .schema import Image, Message, Points, RobotState, TrackedPoint, Trigger, sign, verify
 from .sources import SPECS, Capture, Source, SourceError, open_source
 from .transport import Bus
 
@@ -118,9 +118,11 @@ class _Inbox:
     Keeps the newest robot state and the newest trigger not yet answered: a trigger that
     another supersedes before the camera took it is dropped (the servo has moved on),
     and so is one stamped no later than the last accepted (a duplicate or out of order).
+    Triggers and states that do not verify under the rig `key` are dropped and counted.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, key: bytes) -> None:
+        self._key = key
         self._cond = threading.Condition()
         self._trigger: Trigger | None = None
         self._trigger_ns = -1
@@ -130,6 +132,9 @@ class _Inbox:
     def on_message(self, key: str, message: Message) -> None:
         now = time.time_ns()
         with self._cond:
+            if isinstance(message, Trigger | RobotState) and not verify(message, self._key):
+                self.dropped[f"a {type(message).__name__} not signed with the rig key"] += 1
+                return
             if isinstance(message, Trigger):
                 if message.stamp_ns > now + _FUTURE_NS:
                     self.dropped["trigger from the future"] += 1
@@ -211,8 +216,10 @@ class CameraNode:
         source: Source,
         settings: CameraSettings,
         tracker: MarkTracker | None = None,
+        *,
+        key: bytes,
     ) -> None:
-        self.bus, self.source, self.settings = bus, source, settings
+        self.bus, self.source, self.settings, self._key = bus, source, settings, key
         self.tracker = tracker or MarkTracker()
         self.seq = 0
         """Messages published so far (the next `Points.seq`)."""
@@ -220,7 +227,7 @@ class CameraNode:
         """Frames captured and published so far (probe answers not counted)."""
         self.instance = secrets.randbits(63)
         """This start of the node (`Points.instance`): a restart numbers from 0 again."""
-        self.inbox = _Inbox()
+        self.inbox = _Inbox(key)
         self._problem: str | None = None
         self._image_at = -math.inf
         self._points_key = f"camera/{settings.name}/points"
@@ -232,7 +239,7 @@ class CameraNode:
         self.operator: OperatorTarget | None = None
         self._previewed: tuple[tuple[int, int], float] = ((-1, -1), -math.inf)  # state, when
         if settings.operator_marks:
-            self.operator = OperatorTarget(settings.name)
+            self.operator = OperatorTarget(settings.name, key)
             bus.subscribe(f"camera/{settings.name}/mark", self.operator.on_message)
 
     def run(self, stop: threading.Event | None = None) -> int:
@@ -407,6 +414,7 @@ class CameraNode:
             height=h,
             instance=self.instance,
         )
+        message = sign(message, self._key)
         s = self.settings
         if s.delay_s > 0 and self.frames >= s.delay_after:
             if self._delayed is None:
@@ -576,6 +584,7 @@ def run(args: argparse.Namespace, stop: threading.Event | None = None) -> int:
         from ..scene.config import load_demo_config
 
         config = load_demo_config(args.config)
+    key = load_key(args.key_file)  # refused before any source opens
     network = network_from_args(args)
     stop = stop or threading.Event()
     with _stop_on_signals(stop):
@@ -585,6 +594,6 @@ def run(args: argparse.Namespace, stop: threading.Event | None = None) -> int:
         try:
             with Bus(network) as bus:
                 tracker = MarkTracker(config.tracking if config else None, manual)
-                return CameraNode(bus, source, settings, tracker).run(stop)
+                return CameraNode(bus, source, settings, tracker, key=key).run(stop)
         finally:
             source.close()

@@ -98,7 +98,7 @@ def add_network_arguments(parser: argparse.ArgumentParser, hub: bool = False) ->
     net.add_argument(
         "--key-file",
         type=Path,
-        help=f"the rig key (64 hex digits) that signs commands; default ${KEY_ENV}",
+        help=f"the rig key (64 hex digits) that signs what the nodes act on; default ${KEY_ENV}",
     )
     net.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     parser.set_defaults(hub=hub)

@@ -40,7 +40,16 @@ import numpy as np
 from ..core.estimators.base import Estimate, Estimator, Frame
 from ..errors import ConfigError, EyefuseError
 from ..world import Observation, WorldWrapper
-from .schema import Message, Operator, OperatorMark, RobotState, ServoStatus, TargetMark, verify
+from .schema import (
+    Message,
+    Operator,
+    OperatorMark,
+    RobotState,
+    ServoStatus,
+    TargetMark,
+    sign,
+    verify,
+)
 from .transport import Bus
 
 __all__ = ["LiveEstimator", "LiveStatus", "OperatorChannel", "OperatorWorld", "StartRefused"]
@@ -335,7 +344,9 @@ class OperatorChannel:
         return ""
 
     def _on_state(self, key: str, message: Message) -> None:
-        if isinstance(message, RobotState) and message.status in ("halted", "fault"):
+        if not isinstance(message, RobotState) or not verify(message, self._key):
+            return
+        if message.status in ("halted", "fault"):
             with self._cond:
                 if not self.halted:
                     self.halted = message.reason or message.status
@@ -398,7 +409,8 @@ class OperatorChannel:
         for name in self.cameras:  # NaN: mark automatically (a free-running camera waits)
             px = clicked.get(name, (math.nan, math.nan))
             self.bus.publish(
-                f"camera/{name}/mark", TargetMark(camera=name, px=px, stamp_ns=time.time_ns())
+                f"camera/{name}/mark",
+                sign(TargetMark(camera=name, px=px, stamp_ns=time.time_ns()), self._key),
             )
         log.info(
             "started by the operator; target marked in %s",

@@ -23,7 +23,7 @@ from ..vision.detect import detect_mark
 from ..vision.features import GREEN_MARK, ORANGE_MARK
 from ..vision.marks import ManualMarks, Marks, MarkTracker
 from ..vision.template import TrackerConfig
-from .schema import Message, TargetMark
+from .schema import Message, TargetMark, verify
 from .sources import Capture
 
 __all__ = ["OperatorTarget", "survey_marks"]
@@ -37,10 +37,11 @@ class OperatorTarget:
 
     Args:
         camera: the camera's name (marks for another are ignored).
+        key: the rig key (a mark that does not verify under it is refused).
     """
 
-    def __init__(self, camera: str) -> None:
-        self.camera = camera
+    def __init__(self, camera: str, key: bytes) -> None:
+        self.camera, self._key = camera, key
         self._lock = threading.Lock()
         self.target_px: tuple[float, float] | None = None
         self._decided = threading.Event()  # a `TargetMark` arrived: clicked, or NaN
@@ -57,6 +58,9 @@ class OperatorTarget:
 
     def on_message(self, key: str, message: Message) -> None:
         if not isinstance(message, TargetMark) or message.camera != self.camera:
+            return
+        if not verify(message, self._key):
+            log.warning("camera %s: refused a target mark not signed with the rig key", self.camera)
             return
         u, v = float(message.px[0]), float(message.px[1])
         if math.isfinite(u) and math.isfinite(v) and min(u, v) >= 0:

@@ -39,7 +39,7 @@ from .drivers import Driver, MoveKind
 from .drivers import add_arguments as add_driver_arguments
 from .drivers import from_args as driver_from_args
 from .drivers.base import parse_triple
-from .schema import Command, Halt, Heartbeat, Message, RobotState, verify
+from .schema import Command, Halt, Heartbeat, Message, RobotState, sign, verify
 from .transport import Bus
 
 __all__ = ["RobotLimits", "RobotNode", "add_arguments", "run"]
@@ -427,6 +427,7 @@ class RobotNode:
                 paired=self._paired or "",
                 repeatability_mm=self.driver.repeatability_mm,
             )
+            state = sign(state, self._key)
             self.latest = state
             self._published_at = time.monotonic()
             self.bus.publish("robot/state", state)

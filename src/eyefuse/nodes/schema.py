@@ -5,11 +5,14 @@ Every message is a tagged struct (`type` names it) carrying the schema version `
 version, a missing or mistyped field) with a `SchemaError` naming what was wrong; it
 never raises anything else, so a node that receives garbage logs it, counts it and goes on.
 
-Commands, heartbeats and halts are signed: `sign(message, key)` puts an HMAC-SHA256 of
-the message's encoding (with an empty `signature`) into `signature`; the robot node
-executes only what `verify(message, key)` accepts, so a process that does not hold the
-rig's key cannot move the arm. The key is 32 random bytes per rig (`new_key`), given to
-the servo and the robot node in a file or in the environment, never on a command line.
+Every message a node acts on is signed (`Signed`): commands, heartbeats and halts, the
+operator's actions, the robot's state, the servo's triggers and target marks, and the
+cameras' points. `sign(message, key)` puts an HMAC-SHA256 of the message's encoding (with
+an empty `signature`) into `signature`; a node acts only on what `verify(message, key)`
+accepts, so a process that does not hold the rig's key can neither move the arm nor feed
+the servo pixels or positions. The key is 32 random bytes per rig (`new_key`), given to
+every node in a file or in the environment, never on a command line. Not signed: what is
+only shown or recorded (`Image` previews, `Frame`, `ServoStatus`, `SurveyStatus`).
 
 Times are `time.time_ns()` of the machine that stamped them (nanoseconds since the epoch);
 between machines they are comparable only as well as the clocks are synchronised (NTP or
@@ -37,7 +40,7 @@ import hashlib
 import hmac
 import math
 import secrets
-from typing import Literal
+from typing import Literal, TypeVar
 
 import msgspec
 
@@ -113,6 +116,7 @@ class Points(_Message, frozen=True, tag="points"):
         height: image height, px.
         instance: random per start of the camera node: a new instance numbers its frames
             from 0 again (a restarted camera is not taken for one sending old frames).
+        signature: as in `Command`.
     """
 
     camera: str
@@ -123,6 +127,7 @@ class Points(_Message, frozen=True, tag="points"):
     width: int = 0
     height: int = 0
     instance: int = 0
+    signature: bytes = b""
 
 
 class Image(_Message, frozen=True, tag="image"):
@@ -153,6 +158,7 @@ class Trigger(_Message, frozen=True, tag="trigger"):
             camera's exposure count, advances only with the frames the servo uses).
         survey: a frame of the survey (`nodes.survey`): a camera that has not marked yet
             answers with the tool found by its colour and no target, and does not mark.
+        signature: as in `Command`.
     """
 
     seq: int
@@ -160,6 +166,7 @@ class Trigger(_Message, frozen=True, tag="trigger"):
     stamp_ns: int
     probe: bool = False
     survey: bool = False
+    signature: bytes = b""
 
 
 class Command(_Message, frozen=True, tag="command"):
@@ -241,6 +248,7 @@ class RobotState(_Message, frozen=True, tag="robot_state"):
             with its first signed heartbeat).
         repeatability_mm: the arm's stated repeatability (ISO 9283 RP), mm, for the
             servo's motion check (`World.repeatability_mm`; NaN: not stated).
+        signature: as in `Command`.
     """
 
     seq: int
@@ -255,6 +263,7 @@ class RobotState(_Message, frozen=True, tag="robot_state"):
     joints: tuple[float, ...] = ()
     paired: str = ""
     repeatability_mm: float = math.nan
+    signature: bytes = b""
 
 
 class Frame(_Message, frozen=True, tag="frame"):
@@ -380,11 +389,13 @@ class TargetMark(_Message, frozen=True, tag="target_mark"):
         camera: the camera's name.
         px: (u, v) the target, px (column right, row down).
         stamp_ns: when the servo sent it.
+        signature: as in `Command`.
     """
 
     camera: str
     px: tuple[float, float]
     stamp_ns: int
+    signature: bytes = b""
 
 
 class SurveyCamera(msgspec.Struct, frozen=True):
@@ -494,7 +505,9 @@ def decode(data: bytes | bytearray | memoryview) -> Message:
         raise SchemaError(f"malformed {header.type!r} message: {error}") from None
 
 
-Signed = Command | Heartbeat | Halt | Operator
+Signed = Command | Heartbeat | Halt | Operator | RobotState | Trigger | TargetMark | Points
+"""The messages a node acts on only if they verify under the rig key."""
+S = TypeVar("S", Command, Heartbeat, Halt, Operator, RobotState, Trigger, TargetMark, Points)
 
 
 def new_key() -> bytes:
@@ -507,7 +520,7 @@ def _mac(message: Signed, key: bytes) -> bytes:
     return hmac.new(key, encode(unsigned), hashlib.sha256).digest()
 
 
-def sign(message: Signed, key: bytes) -> Signed:
+def sign(message: S, key: bytes) -> S:
     """`message` with its HMAC-SHA256 under `key` in `signature`."""
     return msgspec.structs.replace(message, signature=_mac(message, key))
 

@@ -43,7 +43,18 @@ from ..errors import ConfigError, EyefuseError
 from ..scene.procedure import GuardedMove
 from ..servo.test_moves import DEFAULT_REPEATABILITY_MM
 from ..world import Observation
-from .schema import Command, Frame, Halt, Heartbeat, Message, Points, RobotState, Trigger, sign
+from .schema import (
+    Command,
+    Frame,
+    Halt,
+    Heartbeat,
+    Message,
+    Points,
+    RobotState,
+    Trigger,
+    sign,
+    verify,
+)
 from .transport import Bus
 
 __all__ = [
@@ -252,11 +263,14 @@ class Latency:
 @dataclass
 class NetworkStats:
     """Per camera and for the robot; `unknown` counts points from cameras not in the rig;
-    `latency` says where the time of a servo iteration went."""
+    `forged` the points and robot states that did not verify under the rig key (by
+    camera name, or the robot's key expression), none of which was used; `latency` says
+    where the time of a servo iteration went."""
 
     cameras: dict[str, CameraStats]
     robot: RobotStats = field(default_factory=RobotStats)
     unknown: Counter[str] = field(default_factory=Counter)
+    forged: Counter[str] = field(default_factory=Counter)
     latency: Latency = field(default_factory=Latency)
 
     def as_dict(self) -> dict[str, Any]:
@@ -267,6 +281,7 @@ class NetworkStats:
             },
             "robot": asdict(self.robot),
             "unknown_cameras": dict(self.unknown),
+            "forged": dict(self.forged),
             "latency": self.latency.as_dict(),
         }
 
@@ -469,7 +484,10 @@ class NetworkWorld:
         triggered_perf = time.perf_counter_ns()
         self.bus.publish(
             "servo/trigger",
-            Trigger(seq=trigger, state_seq=state_seq, stamp_ns=self._clock(), survey=survey),
+            sign(
+                Trigger(seq=trigger, state_seq=state_seq, stamp_ns=self._clock(), survey=survey),
+                self._key,
+            ),
         )
         deadline = time.monotonic() + self.settings.frame_deadline_s
         silent_after = self.settings.silent_after
@@ -571,7 +589,10 @@ class NetworkWorld:
             probe, state_seq = self._trigger_seq, -1 if self._state is None else self._state.seq
         self.bus.publish(
             "servo/trigger",
-            Trigger(seq=probe, state_seq=state_seq, stamp_ns=self._clock(), probe=True),
+            sign(
+                Trigger(seq=probe, state_seq=state_seq, stamp_ns=self._clock(), probe=True),
+                self._key,
+            ),
         )
 
     def wait_ready(self, timeout_s: float) -> None:
@@ -601,6 +622,7 @@ class NetworkWorld:
             left = end - time.monotonic()
             if left <= 0:
                 parts = []
+                forged = sum(self.stats.forged.values())
                 if state is None:
                     parts.append("no state from the robot node")
                 elif not paired:
@@ -610,6 +632,13 @@ class NetworkWorld:
                     )
                 if missing:
                     parts.append("no points from camera " + ", ".join(missing))
+                if forged:
+                    parts.append(
+                        f"{forged} robot states or points not signed with this servo's rig "
+                        "key were ignored (from "
+                        + ", ".join(sorted(self.stats.forged))
+                        + "): do those nodes hold this rig's key?"
+                    )
                 raise RigError(
                     f"the rig '{self.bus.network.rig}' is incomplete after {timeout_s:g} s: "
                     + "; ".join(parts)
@@ -618,7 +647,10 @@ class NetworkWorld:
                 )
             self.bus.publish(
                 "servo/trigger",
-                Trigger(seq=probe, state_seq=state_seq, stamp_ns=self._clock(), probe=True),
+                sign(
+                    Trigger(seq=probe, state_seq=state_seq, stamp_ns=self._clock(), probe=True),
+                    self._key,
+                ),
             )
             with self._cond:
                 self._cond.wait(timeout=min(0.2, left))
@@ -741,6 +773,9 @@ class NetworkWorld:
         if cam is None or not isinstance(message, Points) or message.camera != name:
             self.stats.unknown[name] += 1
             return
+        if not verify(message, self._key):  # not from a camera of this rig: never used
+            self.stats.forged[name] += 1
+            return
         arrived, arrived_perf = self._clock(), time.perf_counter_ns()
         with self._cond:
             cam.seen = True
@@ -778,6 +813,9 @@ class NetworkWorld:
     def _on_state(self, key: str, message: Message) -> None:
         if not isinstance(message, RobotState):
             self.stats.unknown[key] += 1
+            return
+        if not verify(message, self._key):  # not from this rig's robot node: never used
+            self.stats.forged[key] += 1
             return
         with self._cond:
             if self._state is not None and message.seq <= self._state.seq:

@@ -146,7 +146,7 @@ def ui_rig(
         launcher.start(rig.servo(out))
         _wait_listening(rig.endpoint, 60.0)
         with Bus(Network(rig.rig, connect=(rig.endpoint,))) as bus:
-            view = RigView(bus, rig.camera_names, image_hz=page.image_hz)
+            view = RigView(bus, rig.camera_names, image_hz=page.image_hz, key=key)
             control = Control(bus, key, view)
             settings = PageSettings(token=page.token, endpoints=(rig.endpoint,))
             app = make_app(view, control, settings, EpipolarSuggester(view))

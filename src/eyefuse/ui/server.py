@@ -196,7 +196,7 @@ def run(args: argparse.Namespace) -> int:
     previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         with Bus(network) as bus:
-            view = RigView(bus, cameras, image_hz=args.image_hz)
+            view = RigView(bus, cameras, image_hz=args.image_hz, key=key)
             settings = PageSettings(token=token, endpoints=network.connect)
             app = make_app(view, Control(bus, key, view), settings, EpipolarSuggester(view))
             page = PageServer(app, args.host, args.port).start()

@@ -37,6 +37,7 @@ from ..nodes.schema import (
     RobotState,
     ServoStatus,
     SurveyStatus,
+    verify,
 )
 from ..nodes.transport import Bus
 
@@ -95,6 +96,9 @@ class RigView:
         cameras: camera names to show from the start (others appear when they send).
         image_hz: images announced per camera per second at most.
         lost_s: a camera silent this long while another is not is "lost", s.
+        key: the rig key, if this page holds it: then only robot states and points that
+            verify under it are shown, and only a verified "halted" state confirms a STOP
+            (None: a view-only page shows what the rig's network carries).
     """
 
     def __init__(
@@ -103,12 +107,13 @@ class RigView:
         cameras: Sequence[str] = (),
         image_hz: float = 5.0,
         lost_s: float = 2.0,
+        key: bytes | None = None,
     ) -> None:
         if not (math.isfinite(image_hz) and 0 < image_hz <= 60):
             from ..errors import ConfigError
 
             raise ConfigError("--image-hz", image_hz, "images per second in (0, 60]")
-        self.rig = bus.network.rig
+        self.rig, self._key = bus.network.rig, key
         self.image_hz, self.lost_s = float(image_hz), float(lost_s)
         self._lock = threading.Lock()
         self._cams: dict[str, _Camera] = {n: _Camera(n) for n in cameras}
@@ -170,7 +175,7 @@ class RigView:
         return cam
 
     def _on_points(self, key: str, message: Message) -> None:
-        if not isinstance(message, Points):
+        if not isinstance(message, Points) or not self._verified(message):
             return
         with self._lock:
             cam = self._camera(key)
@@ -218,8 +223,12 @@ class RigView:
                 )
             self._changed()
 
+    def _verified(self, message: RobotState | Points) -> bool:
+        """Whether to take `message`: it verifies under the key, or this page has none."""
+        return self._key is None or verify(message, self._key)
+
     def _on_state(self, key: str, message: Message) -> None:
-        if not isinstance(message, RobotState):
+        if not isinstance(message, RobotState) or not self._verified(message):
             return
         with self._lock:
             robot, halt = self._robot, self._halt

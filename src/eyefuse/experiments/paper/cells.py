@@ -304,9 +304,7 @@ def stops_on_trajectory(
     at = [np.full(B, t.max_iterations, dtype=np.int64) for t in shared]
     running_runs = [B] * len(shared)
     for k in range(max(t.max_iterations for t in shared) + 1):
-        open_ = [
-            i for i, t in enumerate(shared) if k <= t.max_iterations and running_runs[i] > 0
-        ]
+        open_ = [i for i, t in enumerate(shared) if k <= t.max_iterations and running_runs[i] > 0]
         if not open_:
             break
         progress = Progress(
