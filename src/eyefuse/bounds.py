@@ -42,6 +42,25 @@ the target likewise over its frames, and the relative rotation δω_tool − δ�
 frame noise). Knowing the cameras and the marks' layouts only adds information, so the
 bound holds for any unbiased estimator that does not know them.
 
+Orientation, affine model (the orientation's equivalent of the position's affine bound:
+what an uncalibrated method can know). What such a method observes of a mark is its
+K − 1 contrasts per camera (`core.orientation.contrasts`, Helmert: orthonormal rows, so
+the noise stays independent N(0, σ²)); each contrast row ρ (one coordinate of one
+contrast of one camera, 2J(K − 1) rows) is, to first order about the goal orientation,
+affine in the tool's rotation vector ω_k relative to the target (ω_k = e + c_k, c_k the
+known turns):
+
+    tool:  y_ρk = b_ρ + r_ρᵀ ω_k,      target: t_ρk = b_ρ,
+
+with (r_ρ, b_ρ) unknown per row: the position's affine model with contrast rows for image
+rows and rotation vectors (degrees) for offsets, so `affine_bound` gives it, with
+r_ρ = Σ_k C_ik A_j(x_k) (−[l_k]×)/(180/π) the true contrast Jacobian at the goal, px/deg
+(the same gradient as `pose_information`; the mark's translation drops out of a contrast
+of a parallel projection, and the pinhole's second-order remainder is neglected, as the
+position's affine bound neglects the pinhole's curvature). It is larger than the
+calibrated bound: the unknown rows are estimated from the same frames (the test turns'
+frames mostly), which a calibrated method spends on the pose alone.
+
 A covariance bound C becomes a bound on the mean distance through the Gaussian it
 implies: E‖x‖ for x ~ N(0, C) (`mean_distance`).
 """
@@ -51,11 +70,14 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from .errors import ConfigError
+
 __all__ = [
     "affine_bound",
     "calibrated_bound",
     "mean_distance",
     "nominal_offsets",
+    "orientation_affine_bound",
     "orientation_bound",
     "pose_information",
 ]
@@ -236,3 +258,34 @@ def orientation_bound(
     info_target = n_targets[None, :, None, None] * target_information[:, None]
     cov = np.linalg.inv(info_tool)[..., 3:, 3:] + np.linalg.inv(info_target)[..., 3:, 3:]
     return np.asarray(cov * noise_px**2 * np.rad2deg(1.0) ** 2, dtype=float)
+
+
+def orientation_affine_bound(
+    jacobians: FloatArray,
+    levers_mm: FloatArray,
+    contrast: FloatArray,
+    test_turns_deg: FloatArray,
+    turns_deg: FloatArray,
+    noise_px: float,
+) -> FloatArray:
+    """Affine-model CRB on the orientation error (module docstring) for n = 1..K frames.
+
+    Args:
+        jacobians: (B, J, K, 2, 3) true image Jacobians at the target mark's K points, px/mm.
+        levers_mm: (B, K, 3) those points relative to the mark's origin, base frame, mm.
+        contrast: (K − 1, K) the contrasts (orthonormal rows summing to zero).
+        test_turns_deg: (B, T, 3) the tool's rotation vector relative to the target (base
+            frame, deg) in the T frames where only the tool is seen (the test turns').
+        turns_deg: (B, n, 3) the same in the n iteration frames (tool and target seen).
+        noise_px: σ, px.
+
+    Returns:
+        (B, n, 3, 3) the bound on the covariance of the rotation error vector, deg².
+    """
+    C = np.asarray(contrast, dtype=float)
+    if not np.allclose(C @ C.T, np.eye(C.shape[0]), atol=1e-9):
+        raise ConfigError("contrast", C.tolist(), "orthonormal rows (white contrast noise)")
+    point_rows = np.einsum("bjkui,bkil->bjkul", jacobians, -_skew(levers_mm))  # px/rad
+    rows = np.einsum("ik,bjkul->bjiul", C, point_rows) * (np.pi / 180.0)  # px/deg
+    B = rows.shape[0]
+    return affine_bound(rows.reshape(B, -1, 2, 3), test_turns_deg, turns_deg, noise_px)

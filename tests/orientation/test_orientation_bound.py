@@ -1,10 +1,20 @@
-"""The calibrated orientation bound (bounds.pose_information, orientation_bound)."""
+"""The orientation bounds: calibrated (bounds.pose_information, orientation_bound) and
+affine (orientation_affine_bound)."""
 
 import numpy as np
+import pytest
 from scipy.spatial.transform import Rotation
 
 from eyefuse.baselines.calibrated import CameraRig
-from eyefuse.bounds import mean_distance, orientation_bound, pose_information
+from eyefuse.bounds import (
+    affine_bound,
+    mean_distance,
+    orientation_affine_bound,
+    orientation_bound,
+    pose_information,
+)
+from eyefuse.core.orientation.contrasts import contrasts, helmert
+from eyefuse.errors import ConfigError
 from eyefuse.sim import random_cameras
 
 
@@ -63,3 +73,55 @@ def test_bound_falls_with_frames_and_is_attained_by_averaging_a_static_mark():
         errors.append(np.rad2deg(np.linalg.norm(theta[3:])))
     mc = float(np.mean(errors))
     assert abs(mc / angle[1] - 1) < 0.08  # 400 draws: about 2.5 % standard error
+
+
+def _contrast_images(cameras, origin, R, local, turn_deg):
+    """(J·(K − 1)·2,) the contrasts of a mark turned by `turn_deg` (base frame, deg)."""
+    turned = Rotation.from_rotvec(np.deg2rad(turn_deg)).as_matrix() @ R
+    points = origin + (turned @ local.T).T
+    px = np.stack([c.project(points)[0] for c in cameras])[None]  # (1, J, K, 2)
+    c, ok = contrasts(px, np.ones(px.shape[:3], dtype=bool))
+    assert ok.all()
+    return c.ravel()
+
+
+def test_affine_orientation_bound_is_the_affine_bound_of_the_contrast_rows():
+    """Its rows are the contrasts' Jacobians per degree of turn (finite differences of the
+    true pinhole images), and with them it is `affine_bound` (itself checked against a
+    brute-force Fisher matrix in tests/estimators/test_bounds.py)."""
+    rng = np.random.default_rng(5)
+    cameras = random_cameras(2, rng=rng)
+    origin = rng.normal(size=3) * 30
+    R = Rotation.random(random_state=3).as_matrix()
+    local = np.vstack([np.zeros(3), 100 * np.eye(3)])
+    h = 1e-4  # deg
+    rows = np.stack(
+        [
+            (
+                _contrast_images(cameras, origin, R, local, h * e)
+                - _contrast_images(cameras, origin, R, local, -h * e)
+            )
+            / (2 * h)
+            for e in np.eye(3)
+        ],
+        axis=-1,
+    )  # (J·(K − 1)·2, 3) px/deg
+    lever = (R @ local.T).T
+    _, A = CameraRig(cameras).project(origin + lever)  # (K, J, 2, 3)
+    tests = rng.normal(size=(1, 16, 3)) * 20
+    turns = rng.normal(size=(1, 30, 3)) * 3
+    A = A.swapaxes(0, 1)[None]
+    got = orientation_affine_bound(A, lever[None], helmert(4), tests, turns, 2.0)
+    want = affine_bound(rows.reshape(1, -1, 2, 3), tests, turns, 2.0)
+    np.testing.assert_allclose(got, want, rtol=2e-4)
+    assert np.all(np.diff(np.trace(got[0], axis1=-2, axis2=-1)) < 0)  # more frames, less
+
+
+def test_affine_orientation_bound_wants_white_contrasts():
+    """Differences to point 0 are correlated (σ²(I + 11ᵀ)): the bound would be wrong."""
+    differences = np.hstack([-np.ones((3, 1)), np.eye(3)])
+    with pytest.raises(ConfigError, match="contrast"):
+        orientation_affine_bound(
+            np.zeros((1, 2, 4, 2, 3)), np.zeros((1, 4, 3)), differences,
+            np.zeros((1, 4, 3)), np.zeros((1, 5, 3)), 1.0,
+        )  # fmt: skip

@@ -243,11 +243,12 @@ def orientation_figure(
     curves: dict[int, dict[str, Any]], faults: Sequence[dict[str, Any]], path: Path
 ) -> Path:
     """The orientation study: per camera count, each method's mean true orientation error
-    after n turns with the calibrated bound at the checkpoints; then the error after 50
-    turns with one of three cameras failing, per failure mode.
+    after n turns with the calibrated (and affine) bound at the checkpoints; then the error
+    after 50 turns with one of three cameras failing, per failure mode.
 
     Args:
-        curves: J -> {"methods": {name: (K + 1,) deg}, "bound": {n: deg}}.
+        curves: J -> {"methods": {name: (K + 1,) deg}, "bound": {n: deg}, optionally
+            "affine": {n: deg}}.
         faults: the fault rows (mode, method, angle_mean_deg).
         path: the PNG to write.
     """
@@ -260,6 +261,8 @@ def orientation_figure(
             ax.plot(n[1:], y[1:], lw=2.2 if name.startswith("km-") else 1.2, label=name)
         ns = sorted(c["bound"])
         ax.plot(ns, [c["bound"][n] for n in ns], "ko--", lw=1.2, label="CRB calibrated")
+        if "affine" in c:
+            ax.plot(ns, [c["affine"][n] for n in ns], "ks:", lw=1.2, label="CRB affine")
         ax.set_yscale("log")
         ax.set_xlabel("correction turns n")
         ax.set_ylabel("mean orientation error [deg]")

@@ -7,7 +7,8 @@ Three parts, every run of a cell with the same poses, cameras and noise for ever
   4.5} px × rotational test move θ ∈ {5, 10, 20}°, each with the point servo's
   estimators in the orientation stage (`paper-ls`, `paper-kf`, `km-rls`, `km-rls-s1`),
   50 correction turns, the camera monitor on (`servo.pose.ORIENTATION_HEALTH`); the
-  calibrated Cramér–Rao bound on the orientation error along the nominal approach.
+  calibrated and the affine Cramér–Rao bounds on the orientation error along the
+  nominal approach (`orientation_runs.nominal_bounds`).
 - `faults`: J = 3, σ = √5 px, θ = 20°, each failure mode of `sim.faults.FAULTS` in one
   camera (each camera in a third of the blocks' runs, by block), `paper-kf` and `km-rls`.
 - `design`: the same start poses with the tool point 30 mm off as well, J ∈ {2, 3},
@@ -17,8 +18,10 @@ Three parts, every run of a cell with the same poses, cameras and noise for ever
   two-stage design with the other estimators.
 
 Done check (issue 11): at σ = √5 px ("a variance of 5") and θ = 20°, the best method's
-mean error after 50 turns within 1.2× the bound for J = 2 and 3; zero divergences in
-`faults` (each mode).
+mean error after 50 turns within 1.2× the bound for J = 2 and 3, reported against both
+bounds (`within_1_2`: the calibrated one; `within_1_2_affine`: the affine one, the
+orientation's equivalent of the bound the position's criterion uses); zero divergences
+in `faults` (each mode).
 """
 
 from __future__ import annotations
@@ -135,6 +138,10 @@ def done_check(grid: list[dict[str, Any]], faults: list[dict[str, Any]]) -> dict
             "bound_50_deg": best["bound_deg"]["50"],
             "over_bound": best["over_bound_50"],
             "within_1_2": best["over_bound_50"] is not None and best["over_bound_50"] <= 1.2,
+            "affine_bound_50_deg": best["affine_bound_deg"]["50"],
+            "over_affine_bound": best["over_affine_50"],
+            "within_1_2_affine": best["over_affine_50"] is not None
+            and best["over_affine_50"] <= 1.2,
         }
     if faults:
         out["fault_divergences"] = {
@@ -170,7 +177,8 @@ def orientation(options: Options) -> Report:
             if sigma == PAPER_NOISE and theta == 20.0:
                 curves[J] = {
                     "methods": {m: tally.curve[m] / tally.runs for m in METHODS},
-                    "bound": {n: tally.bound[n].mean for n in CHECKPOINTS},
+                    "bound": {n: tally.bound["calibrated"][n].mean for n in CHECKPOINTS},
+                    "affine": {n: tally.bound["affine"][n].mean for n in CHECKPOINTS},
                 }
         else:
             mode, fault = modes[i]
@@ -206,7 +214,7 @@ def orientation(options: Options) -> Report:
 
 def _flat(row: dict[str, Any]) -> dict[str, Any]:
     out = {k: v for k, v in row.items() if not isinstance(v, dict)}
-    for key in ("angle_mean_deg", "angle_p95_deg", "bound_deg"):
+    for key in ("angle_mean_deg", "angle_p95_deg", "bound_deg", "affine_bound_deg"):
         for n in CHECKPOINTS:
             if key in row:
                 out[f"{key}_{n}"] = row[key][str(n)]
@@ -231,6 +239,8 @@ def _text(
         "p95@50",
         "bound50",
         "ratio",
+        "aff50",
+        "ratio aff",
         "div",
         "undet",
     ]
@@ -239,7 +249,7 @@ def _text(
             r["cameras"], r["noise_px"], r["test_move_deg"], r["method"],
             r["angle_mean_deg"]["10"], r["angle_mean_deg"]["20"], r["angle_mean_deg"]["50"],
             r["angle_p95_deg"]["50"], r["bound_deg"]["50"], r["over_bound_50"],
-            r["diverged"], r["undetermined"],
+            r["affine_bound_deg"]["50"], r["over_affine_50"], r["diverged"], r["undetermined"],
         ]
         for r in grid
     ]  # fmt: skip

@@ -17,9 +17,15 @@ from typing import Any
 import numpy as np
 
 from ...baselines.calibrated import CameraRig
-from ...bounds import mean_distance, orientation_bound, pose_information
+from ...bounds import (
+    mean_distance,
+    orientation_affine_bound,
+    orientation_bound,
+    pose_information,
+)
 from ...core.estimators import Estimate, Estimator, EstimatorWrapper, Frame
 from ...core.orientation import OrientationView
+from ...core.orientation.contrasts import helmert
 from ...core.status import Status
 from ...methods import make_estimator
 from ...servo import servo
@@ -30,17 +36,20 @@ from ..chunks import Mean, Quantile
 from ..streams import RunStreams
 
 __all__ = [
+    "BOUNDS",
     "CHECKPOINTS",
     "METHODS",
     "MOVES",
     "SETTINGS",
     "AngleTally",
     "BlockResult",
-    "nominal_bound",
+    "nominal_bounds",
     "run_block",
 ]
 
 MOVES = 50
+BOUNDS = ("calibrated", "affine")
+"""The bounds every cell reports (`nominal_bounds`)."""
 CHECKPOINTS = (10, 20, 50)
 SETTINGS: dict[str, Any] = {
     "gain": 0.425,  # the reproduced s of the point servo (REPRODUCED.gain)
@@ -84,11 +93,12 @@ class _TrueAngles(EstimatorWrapper):
 @dataclass(frozen=True)
 class BlockResult:
     """One block: per method the error after n = 0..MOVES turns (MOVES + 1, B) deg and the
-    final statuses (B,); the bound (n -> (B,) deg) at the checkpoints."""
+    final statuses (B,); the bounds (`nominal_bounds`: kind -> n -> (B,) deg) at the
+    checkpoints (empty when not asked for)."""
 
     angle_deg: dict[str, np.ndarray]
     status: dict[str, np.ndarray]
-    bound_deg: dict[int, np.ndarray]
+    bound_deg: dict[str, dict[int, np.ndarray]]
 
 
 def scenario_for(streams: RunStreams) -> tuple[PoseScenario, np.random.Generator]:
@@ -102,17 +112,21 @@ def scenario_for(streams: RunStreams) -> tuple[PoseScenario, np.random.Generator
     return scenario, rng
 
 
-def nominal_bound(
+def nominal_bounds(
     cameras: list[PinholeCamera],
     scenario: PoseScenario,
     test_move_deg: float,
     noise_px: float,
     ns: tuple[int, ...] = CHECKPOINTS,
-) -> dict[int, np.ndarray]:
-    """The calibrated orientation bound (`bounds.orientation_bound`) as a mean angle (B,)
-    deg after n frames, along the noise-free approach: the test frames at the start
-    orientation turned by the test moves (`frames_per_pose` each), then the error
-    (1 − s)^k e₀ of the turn e₀ left after the test moves."""
+) -> dict[str, dict[int, np.ndarray]]:
+    """The orientation bounds as mean angles (B,) deg after n frames, along the noise-free
+    approach (the test frames at the start orientation turned by the test moves,
+    `frames_per_pose` each, then the error (1 − s)^k e₀ of the turn e₀ left after them):
+
+    - "calibrated": `bounds.orientation_bound` (known cameras and mark layouts);
+    - "affine": `bounds.orientation_affine_bound` (unknown contrast Jacobians, the
+      position's affine bound for the contrasts: what an uncalibrated method can know).
+    """
     from scipy.spatial.transform import Rotation  # on use: see sim.pose
 
     fpp, s, m = SETTINGS["frames_per_pose"], SETTINGS["gain"], marks()
@@ -122,24 +136,40 @@ def nominal_bound(
     for i in range(3):
         rot = rot * Rotation.from_rotvec(np.eye(3)[i] * np.deg2rad(test_move_deg))
         tests.append(rot)
-    e0 = (scenario.target_rotation.inv() * rot).as_rotvec()  # (B, 3) rad, target frame
+    goal = scenario.target_rotation
+    e0 = (goal.inv() * rot).as_rotvec()  # (B, 3) rad, target frame
     decay = (1.0 - s) ** np.arange(n_max)
-    path = [t for t in tests for _ in range(fpp)]
-    path += [scenario.target_rotation * Rotation.from_rotvec(e0 * d) for d in decay]
+    test_path = [t for t in tests for _ in range(fpp)]
+    path = [goal * Rotation.from_rotvec(e0 * d) for d in decay]
     rig = CameraRig(cameras)
 
-    def information(origin: np.ndarray, R: np.ndarray, local: np.ndarray) -> np.ndarray:
+    def jacobians(origin: np.ndarray, R: np.ndarray, local: np.ndarray) -> tuple[Any, Any]:
         lever = np.einsum("bij,kj->bki", R, local)  # (B, K, 3)
         K = lever.shape[1]
         _, A = rig.project((origin[:, None] + lever).reshape(-1, 3))
-        A = A.reshape(B, K, len(cameras), 2, 3).swapaxes(1, 2)
-        return pose_information(A, lever)
+        return A.reshape(B, K, len(cameras), 2, 3).swapaxes(1, 2), lever
 
-    tool = np.stack([information(scenario.start, r.as_matrix(), m.tool_mm) for r in path], 1)
-    target = information(scenario.target, scenario.target_rotation.as_matrix(), m.target_mm)
-    cov = orientation_bound(tool, target, np.asarray(ns, dtype=float), noise_px)
-    angle = mean_distance(cov)
-    return {n: angle[:, i] for i, n in enumerate(ns)}
+    def information(origin: np.ndarray, R: np.ndarray, local: np.ndarray) -> np.ndarray:
+        return pose_information(*jacobians(origin, R, local))
+
+    def turned(path: list[Rotation]) -> np.ndarray:  # (B, n, 3) ω_k, base frame, deg
+        return np.stack([np.rad2deg((r * goal.inv()).as_rotvec()) for r in path], axis=1)
+
+    tool = np.stack(
+        [information(scenario.start, r.as_matrix(), m.tool_mm) for r in test_path + path], 1
+    )
+    A_goal, lever_goal = jacobians(scenario.target, goal.as_matrix(), m.target_mm)
+    target = pose_information(A_goal, lever_goal)
+    frames = np.asarray(ns, dtype=int)
+    calibrated = mean_distance(orientation_bound(tool, target, frames.astype(float), noise_px))
+    affine = orientation_affine_bound(
+        A_goal, lever_goal, helmert(m.n_points), turned(test_path), turned(path), noise_px
+    )
+    affine = mean_distance(affine[:, frames - 1])
+    return {
+        "calibrated": {n: calibrated[:, i] for i, n in enumerate(ns)},
+        "affine": {n: affine[:, i] for i, n in enumerate(ns)},
+    }
 
 
 def run_block(
@@ -172,7 +202,7 @@ def run_block(
         angle[name] = np.stack(angles[: MOVES + 1])
         status[name] = result.status
     assert scenario is not None
-    bound = nominal_bound(cameras, scenario, test_move_deg, noise_px) if with_bound else {}
+    bound = nominal_bounds(cameras, scenario, test_move_deg, noise_px) if with_bound else {}
     return BlockResult(angle, status, bound)
 
 
@@ -185,7 +215,7 @@ class AngleTally:
         self.p95 = {m: {n: Quantile(runs, 0.95) for n in CHECKPOINTS} for m in methods}
         self.diverged = dict.fromkeys(methods, 0)
         self.undetermined = dict.fromkeys(methods, 0)
-        self.bound = {n: Mean() for n in CHECKPOINTS}
+        self.bound = {k: {n: Mean() for n in CHECKPOINTS} for k in BOUNDS}
         self.curve = {m: np.zeros(MOVES + 1) for m in methods}
         self.runs = 0
 
@@ -200,14 +230,16 @@ class AngleTally:
             self.diverged[m] += int(bad.sum())
             self.undetermined[m] += int(np.sum(st == Status.UNDETERMINED))
             self.curve[m] += a.sum(axis=1)
-        for n, values in block.bound_deg.items():
-            self.bound[n].add(values, np.ones(values.shape, dtype=bool))
+        for kind, by_n in block.bound_deg.items():
+            for n, values in by_n.items():
+                self.bound[kind][n].add(values, np.ones(values.shape, dtype=bool))
         self.runs += next(iter(block.angle_deg.values())).shape[1]
 
     def rows(self, meta: dict[str, Any]) -> list[dict[str, Any]]:
         out = []
         for m in self.methods:
-            d50, b50 = self.d[m][MOVES].mean, self.bound[MOVES].mean
+            d50 = self.d[m][MOVES].mean
+            b50, a50 = (self.bound[k][MOVES].mean for k in BOUNDS)
             out.append(
                 {
                     **meta,
@@ -217,8 +249,10 @@ class AngleTally:
                     "angle_mean_deg": {str(n): self.d[m][n].mean for n in CHECKPOINTS},
                     "angle_p95_deg": {str(n): self.p95[m][n].percentile(95) for n in CHECKPOINTS},
                     "angle_se_deg": {str(n): self.d[m][n].se for n in CHECKPOINTS},
-                    "bound_deg": {str(n): self.bound[n].mean for n in CHECKPOINTS},
+                    "bound_deg": {str(n): self.bound["calibrated"][n].mean for n in CHECKPOINTS},
+                    "affine_bound_deg": {str(n): self.bound["affine"][n].mean for n in CHECKPOINTS},
                     "over_bound_50": d50 / b50 if d50 is not None and b50 else None,
+                    "over_affine_50": d50 / a50 if d50 is not None and a50 else None,
                     "diverged": self.diverged[m],
                     "undetermined": self.undetermined[m],
                 }
