@@ -70,6 +70,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from .core.orientation.views import skew
 from .errors import ConfigError
 
 __all__ = [
@@ -207,15 +208,6 @@ def mean_distance(cov: FloatArray, step: float = 0.5) -> FloatArray:
     return np.asarray(integrand.sum(axis=-1) * step / (2.0 * np.sqrt(np.pi)), dtype=float)
 
 
-def _skew(v: FloatArray) -> FloatArray:
-    """(..., 3) -> (..., 3, 3) the cross-product matrices [v]×."""
-    out = np.zeros((*v.shape, 3))
-    out[..., 0, 1], out[..., 0, 2] = -v[..., 2], v[..., 1]
-    out[..., 1, 0], out[..., 1, 2] = v[..., 2], -v[..., 0]
-    out[..., 2, 0], out[..., 2, 1] = -v[..., 1], v[..., 0]
-    return out
-
-
 def pose_information(jacobians: FloatArray, levers_mm: FloatArray) -> FloatArray:
     """Fisher information of one frame about a mark's pose (δx mm, δω rad), per σ² = 1.
 
@@ -226,7 +218,7 @@ def pose_information(jacobians: FloatArray, levers_mm: FloatArray) -> FloatArray
     Returns:
         (..., 6, 6) Σ_j Σ_k Gᵀ G with G = A_jk [I, −[l_k]×], px² per unit.
     """
-    lever = -_skew(levers_mm)  # (..., K, 3, 3)
+    lever = -skew(levers_mm)  # (..., K, 3, 3)
     eye = np.broadcast_to(np.eye(3), lever.shape)
     basis = np.concatenate([eye, lever], axis=-1)  # (..., K, 3, 6)
     G = np.einsum("...jkui,...kil->...jkul", jacobians, basis)
@@ -285,7 +277,7 @@ def orientation_affine_bound(
     C = np.asarray(contrast, dtype=float)
     if not np.allclose(C @ C.T, np.eye(C.shape[0]), atol=1e-9):
         raise ConfigError("contrast", C.tolist(), "orthonormal rows (white contrast noise)")
-    point_rows = np.einsum("bjkui,bkil->bjkul", jacobians, -_skew(levers_mm))  # px/rad
+    point_rows = np.einsum("bjkui,bkil->bjkul", jacobians, -skew(levers_mm))  # px/rad
     rows = np.einsum("ik,bjkul->bjiul", C, point_rows) * (np.pi / 180.0)  # px/deg
     B = rows.shape[0]
     return affine_bound(rows.reshape(B, -1, 2, 3), test_turns_deg, turns_deg, noise_px)

@@ -18,6 +18,7 @@ Old names stay as aliases, so stored results keep their labels ("KF" in `table1.
 | `km-rls-s1` | | `km-rls` with full correction moves, s = 1 |
 | `selfcal` | | `km-rls` until the cameras calibrate themselves, then the pinhole model |
 | `km-rls-rotation` | | `km-rls` for the orientation stage (its curvature in px/deg²) |
+| `km-rls-turn` | | orientation: contrast rows linear in the rotation matrix, exact turns |
 
 Adding an estimator: one module with the class, one `_register(MethodSpec(...))` line here.
 """
@@ -39,6 +40,7 @@ from .core.estimators import (
     LeastSquares,
     RLSSettings,
 )
+from .core.orientation.turn_rls import TurnRLS
 from .core.orientation.views import ROTATION_CURVATURE
 from .errors import ConfigError
 
@@ -60,6 +62,10 @@ class MethodSpec:
         gain: the gain s this method runs at when it names its own (None: the caller's).
         aliases: older names that resolve to this one.
         needs_cameras: True for the calibrated oracle, which must be given the TRUE cameras.
+        moves: what the estimator's model takes the moves for: "translations" (mm, the
+            point servo's and every experiment's of the position) or "turns" (rotation
+            vectors in degrees, the orientation stage's `OrientationView`, whose model of
+            a turn is not a translation's).
     """
 
     name: str
@@ -68,6 +74,11 @@ class MethodSpec:
     gain: float | None = None
     aliases: tuple[str, ...] = ()
     needs_cameras: bool = False
+    moves: str = "translations"
+
+    def __post_init__(self) -> None:
+        if self.moves not in ("translations", "turns"):
+            raise ConfigError("method moves", self.moves, '"translations" or "turns"')
 
 
 ESTIMATORS: dict[str, MethodSpec] = {}
@@ -139,6 +150,10 @@ _register(MethodSpec(
     "km-rls-rotation", "km-rls for the orientation stage (curvature in px/deg^2)",
     lambda **_: KnownMotionRLS(RLSSettings(curvature_px_per_mm2=ROTATION_CURVATURE)),
 ))  # fmt: skip
+_register(MethodSpec(
+    "km-rls-turn", "orientation stage: contrast rows linear in the rotation matrix, exact turns",
+    lambda **_: TurnRLS(), moves="turns",
+))  # fmt: skip
 
 
 def _self_calibrating() -> Estimator:
@@ -159,9 +174,11 @@ def method_spec(name: str) -> MethodSpec:
         ) from None
 
 
-def estimator_names(aliases: bool = False) -> list[str]:
-    """The canonical names (and, with `aliases`, every accepted name)."""
-    return list(_ALIASES) if aliases else list(ESTIMATORS)
+def estimator_names(aliases: bool = False, moves: str | None = None) -> list[str]:
+    """The canonical names (and, with `aliases`, every accepted name); with `moves`, only
+    those of estimators for such moves (`MethodSpec.moves`)."""
+    names = list(_ALIASES) if aliases else list(ESTIMATORS)
+    return [n for n in names if moves is None or ESTIMATORS[_ALIASES[n]].moves == moves]
 
 
 def make_estimator(

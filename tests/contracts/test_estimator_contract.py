@@ -13,12 +13,12 @@ import pytest
 
 from eyefuse.core.estimators import Estimate, Estimator, EstimatorWrapper, Frame
 from eyefuse.core.termination import Termination
-from eyefuse.methods import ESTIMATORS, make_estimator
+from eyefuse.methods import ESTIMATORS, estimator_names, make_estimator
 from eyefuse.servo import ServoConfig, servo
 from eyefuse.sim import SimWorld, paper_cameras, sample_scenario
 from eyefuse.sim.camera import ParallelCamera
 
-NAMES = list(ESTIMATORS)
+NAMES = estimator_names(moves="translations")  # the orientation stage's: tests/orientation
 HOOKS = sorted(
     name
     for name, member in inspect.getmembers(Estimator, inspect.isfunction)

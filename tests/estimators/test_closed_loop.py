@@ -20,7 +20,7 @@ def _run(method, cameras, moves, noise=0.0, runs=20, seed=3):
     return world.residual_mm()
 
 
-@pytest.mark.parametrize("method", estimator_names())
+@pytest.mark.parametrize("method", estimator_names(moves="translations"))
 def test_noise_free_pinhole_world_converges(method):
     """From 375 mm away to well under a millimetre in 100 moves, every run."""
     residual = _run(method, paper_cameras(2), moves=100)

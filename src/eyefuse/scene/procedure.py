@@ -134,9 +134,11 @@ class ProcedureConfig(Settings, frozen=True):
             spec = method_spec(self.estimator)
         except ConfigError as error:
             raise ConfigError("procedure.estimator", self.estimator, error.allowed) from None
-        if spec.needs_cameras:
+        if spec.needs_cameras or spec.moves != "translations":
             raise ConfigError(
-                "procedure.estimator", self.estimator, "an estimator that needs no true cameras"
+                "procedure.estimator",
+                self.estimator,
+                "an estimator of translations that needs no true cameras",
             )
         try:
             stopping_rule(self.termination, self.max_iterations)

@@ -163,14 +163,10 @@ class KnownMotionRLS(Estimator):
         this frame); a second one in a row means the camera itself moved, so its goal
         mean and its rows' tool images restart and their Jacobian rows widen.
         """
-        surprise = self.target.surprise(frame.goal_px, frame.weights)
-        # σ̂ from ν degrees is itself uncertain: an F rather than a χ² quantile
-        threshold = self.settings.jump_chi2 * (1.0 + 20.0 / np.maximum(self.target.dof, 1.0))
-        outlier = surprise > threshold[:, None]
-        moved = outlier & self._outlying
-        self._outlying = outlier & ~moved
+        weights, moved, self._outlying = self.target.screen(
+            frame.goal_px, frame.weights, self._outlying, self.settings.jump_chi2
+        )
         if moved.any():
-            self.target.restart(moved)
             rows = np.repeat(moved, 2, axis=1)  # (B, 2J)
             r = self.x[..., 1:]
             change = (self.settings.jump_jacobian_change * np.linalg.norm(r, axis=-1)) ** 2
@@ -180,7 +176,7 @@ class KnownMotionRLS(Estimator):
                 change / self.target.noise_var_px2[:, None]
             )[..., None, None] * np.eye(3)
             self.P = np.where(rows[..., None, None], fresh, self.P)
-        return np.where(self._outlying, 0.0, frame.weights)
+        return weights
 
     def _fuse(self, w: np.ndarray) -> Estimate:
         """Errors-in-variables solve of f − b = R p over the rows in use."""

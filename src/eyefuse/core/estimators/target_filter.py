@@ -71,6 +71,29 @@ class StaticTarget:
         scale = self.noise_var_px2[:, None] * (1.0 + 1.0 / np.maximum(self.count, 1))
         return np.asarray(np.where(seen, weights * np.sum(d**2, axis=-1) / scale, 0.0))
 
+    def screen(
+        self, goal_px: FloatArray, weights: FloatArray, outlying: NDArray[np.bool_], chi2: float
+    ) -> tuple[FloatArray, NDArray[np.bool_], NDArray[np.bool_]]:
+        """The static-goal test of a frame (`KnownMotionRLS`'s `jump_chi2`, docs/estimators.md).
+
+        A goal image beyond `chi2` (χ², 2 degrees, widened by (1 + 20/ν) because σ̂ from
+        ν degrees is itself uncertain: an F rather than a χ² quantile) is an outlier and
+        weighs 0 this frame; a second one in a row (`outlying` (B, J): the last frame's)
+        means the camera itself moved: its goal mean restarts here.
+
+        Returns:
+            The frame's camera weights (B, J), the cameras that moved (B, J) (the caller
+            restarts what it keeps of them) and this frame's `outlying` for the next.
+        """
+        surprise = self.surprise(goal_px, weights)
+        threshold = chi2 * (1.0 + 20.0 / np.maximum(self.dof, 1.0))
+        outlier = surprise > threshold[:, None]
+        moved = outlier & outlying
+        outlying = outlier & ~moved
+        if moved.any():
+            self.restart(moved)
+        return np.where(outlying, 0.0, weights), moved, outlying
+
     def shift(self, shift_px: FloatArray) -> None:
         """Move the running goal means by `shift_px` (B, J, 2) px (the goal image moved
         by a known amount: new test moves re-projected Δc); the frames seen so far and σ̂

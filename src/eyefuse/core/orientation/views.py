@@ -42,6 +42,8 @@ __all__ = [
     "ToolFrameView",
     "camera_of",
     "relative_turn_deg",
+    "skew",
+    "turn_matrix",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -61,6 +63,29 @@ arm's wrist repeats to a few hundredths of a degree; a simulator is exact)."""
 def camera_of(n_cameras: int, n_points: int) -> NDArray[np.int64]:
     """(J·(K − 1),) the real camera of each of `OrientationView`'s contrast cameras."""
     return np.repeat(np.arange(n_cameras), n_points - 1)
+
+
+def skew(v: FloatArray) -> FloatArray:
+    """(..., 3) -> (..., 3, 3) the cross-product matrices [v]×: [v]× w = v × w."""
+    out = np.zeros((*np.shape(v), 3))
+    out[..., 0, 1], out[..., 0, 2] = -v[..., 2], v[..., 1]
+    out[..., 1, 0], out[..., 1, 2] = v[..., 2], -v[..., 0]
+    out[..., 2, 0], out[..., 2, 1] = -v[..., 1], v[..., 0]
+    return out
+
+
+def turn_matrix(rotvec_deg: FloatArray) -> FloatArray:
+    """(..., 3) rotation vectors, degrees -> (..., 3, 3) rotation matrices (Rodrigues:
+    I + sin θ/θ [ω]× + (1 − cos θ)/θ² [ω]×², its series below 1e-6 rad; tested against
+    scipy)."""
+    w = np.deg2rad(np.asarray(rotvec_deg, dtype=float))
+    theta = np.linalg.norm(w, axis=-1)[..., None, None]
+    small = theta < 1e-6
+    t = np.where(small, 1.0, theta)
+    a = np.where(small, 1.0 - theta**2 / 6.0, np.sin(t) / t)
+    b = np.where(small, 0.5 - theta**2 / 24.0, (1.0 - np.cos(t)) / t**2)
+    K = skew(w)
+    return np.asarray(np.eye(3) + a * K + b * (K @ K), dtype=float)
 
 
 def relative_turn_deg(before: FloatArray, after: FloatArray) -> FloatArray:

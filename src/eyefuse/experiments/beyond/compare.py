@@ -68,7 +68,7 @@ __all__ = [
     "run_cell",
 ]
 
-METHODS = tuple(estimator_names())
+METHODS = tuple(estimator_names(moves="translations"))
 OURS = ("km-kf", "km-kf-target", "km-rls")
 """eyefuse's estimators at the common gain (the Done criteria of issue 5 look at these)."""
 PLACEMENT_NAMES = {"paper": "paper6", "random": "random"}

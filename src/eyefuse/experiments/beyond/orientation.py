@@ -54,7 +54,7 @@ CAMERAS = (2, 3)
 NOISES = (1.0, math.sqrt(5.0), 4.5)
 TEST_MOVES_DEG = (5.0, 10.0, 20.0)
 PAPER_NOISE = math.sqrt(5.0)
-FAULT_METHODS = ("paper-kf", "km-rls")
+FAULT_METHODS = ("paper-kf", "km-rls", "km-rls-turn")
 DESIGN_OFFSET_MM = 30.0
 
 

@@ -68,9 +68,12 @@ METHODS: dict[str, tuple[Callable[[], Estimator], float]] = {
     "paper-kf": (lambda: make_estimator("paper-kf"), SETTINGS["gain"]),
     "km-rls": (rotation_rls, SETTINGS["gain"]),
     "km-rls-s1": (rotation_rls, 1.0),
+    "km-rls-turn": (lambda: make_estimator("km-rls-turn"), SETTINGS["gain"]),
+    "km-rls-turn-s1": (lambda: make_estimator("km-rls-turn"), 1.0),
 }
 """name -> (estimator factory, gain s): the point servo's estimators, unchanged, in the
-orientation stage (`km-rls` with κ for turns, `servo.pose.ROTATION_CURVATURE`)."""
+orientation stage (`km-rls` with κ for turns, `servo.pose.ROTATION_CURVATURE`), and
+`km-rls-turn` (`core.orientation.turn_rls`: the contrasts linear in the rotation matrix)."""
 
 
 def marks() -> TrackMarks:
