@@ -17,9 +17,10 @@ and the target's contrast is c*_ρ = a_ρᵀ R_g v_i = ⟨E, M_ρ⟩ (Frobenius)
 turn that puts the tool's frame on the target's. `km-rls`'s affine model in the rotation
 vector is the first order of this (its f = tr M, its Jacobian row the antisymmetric part
 of M); the symmetric traceless part of M (5 numbers per row) is the curvature it can only
-forget (κ), and here it is estimated. Measured (docs/orientation.md): with the same
-runs, 1.16-1.19× the calibrated bound after 50 turns against `km-rls`'s 1.25-1.27×;
-`km-rls` attains its affine bound only in a world whose contrasts are affine in the turn.
+forget (κ), and here it is estimated. Measured (docs/orientation.md, the study's 1000
+runs, σ = √5 px): 1.16× (J = 2) and 1.17× (J = 3) the calibrated bound after 50 turns
+against `km-rls`'s 1.25× and 1.26×; `km-rls` comes near its affine bound (1.03-1.05×) only
+in a world whose contrasts are affine in the turn.
 
 Per row a 9-state Kalman filter tracks vec(M) at the current orientation (covariance in
 units of σ², as `KnownMotionRLS`):
