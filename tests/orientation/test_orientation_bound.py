@@ -125,3 +125,70 @@ def test_affine_orientation_bound_wants_white_contrasts():
             np.zeros((1, 2, 4, 2, 3)), np.zeros((1, 4, 3)), differences,
             np.zeros((1, 4, 3)), np.zeros((1, 5, 3)), 1.0,
         )  # fmt: skip
+
+
+class _AffineTurnWorld:
+    """The affine model of the bound as a world: contrast rows exactly b + r·ω, ω the
+    tool's body rotation vector relative to the target (deg), moved by the commanded
+    turns (what the orientation stage sees when a turn's image has no curvature)."""
+
+    repeatability_mm = 0.01
+
+    def __init__(self, rows, goal, turn, noise, rng):
+        self.rows, self.goal, self.turn, self.noise, self.rng = rows, goal, turn, noise, rng
+        self.turned = np.zeros_like(turn)
+
+    n_runs = property(lambda self: self.rows.shape[0])
+    n_cameras = property(lambda self: self.rows.shape[1])
+
+    def observe(self):
+        from eyefuse.world import Observation
+
+        tool = self.goal + np.einsum("bmui,bi->bmu", self.rows, self.turn)
+        seen = np.ones(tool.shape[:2], dtype=bool)
+        noisy = lambda x: x + self.rng.normal(0.0, self.noise, x.shape)  # noqa: E731
+        return Observation(noisy(tool), noisy(self.goal), seen, seen)
+
+    def move(self, delta, active):
+        step = np.where(active[:, None], delta, 0.0)
+        self.turn, self.turned = self.turn + step, self.turned + step
+
+    def position_mm(self):
+        return self.turned.copy()
+
+
+def test_km_rls_comes_near_the_affine_bound_where_the_model_is_exact():
+    """Contrasts exactly affine in the turn (the study's cameras, marks and start poses,
+    σ = √5 px): km-rls (κ = 0) ends within a few per cent of the affine orientation bound
+    along the nominal approach, as the position's km-rls does in its affine world; the
+    bound is neither loose nor beaten."""
+    from eyefuse.core.estimators.rls import KnownMotionRLS, RLSSettings
+    from eyefuse.experiments.beyond.orientation_runs import SETTINGS, marks
+    from eyefuse.servo import servo
+    from eyefuse.servo.pose import orientation_config
+    from eyefuse.sim import paper_cameras
+    from eyefuse.sim.pose import sample_pose_scenario
+
+    rng = np.random.default_rng(11)
+    B, sigma, theta, s = 300, np.sqrt(5.0), 20.0, SETTINGS["gain"]
+    scenario = sample_pose_scenario(B, rng, rotation_error_deg=30.0)
+    goal = scenario.target_rotation.as_matrix()
+    lever = np.einsum("bij,kj->bki", goal, marks().target_mm)
+    rig = CameraRig(paper_cameras(2, distance_mm=SETTINGS["camera_distance_mm"]))
+    px, A = rig.project((scenario.target[:, None] + lever).reshape(-1, 3))
+    A = A.reshape(B, 4, 2, 2, 3).swapaxes(1, 2)
+    px = px.reshape(B, 4, 2, 2).swapaxes(1, 2)
+    rows = np.einsum("bjkui,bkil->bjkul", A, -np.cross(np.eye(3), lever[..., None, :]))
+    rows = np.einsum("ik,bjkul,blm->bjium", helmert(4), rows, goal) * np.pi / 180  # body
+    rows = rows.reshape(B, -1, 2, 3)
+    target = np.einsum("ik,bjku->bjiu", helmert(4), px).reshape(B, -1, 2)
+    start = (scenario.target_rotation.inv() * scenario.start_rotation).as_rotvec(degrees=True)
+    world = _AffineTurnWorld(rows, target, start.copy(), sigma, rng)
+    estimator = KnownMotionRLS(RLSSettings(curvature_px_per_mm2=0.0))
+    servo(world, estimator, orientation_config(theta, s, frames_per_pose=4))
+    error = np.linalg.norm(world.turn, axis=1).mean()
+    poses = start[:, None] + np.vstack([np.zeros(3), np.cumsum(theta * np.eye(3), 0)])[None]
+    tests = np.repeat(poses, 4, axis=1)
+    path = poses[:, -1:] * ((1 - s) ** np.arange(50))[None, :, None]
+    bound = mean_distance(affine_bound(rows, tests, path, sigma)[:, -1]).mean()
+    assert 0.95 < error / bound < 1.10, error / bound
