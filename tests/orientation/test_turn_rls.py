@@ -97,3 +97,14 @@ def test_it_is_registered_for_turns_only():
     assert "km-rls-turn" in estimator_names(moves="turns")
     with pytest.raises(ConfigError, match=r"procedure\.estimator"):
         ProcedureConfig(estimator="km-rls-turn")
+
+
+def test_pose_servo_takes_it_for_the_orientation_stage():
+    from eyefuse.servo.pose import pose_servo, turn_rls
+
+    rng = np.random.default_rng(6)
+    scenario = sample_pose_scenario(8, rng, position_error_mm=20.0, rotation_error_deg=30.0)
+    world = PoseSimWorld(paper_cameras(2, distance_mm=2200), scenario, axis_marks(), 1.0, rng)
+    result = pose_servo(world, lambda: make_estimator("km-rls"), turn_rls)
+    assert len(result.stages) == 3
+    assert np.all(world.orientation_error_deg() < 0.5)  # σ = 1 px; km-rls-rotation: 0.46°

@@ -40,6 +40,7 @@ __all__ = [
     "orientation_config",
     "pose_servo",
     "rotation_rls",
+    "turn_rls",
 ]
 
 ORIENTATION_HEALTH = HealthSettings(test_snr=1e-3, min_test_px=1e-3)
@@ -57,6 +58,15 @@ def rotation_rls() -> Estimator:
     from ..methods import make_estimator
 
     return make_estimator("km-rls-rotation")
+
+
+def turn_rls() -> Estimator:
+    """`km-rls-turn` for the orientation stage (`core.orientation.turn_rls`: the contrasts
+    linear in the rotation matrix, carried exactly by every turn): the best orientation
+    estimator of `eyefuse reproduce orientation` (docs/orientation.md)."""
+    from ..methods import make_estimator
+
+    return make_estimator("km-rls-turn")
 
 
 def orientation_config(
