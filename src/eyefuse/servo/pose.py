@@ -63,7 +63,8 @@ def rotation_rls() -> Estimator:
 def turn_rls() -> Estimator:
     """`km-rls-turn` for the orientation stage (`core.orientation.turn_rls`: the contrasts
     linear in the rotation matrix, carried exactly by every turn): the best orientation
-    estimator of `eyefuse reproduce orientation` (docs/orientation.md)."""
+    estimator of `eyefuse reproduce orientation` with well-measured test poses (20° test
+    turns at σ ≤ √5 px); with noisier ones `rotation_rls` is the safer (docs/orientation.md)."""
     from ..methods import make_estimator
 
     return make_estimator("km-rls-turn")

@@ -20,7 +20,10 @@ of M); the symmetric traceless part of M (5 numbers per row) is the curvature it
 forget (κ), and here it is estimated. Measured (docs/orientation.md, the study's 1000
 runs, σ = √5 px): 1.16× (J = 2) and 1.17× (J = 3) the calibrated bound after 50 turns
 against `km-rls`'s 1.25× and 1.26×; `km-rls` comes near its affine bound (1.03-1.05×) only
-in a world whose contrasts are affine in the turn.
+in a world whose contrasts are affine in the turn. Not everywhere better: with nine
+unknowns a row, four test poses and a zero-mean curvature prior, its first Jacobians
+are poorer than `km-rls`'s when the test poses are noisy relative to the turn (5°-10°
+test turns at σ = √5 px, or σ = 4.5 px), and there it ends worse and diverges more often.
 
 Per row a 9-state Kalman filter tracks vec(M) at the current orientation (covariance in
 units of σ², as `KnownMotionRLS`):
