@@ -94,6 +94,8 @@ class Arm:
         self._lo = model.jnt_range[:, 0].copy()
         self._hi = model.jnt_range[:, 1].copy()
         self.waypoint_m, self.speed_m_s = waypoint_m, speed_m_s
+        self.waypoint_rad, self.turn_rad_s = np.deg2rad(2.0), 1.0
+        """A turning move's waypoint spacing and speed (`move_by` with an orientation)."""
         self.table = table
         self._flange_to_tool_m = model.site_pos[self._site].copy()  # in the flange's frame
         self.orientation: FloatArray = np.eye(3)
@@ -107,6 +109,12 @@ class Arm:
         """(3,) tool point in the world frame from the current joint angles, m."""
         self._mj.mj_kinematics(self.model, self._scratch_at(self.data.qpos))
         return self._scratch.site_xpos[self._site].copy()
+
+    def tool_orientation(self) -> FloatArray:
+        """(3, 3) the tool point site's axes in the world frame from the current joint
+        angles (columns: its x, y, z)."""
+        self._mj.mj_kinematics(self.model, self._scratch_at(self.data.qpos))
+        return self._scratch.site_xmat[self._site].reshape(3, 3).copy()
 
     def _scratch_at(self, q: FloatArray) -> Any:
         self._scratch.qpos[:] = q
@@ -216,15 +224,24 @@ class Arm:
                     return (k + 1) * m.opt.timestep
         return steps * m.opt.timestep
 
-    def move_by(self, delta_m: FloatArray) -> None:
+    def move_by(self, delta_m: FloatArray, orientation: FloatArray | None = None) -> None:
         """Move the tool point's set-point by `delta_m` (3,) along a straight line, then settle.
 
         The path starts from the current set-point (not the measured pose), so contact
         deflections do not accumulate into the commanded path.
 
+        Args:
+            delta_m: (3,) world-frame translation of the tool point, m.
+            orientation: (3, 3) the tool's orientation at the end of the move (world
+                frame); the tool turns on the shortest path there, about the tool point
+                as it moves, and `self.orientation` becomes it. None: unchanged.
+
         Raises:
             IKError: a waypoint is out of reach.
         """
+        if orientation is not None:
+            self._move_and_turn(np.asarray(delta_m, float), np.asarray(orientation, float))
+            return
         q_start = self.data.ctrl.copy()
         self._mj.mj_kinematics(self.model, self._scratch_at(q_start))
         start = self._scratch.site_xpos[self._site].copy()
@@ -241,6 +258,34 @@ class Arm:
                 self.data.ctrl[:] = q + (q_next - q) * (s / steps_per)
                 self._mj.mj_step(self.model, self.data)
             q = q_next
+        self.settle()
+
+    def _move_and_turn(self, delta_m: FloatArray, orientation: FloatArray) -> None:
+        """`move_by` with a turn: waypoints every `waypoint_m` and every `waypoint_rad`,
+        the orientation interpolated along the rotation's geodesic (scipy's Rotation)."""
+        from scipy.spatial.transform import Rotation
+
+        q_start = self.data.ctrl.copy()
+        self._mj.mj_kinematics(self.model, self._scratch_at(q_start))
+        start = self._scratch.site_xpos[self._site].copy()
+        R0 = np.asarray(self.orientation, dtype=float)
+        turn = Rotation.from_matrix(R0.T @ orientation).as_rotvec()
+        length, angle = float(np.linalg.norm(delta_m)), float(np.linalg.norm(turn))
+        n = max(1, int(np.ceil(length / self.waypoint_m)), int(np.ceil(angle / self.waypoint_rad)))
+        seconds = max(length / self.speed_m_s, angle / self.turn_rad_s) / n
+        steps_per = max(1, round(seconds / self.model.opt.timestep))
+        q = q_start
+        for i in range(1, n + 1):
+            R = R0 @ Rotation.from_rotvec(turn * (i / n)).as_matrix()
+            q_next = self.ik(start + delta_m * (i / n), q, orientation=R)
+            for s in range(1, steps_per + 1):
+                if self.interrupted():
+                    self.hold()
+                    return
+                self.data.ctrl[:] = q + (q_next - q) * (s / steps_per)
+                self._mj.mj_step(self.model, self.data)
+            q = q_next
+        self.orientation = R0 @ Rotation.from_rotvec(turn).as_matrix()
         self.settle()
 
     def hold(self) -> None:

@@ -176,8 +176,20 @@ def _cameras(cfg: SceneConfig) -> str:
     return "".join(out)
 
 
-def build_mjcf(cfg: SceneConfig) -> str:
-    """The scene's MJCF document for `cfg` (compile with `mujoco.MjModel.from_xml_string`)."""
+def build_mjcf(
+    cfg: SceneConfig, tool: str | None = None, block: str | None = None, assets: str = ""
+) -> str:
+    """The scene's MJCF document for `cfg` (compile with `mujoco.MjModel.from_xml_string`).
+
+    Args:
+        cfg: the scene.
+        tool: the tool's bodies and geoms on the flange (default: the ball-tipped peg);
+            it must name the site "tool_point" and the collision geoms "peg" and
+            "peg_shaft" (`scene.arm.Arm`).
+        block: the target's bodies and geoms in the world body (default: the holed cube
+            on its table).
+        assets: further `<asset>` entries (materials) the tool or block use.
+    """
     table = PUMA560
     width = max(c.width for c in cfg.cameras)
     height = max(c.height for c in cfg.cameras)
@@ -211,7 +223,7 @@ def build_mjcf(cfg: SceneConfig) -> str:
   <material name="toolcube" rgba="0.25 0.4 0.8 1" specular="0.2"/>
   <material name="steel" rgba="0.6 0.62 0.66 1" specular="0.5"/>
   <material name="arm" rgba="0.82 0.82 0.78 1" specular="0.2"/>
-  <material name="joint" rgba="0.35 0.35 0.38 1" specular="0.2"/>
+  <material name="joint" rgba="0.35 0.35 0.38 1" specular="0.2"/>{assets}
 </asset>
 <default>
   <geom contype="0" conaffinity="0" friction="0.3 0.005 0.0001" solref="0.002 1"/>
@@ -227,9 +239,9 @@ def build_mjcf(cfg: SceneConfig) -> str:
   <geom name="floor" type="plane" size="4 4 0.1" pos="0 0 {-SHOULDER_HEIGHT_M}" material="floor"/>
   <geom type="cylinder" size="0.11 {SHOULDER_HEIGHT_M / 2:.6g}"
     pos="0 0 {-SHOULDER_HEIGHT_M / 2:.6g}" material="joint"/>
-  {_holed_cube(cfg)}
+  {_holed_cube(cfg) if block is None else block}
   {_cameras(cfg)}
-  {_arm(table)}{_tool(cfg)}{close}
+  {_arm(table)}{_tool(cfg) if tool is None else tool}{close}
 </worldbody>
 <actuator>{actuators}</actuator>
 </mujoco>

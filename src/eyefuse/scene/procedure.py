@@ -204,9 +204,11 @@ INSERTION_TRAVEL_MM = 120.0
 class PegInHoleWorld(World, Protocol):
     """A world that can make the procedure's last step, the force-guarded insertion."""
 
-    def insert(self, max_travel_mm: float = INSERTION_TRAVEL_MM) -> InsertionResult:
-        """Move straight down (task +z) until the contact force threshold, at most
-        `max_travel_mm`; say how it ended."""
+    def insert(
+        self, max_travel_mm: float = INSERTION_TRAVEL_MM, direction: FloatArray | None = None
+    ) -> InsertionResult:
+        """Move straight down (task +z), or along `direction` (3,) (task frame), until the
+        contact force threshold, at most `max_travel_mm`; say how it ended."""
         ...
 
 
@@ -220,8 +222,11 @@ def approach(world: World, procedure: ProcedureConfig) -> ServoResult:
     return servo(world, make_estimator(procedure.estimator), procedure.servo_config())
 
 
-def insert(world: PegInHoleWorld, approached: ServoResult) -> InsertionResult | None:
-    """The procedure's last step: the force-guarded move straight down into the hole.
+def insert(
+    world: PegInHoleWorld, approached: ServoResult, direction: FloatArray | None = None
+) -> InsertionResult | None:
+    """The procedure's last step: the force-guarded move into the hole, straight down or
+    along `direction` (3,), task frame (the keyed peg: the hole's axis as estimated).
 
     Only after an approach that converged: a stopped, diverged or unconverged approach
     (a camera lost, the arm misbehaving, I_max reached) leaves the arm where it is (None),
@@ -230,7 +235,9 @@ def insert(world: PegInHoleWorld, approached: ServoResult) -> InsertionResult | 
     """
     if not Status(int(approached.status[0])).converged:
         return None
-    return world.insert(INSERTION_TRAVEL_MM)
+    if direction is None:
+        return world.insert(INSERTION_TRAVEL_MM)
+    return world.insert(INSERTION_TRAVEL_MM, direction)
 
 
 @dataclass(frozen=True)
@@ -268,17 +275,22 @@ class RobotInsertion(WorldWrapper):
         super().__init__(world)
         self.scene = scene
 
-    def insert(self, max_travel_mm: float = INSERTION_TRAVEL_MM) -> InsertionResult:
-        """The guarded move straight down; inserted when the tool point went at least half
-        the hole's depth below its top face (NaN depth and force: the robot did not make
-        the move, e.g. it stopped answering; the world says why)."""
+    def insert(
+        self, max_travel_mm: float = INSERTION_TRAVEL_MM, direction: FloatArray | None = None
+    ) -> InsertionResult:
+        """The guarded move straight down (or along `direction`, task frame); inserted when
+        the tool point went at least half the hole's depth below its top face (NaN depth
+        and force: the robot did not make the move, e.g. it stopped answering; the world
+        says why)."""
         from .world import InsertionResult
 
         hole = np.asarray(self.scene.hole_mm)
         start = np.asarray(self.world.position_mm(), dtype=float).reshape(3)
         lateral = float(np.linalg.norm((start - hole)[:2]))
         world: _GuardedWorld = self.world  # type: ignore[assignment]
-        done = world.guarded_move(np.array([0.0, 0.0, max_travel_mm]), self.scene.contact_force_n)
+        down = np.array([0.0, 0.0, 1.0]) if direction is None else np.asarray(direction, float)
+        delta = max_travel_mm * down / np.linalg.norm(down)
+        done = world.guarded_move(delta, self.scene.contact_force_n)
         if done is None:
             return InsertionResult(False, math.nan, lateral, math.nan)
         depth = float(done.position_mm[2] - hole[2])

@@ -29,10 +29,25 @@ from .mjcf import build_mjcf
 if TYPE_CHECKING:
     from .survey import MarkingReport
 
-__all__ = ["InsertionResult", "MarkingError", "SceneWorld", "StageTimes"]
+__all__ = ["InsertionResult", "MarkingError", "SceneWorld", "StageTimes", "camera_generators"]
 
 FloatArray = NDArray[np.float64]
 Image = NDArray[np.uint8]
+
+
+def camera_generators(rng: np.random.Generator, n_cameras: int) -> list[np.random.Generator]:
+    """Each camera's image-noise generator: camera j's is the j-th child of `rng`'s seed
+    sequence (`scene.cameras.camera_noise`), derived without spawning: `spawn` would count
+    the children on the caller's SeedSequence, so a second world built on the same
+    sequence (table4 runs both procedures of a run on one) would get other noise in one
+    process than in two."""
+    seq = rng.bit_generator.seed_seq
+    if isinstance(seq, np.random.SeedSequence):  # what default_rng gives
+        return [
+            np.random.default_rng(np.random.SeedSequence(seq.entropy, spawn_key=(*seq.spawn_key, j)))
+            for j in range(n_cameras)
+        ]
+    return rng.spawn(n_cameras)  # another seed sequence: numpy's own spawn
 
 
 class MarkingError(EyefuseError):
@@ -107,20 +122,7 @@ class SceneWorld:
     ) -> None:
         mj = self._mj = import_mujoco()
         self.config = config
-        # camera j's generator is the j-th child of rng's seed sequence, derived without
-        # spawning: `spawn` would count the children on the caller's SeedSequence, so a
-        # second world built on the same sequence (table4 runs both procedures of a run
-        # on one) would get other noise in one process than in two
-        seq = rng.bit_generator.seed_seq
-        if isinstance(seq, np.random.SeedSequence):  # what default_rng gives
-            self._noise = [
-                np.random.default_rng(
-                    np.random.SeedSequence(seq.entropy, spawn_key=(*seq.spawn_key, j))
-                )
-                for j in range(config.n_cameras)
-            ]
-        else:  # another seed sequence: numpy's own spawn (it counts on the caller's)
-            self._noise = rng.spawn(config.n_cameras)
+        self._noise = camera_generators(rng, config.n_cameras)
         self.model = mj.MjModel.from_xml_string(build_mjcf(config))
         self.data = mj.MjData(self.model)
         self.arm = Arm(mj, self.model, self.data)
@@ -269,8 +271,11 @@ class SceneWorld:
         p_w = task_to_world(np.atleast_2d(p_task_mm), self.config.task_origin_mm)
         return self.rig.project(self.data, j, p_w)
 
-    def insert(self, max_travel_mm: float = 120.0) -> InsertionResult:
-        """Force-guarded move straight down (task +z) until the contact force threshold.
+    def insert(
+        self, max_travel_mm: float = 120.0, direction: FloatArray | None = None
+    ) -> InsertionResult:
+        """Force-guarded move straight down (task +z), or along `direction` (3,), task
+        frame, until the contact force threshold.
 
         Returns:
             The outcome measured from ground truth.
@@ -278,7 +283,7 @@ class SceneWorld:
         t0 = time.perf_counter()
         hole = np.asarray(self.config.hole_mm)
         lateral = float(np.linalg.norm((self.tool_true_mm() - hole)[:2]))
-        down_w = R_TASK @ np.array([0.0, 0.0, 1.0])
+        down_w = R_TASK @ (np.array([0.0, 0.0, 1.0]) if direction is None else direction)
         res = self.arm.guarded_move(down_w, max_travel_mm / 1000.0, self.config.contact_force_n)
         self.times.control_s += time.perf_counter() - t0
         depth = float(self.tool_true_mm()[2] - hole[2])

@@ -21,6 +21,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
+from numpy.typing import NDArray
 
 from ..core.estimators.base import Estimator
 from ..core.health import HealthSettings
@@ -32,6 +33,8 @@ from ..world import PoseWorld
 from .config import ServoConfig
 from .loop import servo
 from .result import ServoResult
+
+FloatArray = NDArray[np.float64]
 
 __all__ = [
     "ORIENTATION_HEALTH",
@@ -102,7 +105,8 @@ def orientation_config(
 
 @dataclass(frozen=True)
 class PoseResult:
-    """The three stages' results (`stages[1]` the orientation stage; its "mm" are deg)."""
+    """The stages' results: position, orientation (its "mm" are degrees), a second
+    orientation stage where one was asked for, position."""
 
     stages: tuple[ServoResult, ...]
 
@@ -113,7 +117,8 @@ class PoseResult:
 
     @property
     def orientation(self) -> ServoResult:
-        return self.stages[1]
+        """The last orientation stage."""
+        return self.stages[-2]
 
 
 def pose_servo(
@@ -122,6 +127,8 @@ def pose_servo(
     orientation_estimator: Callable[[], Estimator],
     position: ServoConfig | None = None,
     orientation: ServoConfig | None = None,
+    position_in_frame: Callable[[FloatArray], ServoConfig] | None = None,
+    refine_orientation: Callable[[PoseWorld], PoseWorld] | None = None,
 ) -> PoseResult:
     """Bring the tool's pose to the goal pose in every run (the module docstring).
 
@@ -132,6 +139,14 @@ def pose_servo(
             frame (stage 1 uses it in the tool's start frame, stage 3 in the frame the
             orientation stage reached).
         orientation: the orientation stage's (`orientation_config()` by default).
+        position_in_frame: the position stages' settings for the frame their moves are
+            given in ((B, 3, 3), tool to base, as the robot reports it when the stage
+            starts), e.g. with the workspace box turned into that frame; None: `position`
+            in both.
+        refine_orientation: after the orientation stage, called with `world`; a second
+            orientation stage then runs on the world it returns (e.g. the goal contrasts
+            corrected for the perspective of Δc, measured where the first stage left the
+            tool: `core.orientation.offset`); None: no second stage.
 
     Returns:
         The stages' `ServoResult`s; every stage runs every run (a run's statuses say how
@@ -139,7 +154,16 @@ def pose_servo(
     """
     position = position or ServoConfig()
     orientation = orientation or orientation_config()
-    first = servo(ToolFrameView(world), position_estimator(), position)
-    turn = servo(OrientationView(world), orientation_estimator(), orientation)
-    final = servo(ToolFrameView(world), position_estimator(), replace(position, retest_after=None))
-    return PoseResult((first, turn, final))
+
+    def settings(view: ToolFrameView) -> ServoConfig:
+        return position if position_in_frame is None else position_in_frame(view.frame)
+
+    view = ToolFrameView(world)
+    first = servo(view, position_estimator(), settings(view))
+    turns = [servo(OrientationView(world), orientation_estimator(), orientation)]
+    if refine_orientation is not None:
+        turning = OrientationView(refine_orientation(world))
+        turns.append(servo(turning, orientation_estimator(), orientation))
+    view = ToolFrameView(world)
+    final = servo(view, position_estimator(), replace(settings(view), retest_after=None))
+    return PoseResult((first, *turns, final))

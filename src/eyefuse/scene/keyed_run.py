@@ -1,0 +1,234 @@
+"""The keyed-peg procedure (issue 11): `pose_servo` on the keyed scene, then the guarded
+insertion along the estimated hole axis.
+
+1. The marks are found in every camera's first image (each track point by its hue).
+2. `servo.pose.pose_servo`: the tool point to Δc in the tool's frame (the peg's tip 50 mm
+   above the hole along the tool's axis), the tool's frame turned onto the target's (the
+   orientation stage on the track points' contrasts), the tool point to Δc again, now in
+   the target's frame. The position stages are the scene's `km-rls` procedure (test moves
+   35 mm z first, new test moves after 9 iterations, covariance stop); the workspace box
+   applies to where the arm reports the tool point, in the frame of the stage's moves
+   (`inner_box`).
+3. Before the orientation stage, the goal contrasts are corrected for the perspective of
+   the offset Δc (`core.orientation.offset`): the tool's marks are Δc from the target's,
+   so a camera sees them from another direction, which contrasts cannot tell from a turn.
+4. The force-guarded insertion along the tool's z axis as the robot reports it: the hole's
+   axis as the orientation stage estimated it (`procedure.insert`).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
+
+import msgspec
+import numpy as np
+from numpy.typing import NDArray
+
+from ..core.orientation.termination import RotationStep
+from ..core.safety import SafetyLimits
+from ..core.status import Status
+from ..core.termination import Termination
+from ..methods import make_estimator
+from ..servo import ServoConfig
+from ..servo.pose import PoseResult, orientation_config, pose_servo
+from .keyed import GOAL_ABOVE_MM, BlockPose, goal_offset_mm
+
+if TYPE_CHECKING:
+    from .config import DemoConfig
+
+__all__ = ["KeyedResult", "inner_box", "keyed_settings", "run_keyed"]
+
+FloatArray = NDArray[np.float64]
+
+ORIENTATION_STOP = Termination((RotationStep(0.05, count=3),), 40)
+"""The orientation stage stops when three correction turns in a row were each under
+0.05°, after 40 turns at the latest."""
+
+
+def inner_box(
+    lo: FloatArray, hi: FloatArray, frame: FloatArray, at: FloatArray
+) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """A box in `frame`'s coordinates about the point `at` whose every point lies in the
+    task box [lo, hi]: the task box's half-widths h scaled by the largest s <= 1 for which
+    the turned box fits about `at` (its task half-extent is |R| s h).
+
+    Args:
+        lo, hi: (3,) the box's corners, task frame, mm.
+        frame: (3, 3) the stage's frame (its axes in task coordinates).
+        at: (3,) where the stage starts, task frame, mm (inside the box).
+    """
+    lo, hi, at = np.asarray(lo, float), np.asarray(hi, float), np.asarray(at, float)
+    half, margin = (hi - lo) / 2, np.minimum(hi - at, at - lo)
+    R = np.asarray(frame, float)
+    s = float(np.clip(np.min(margin / (np.abs(R) @ half)), 0.0, 1.0))
+    c = R.T @ at
+    return tuple(map(float, c - s * half)), tuple(map(float, c + s * half))  # type: ignore[return-value]
+
+
+def keyed_settings(config: DemoConfig) -> tuple[ServoConfig, ServoConfig]:
+    """The position stages' settings (`config.procedure` with Δc = `goal_offset_mm()`) and
+    the orientation stage's (20° test turns, 4 frames a pose, `ORIENTATION_STOP`)."""
+    proc = msgspec.structs.replace(config.procedure, goal_offset_mm=goal_offset_mm())
+    return proc.servo_config(), orientation_config(termination=ORIENTATION_STOP)
+
+
+@dataclass(frozen=True)
+class KeyedResult:
+    """One keyed-peg run, measured against the scene's ground truth.
+
+    Attributes:
+        status: how the last position stage ended (the orientation stage's:
+            `orientation_status`).
+        iterations: correction moves of the three stages.
+        residual_mm: |m − (g + R_g Δc)|, the tool point from its goal, mm.
+        tip_residual_mm: the peg's tip from its goal (50 mm above the hole on its axis), mm.
+        orientation_error_deg: the angle between the tool's and the target's frames, deg.
+        lateral_mm: the tip's distance from the hole's axis before the insertion, mm.
+        end_offset_mm: (3,) m − (g + R_g Δc), task frame, mm.
+        inserted, depth_mm, contact_force_n: the insertion (depth of the tip below the
+            hole's top face along its axis).
+        valid_fraction: (J, 2K) share of frames each camera saw each point in.
+        seconds: wall-clock seconds per stage.
+        tool_px: (T, J, 2) tracked tool point in every frame, px.
+        target_px: (J, 2) tracked target point in the last frame, px.
+        goal_px: (J, 2) the last position stage's goal image, px.
+        first_images, last_images: J images (RGB) when asked for.
+    """
+
+    status: Status
+    orientation_status: Status
+    iterations: tuple[int, ...]
+    residual_mm: float
+    tip_residual_mm: float
+    orientation_error_deg: float
+    lateral_mm: float
+    end_offset_mm: FloatArray
+    inserted: bool
+    depth_mm: float
+    contact_force_n: float
+    valid_fraction: FloatArray
+    seconds: dict[str, float]
+    tool_px: FloatArray
+    target_px: FloatArray
+    goal_px: FloatArray
+    first_images: list[NDArray[np.uint8]]
+    last_images: list[NDArray[np.uint8]]
+
+
+def run_keyed(
+    config: DemoConfig,
+    block: BlockPose,
+    rng: np.random.Generator,
+    keep_images: bool = False,
+    correct_perspective: bool = True,
+) -> KeyedResult:
+    """Run the keyed-peg procedure once in the physics scene (the module docstring).
+
+    Args:
+        config: scene (cameras, start, the hole's centre), tracking, and the position
+            stages' procedure (its estimator, gain, stopping rule, test moves, box; its
+            Δc is replaced by the keyed peg's).
+        block: the block's pose.
+        rng: the image noise.
+        keep_images: keep the first and last images.
+        correct_perspective: correct the orientation stage's goal for Δc's perspective.
+
+    Raises:
+        ConfigError: the procedure's estimator needs true cameras.
+        MarkingError, IKError, MeasurementError: as the scene and the servo raise them.
+    """
+    from ..core.orientation.offset import offset_corrected
+    from .keyed_world import KeyedWorld
+    from .procedure import insert
+
+    t0 = time.perf_counter()
+    position, orientation = keyed_settings(config)
+    proc = config.procedure
+    lo, hi = proc.workspace_min_mm, proc.workspace_max_mm
+
+    def in_frame(frame: FloatArray) -> ServoConfig:
+        at = world.position_mm()[0]
+        if np.allclose(frame[0], np.eye(3), atol=1e-6):  # the start frame: the task box
+            return position
+        low, high = inner_box(np.asarray(lo), np.asarray(hi), frame[0], at)
+        box = SafetyLimits(workspace_min_mm=low, workspace_max_mm=high)
+        return replace(position, safety=replace(position.safety, **_box(box)))
+
+    def turning(world: KeyedWorld) -> KeyedWorld:
+        return offset_corrected(world, goal_offset_mm(), test_mm=35.0, frames=4)  # type: ignore[arg-type, return-value]
+
+    with KeyedWorld(config.scene, block, rng, config.tracking) as world:
+        t_setup = time.perf_counter()
+        result: PoseResult = pose_servo(
+            world,  # type: ignore[arg-type]
+            lambda: make_estimator(proc.estimator),
+            lambda: make_estimator("km-rls-rotation"),
+            position,
+            orientation,
+            position_in_frame=in_frame,
+            refine_orientation=turning if correct_perspective else None,  # type: ignore[arg-type]
+        )
+        t_servo = time.perf_counter()
+        hole = np.asarray(config.scene.hole_mm, dtype=float)
+        R_g = world.target_rotation
+        goal = hole + R_g @ np.asarray(goal_offset_mm())
+        offset = world.tool_true_mm() - goal
+        tip_goal = hole - GOAL_ABOVE_MM * R_g[:, 2]
+        tip_residual = float(np.linalg.norm(world.tip_true_mm() - tip_goal))
+        angle = world.orientation_error_deg()
+        last = list(world.frames.last)
+        final = result.position
+        goal_px = final.log.goal_px[-1, 0]
+        axis = world.orientation()[0][:, 2]  # the hole's axis as the tool now has it
+        converged = Status(int(result.orientation.status[0])).converged
+        insertion = insert(world, final, axis) if converged else None
+        t_insert = time.perf_counter()
+        obs = world.observations
+        tool_px = np.stack([o.tool_px[0, :, 0] for o in obs])
+        seen = np.stack([np.concatenate([o.tool_valid[0], o.target_valid[0]], axis=1) for o in obs])
+        times = world.times
+        return KeyedResult(
+            status=Status(int(final.status[0])),
+            orientation_status=Status(int(result.orientation.status[0])),
+            iterations=tuple(int(s.iterations[0]) for s in result.stages),
+            residual_mm=float(np.linalg.norm(offset)),
+            tip_residual_mm=tip_residual,
+            orientation_error_deg=angle,
+            lateral_mm=_lateral(world.tip_true_mm(), hole, R_g)
+            if insertion is None
+            else insertion.lateral_mm,
+            end_offset_mm=offset,
+            inserted=insertion is not None and insertion.inserted,
+            depth_mm=insertion.depth_mm if insertion is not None else math.nan,
+            contact_force_n=float(insertion.force_n) if insertion is not None else math.nan,
+            valid_fraction=seen.mean(axis=0),
+            seconds={
+                "setup": t_setup - t0,
+                "servo": t_servo - t_setup,
+                "insertion": t_insert - t_servo,
+                "render": times.render_s,
+                "track": times.track_s,
+                "control": times.control_s,
+                "frames": float(times.frames),
+            },
+            tool_px=tool_px,
+            target_px=obs[-1].target_px[0, :, 0],
+            goal_px=goal_px,
+            first_images=list(world.frames.first) if keep_images else [],
+            last_images=last if keep_images else [],
+        )
+
+
+def _lateral(tip: FloatArray, hole: FloatArray, R_g: FloatArray) -> float:
+    """The tip's distance from the hole's axis, mm."""
+    d = tip - hole
+    axis = R_g[:, 2]
+    return float(np.linalg.norm(d - (d @ axis) * axis))
+
+
+def _box(box: SafetyLimits) -> dict[str, object]:
+    return {"workspace_min_mm": box.workspace_min_mm, "workspace_max_mm": box.workspace_max_mm}
+

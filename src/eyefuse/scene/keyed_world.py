@@ -1,0 +1,279 @@
+"""KeyedWorld: the MuJoCo PUMA with the keyed peg and the posed block, as a `PoseWorld`.
+
+B = 1 run, J rendered cameras, K = 3 track points on the tool and on the block
+(`scene.keyed`), each point marked by its hue in the first image that shows it whole
+and then tracked by its own template, with its own validity. The robot moves the tool
+point (task frame, mm) and turns the tool about it (a rotation vector in the tool's
+frame, degrees) through `Arm.move_by(..., orientation=R)`; it reports its position and
+orientation from its joint encoders. Ground truth (`tool_true_mm`, `target_rotation`,
+`orientation_error_deg`, `tip_true_mm`) serves evaluation only.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .._optional import import_mujoco
+from ..vision.detect import detect_mark
+from ..vision.marks import MAX_TARGET_HOLE_OFFSET, TARGET_SEARCH_PX
+from ..vision.template import TemplateTracker, TrackerConfig
+from ..world import Observation, PointsObservation
+from .arm import Q_SEED, Arm
+from .cameras import CameraRig
+from .frames import R_TASK, task_to_world, world_to_task
+from .keyed import (
+    HOLE_DEPTH_MM,
+    TARGET_COLOURS,
+    TIP_MM,
+    TOOL_COLOURS,
+    BlockPose,
+    HueMark,
+    block_xml,
+    keyed_assets,
+    mark_layout_mm,
+    tool_xml,
+)
+from .mjcf import build_mjcf
+from .world import InsertionResult, MarkingError, StageTimes, _Frames, camera_generators
+
+if TYPE_CHECKING:
+    from .config import SceneConfig
+
+__all__ = ["KeyedWorld"]
+
+FloatArray = NDArray[np.float64]
+Image = NDArray[np.uint8]
+
+
+class _PointTracker:
+    """One track point in one camera: marked when first seen whole, then tracked."""
+
+    def __init__(self, colour: HueMark, tracking: TrackerConfig, static: bool, ring: bool):
+        self.colour, self.tracking, self.static, self.ring = colour, tracking, static, ring
+        self.tracker: TemplateTracker | None = None
+
+    def track(self, image: Image) -> tuple[FloatArray, bool]:
+        if self.tracker is None:
+            blob = detect_mark(image, self.colour)
+            whole = blob is not None and not blob.touches_border
+            if whole and self.ring:  # a frame around the hole, seen closed and concentric
+                whole = blob is not None and blob.hole_offset < MAX_TARGET_HOLE_OFFSET
+            if whole and blob is not None:
+                search = TARGET_SEARCH_PX if self.static else None
+                self.tracker = TemplateTracker(
+                    image, blob.centre_px, blob.size_px, self.colour, self.tracking, search
+                )
+            return np.full(2, np.nan), False  # it counts from the next frame on
+        result = self.tracker.track(image)
+        return (result.position_px if result.valid else np.full(2, np.nan)), result.valid
+
+
+class KeyedWorld:
+    """The keyed-peg scene as a `PoseWorld` with one run (see the module docstring).
+
+    Args:
+        config: the scene (cameras, start of the tool point, the hole's centre, the
+            contact force threshold); its peg and hole sizes are the round peg's and
+            are not used (`scene.keyed` has the keyed ones).
+        block: the block's pose.
+        rng: the image noise (camera j draws from the j-th child, as `SceneWorld`).
+        tracking: the template trackers' parameters.
+
+    Raises:
+        MarkingError: fewer than two cameras see the tool point and the target point in
+            their first images.
+    """
+
+    def __init__(
+        self,
+        config: SceneConfig,
+        block: BlockPose,
+        rng: np.random.Generator,
+        tracking: TrackerConfig | None = None,
+    ) -> None:
+        mj = self._mj = import_mujoco()
+        self.config, self.block = config, block
+        self._noise = camera_generators(rng, config.n_cameras)
+        hole_w = task_to_world(config.hole_mm, config.task_origin_mm)
+        xml = build_mjcf(config, tool=tool_xml(), block=block_xml(hole_w, block), assets=keyed_assets())
+        self.model = mj.MjModel.from_xml_string(xml)
+        self.data = mj.MjData(self.model)
+        self.arm = Arm(mj, self.model, self.data)
+        self.arm.orientation = R_TASK.copy()  # the peg down, tool axes along the task's
+        self.times = StageTimes()
+        self.target_rotation = block.rotation()
+        self.layout_mm = mark_layout_mm()
+        t0 = time.perf_counter()
+        self.arm.reset(self.arm.ik(task_to_world(config.start_mm, config.task_origin_mm), Q_SEED))
+        self.arm.settle()
+        self.times.control_s += time.perf_counter() - t0
+        self.rig = CameraRig(mj, self.model, config.cameras)
+        self.frames = _Frames()
+        self.observations: list[PointsObservation] = []
+        tracking = tracking or TrackerConfig()
+        self._points = [
+            [_PointTracker(c, tracking, False, False) for c in TOOL_COLOURS]
+            + [_PointTracker(c, tracking, True, k == 0) for k, c in enumerate(TARGET_COLOURS)]
+            for _ in range(config.n_cameras)
+        ]
+        try:
+            self.frames.first = self._track(self.render_all())[2]
+            self.frames.last = self.frames.first
+            seen = [
+                t[0].tracker is not None and t[len(TOOL_COLOURS)].tracker is not None
+                for t in self._points
+            ]
+            if sum(seen) < 2:
+                raise MarkingError(
+                    "the tool point and the target point must be found in at least two "
+                    f"cameras' first images (found in cameras {np.flatnonzero(seen).tolist()}); "
+                    "move the cameras or the start position"
+                )
+        except BaseException:
+            self.rig.close()
+            raise
+
+    # --- context --------------------------------------------------------------------
+
+    def __enter__(self) -> KeyedWorld:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Release the renderers."""
+        self.rig.close()
+
+    # --- the PoseWorld protocol -----------------------------------------------------
+
+    @property
+    def n_runs(self) -> int:
+        return 1
+
+    @property
+    def n_cameras(self) -> int:
+        return self.config.n_cameras
+
+    @property
+    def n_points(self) -> int:
+        return len(TOOL_COLOURS)
+
+    def render_all(self) -> list[Image]:
+        """One image from every camera at the current state."""
+        t0 = time.perf_counter()
+        q = self.data.qpos
+        images = [self.rig.render_at(q, j, self._noise[j]) for j in range(self.n_cameras)]
+        self.times.render_s += time.perf_counter() - t0
+        self.times.frames += 1
+        return images
+
+    def _track(self, images: list[Image]) -> tuple[FloatArray, NDArray[np.bool_], list[Image]]:
+        t0 = time.perf_counter()
+        K, J = self.n_points, self.n_cameras
+        px = np.full((J, 2 * K, 2), np.nan)
+        ok = np.zeros((J, 2 * K), dtype=bool)
+        for j, image in enumerate(images):
+            for k, point in enumerate(self._points[j]):
+                px[j, k], ok[j, k] = point.track(image)
+        self.times.track_s += time.perf_counter() - t0
+        return px, ok, images
+
+    def observe_points(self) -> PointsObservation:
+        """Render every camera and track every point in each image."""
+        px, ok, images = self._track(self.render_all())
+        self.frames.last = images
+        K = self.n_points
+        obs = PointsObservation(
+            px[None, :, :K], px[None, :, K:], ok[None, :, :K], ok[None, :, K:]
+        )
+        self.observations.append(obs)
+        return obs
+
+    def observe(self) -> Observation:
+        """A frame of point 0 of each mark (the tool point and the target point)."""
+        p = self.observe_points()
+        return Observation(
+            p.tool_px[:, :, 0], p.target_px[:, :, 0], p.tool_valid[:, :, 0], p.target_valid[:, :, 0]
+        )
+
+    def move(self, delta_mm: FloatArray, active: NDArray[np.bool_]) -> None:
+        """Move the tool point by `delta_mm` (1, 3), task frame, mm, and settle."""
+        if not bool(np.asarray(active).reshape(-1)[0]):
+            return
+        t0 = time.perf_counter()
+        self.arm.move_by(R_TASK @ np.asarray(delta_mm, dtype=float).reshape(3) / 1000.0)
+        self.times.control_s += time.perf_counter() - t0
+        self.times.moves += 1
+
+    def rotate(self, rotvec_deg: FloatArray, active: NDArray[np.bool_]) -> None:
+        """Turn the tool about the tool point by `rotvec_deg` (1, 3), a rotation vector in
+        the tool's frame, degrees, and settle."""
+        if not bool(np.asarray(active).reshape(-1)[0]):
+            return
+        from scipy.spatial.transform import Rotation
+
+        t0 = time.perf_counter()
+        turn = Rotation.from_rotvec(np.deg2rad(np.asarray(rotvec_deg, float).reshape(3)))
+        commanded = np.asarray(self.arm.orientation) @ turn.as_matrix()
+        self.arm.move_by(np.zeros(3), orientation=commanded)
+        self.times.control_s += time.perf_counter() - t0
+        self.times.moves += 1
+
+    def position_mm(self) -> FloatArray:
+        """(1, 3) the tool point from the joint encoders, task frame, mm."""
+        return world_to_task(self.arm.tool_point_m(), self.config.task_origin_mm)[None, :]
+
+    def orientation(self) -> FloatArray:
+        """(1, 3, 3) the tool's orientation from the joint encoders (tool to task frame)."""
+        return (R_TASK @ self.arm.tool_orientation())[None]
+
+    # --- the insertion --------------------------------------------------------------
+
+    def insert(
+        self, max_travel_mm: float = 120.0, direction: FloatArray | None = None
+    ) -> InsertionResult:
+        """Force-guarded move along `direction` (task frame; default the tool's own z, the
+        peg's axis as the robot reports it) until the contact force threshold.
+
+        Returns:
+            The outcome measured from ground truth: depth of the tip below the hole's top
+            face along the true hole axis, the tip's distance from that axis at the start.
+        """
+        t0 = time.perf_counter()
+        axis = self.target_rotation[:, 2]
+        hole = np.asarray(self.config.hole_mm, dtype=float)
+        offset = self.tip_true_mm() - hole
+        lateral = float(np.linalg.norm(offset - (offset @ axis) * axis))
+        u = self.orientation()[0][:, 2] if direction is None else np.asarray(direction, float)
+        res = self.arm.guarded_move(
+            R_TASK @ u, max_travel_mm / 1000.0, self.config.contact_force_n
+        )
+        self.times.control_s += time.perf_counter() - t0
+        depth = float((self.tip_true_mm() - hole) @ axis)
+        return InsertionResult(depth >= HOLE_DEPTH_MM / 2, depth, lateral, float(res.force_n))
+
+    # --- evaluation only ------------------------------------------------------------
+
+    def tool_true_mm(self) -> FloatArray:
+        """(3,) the true tool point, task frame, mm (evaluation only)."""
+        return world_to_task(self.arm.tool_point_m(), self.config.task_origin_mm)
+
+    def tip_true_mm(self) -> FloatArray:
+        """(3,) the true centre of the peg's tip, task frame, mm (evaluation only)."""
+        return self.tool_true_mm() + self.orientation()[0] @ np.array([0.0, 0.0, TIP_MM])
+
+    def orientation_error_deg(self) -> float:
+        """The true angle between the tool's frame and the target's, degrees."""
+        R = self.target_rotation.T @ self.orientation()[0]
+        return float(np.rad2deg(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0))))
+
+    def project_true(self, j: int, p_task_mm: FloatArray) -> FloatArray:
+        """(N, 2) true pixel positions of task-frame points in camera j (evaluation only)."""
+        self._mj.mj_forward(self.model, self.data)
+        p_w = task_to_world(np.atleast_2d(p_task_mm), self.config.task_origin_mm)
+        return self.rig.project(self.data, j, p_w)
