@@ -84,9 +84,9 @@ MAX_YAW_DEG = 45.0
 """The block is turned about the vertical by up to this, degrees."""
 MAX_TILT_DEG = 15.0
 """The block is tilted by up to this, degrees."""
-_FLANGE_TO_TOOL_M = 0.110
-"""The tool point (the orange ball) along the flange's z, m; the tip is at 0.155 m, where
-the round peg's tool point is."""
+_FLANGE_TO_TOOL_M = 0.150
+"""The tool point (the orange ball) along the flange's z, m: 65 mm below the tool's cube,
+where cameras above the arm still see it (at 110 mm the cube hid it from the third)."""
 _BALL_M, _COLLAR_M, _DISC_M = 0.008, 0.011, 0.009
 
 
@@ -112,13 +112,11 @@ class HueMark(MarkColour):
 
     hue_deg: float = 0.0
     width_deg: float = 18.0
-    min_saturation: float = 0.65
+    min_saturation: float = 0.3
 
     def feature(self, image: NDArray[np.uint8]) -> NDArray[np.uint8]:
         cv2 = import_cv2()
-        hsv = cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2HSV_FULL).astype(
-            np.float32
-        )
+        hsv = cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2HSV_FULL).astype(np.float32)
         hue = hsv[..., 0] * (360.0 / 256.0)
         distance = np.abs((hue - self.hue_deg + 180.0) % 360.0 - 180.0)
         weight = np.clip(1.0 - distance / self.width_deg, 0.0, 1.0)
@@ -140,7 +138,11 @@ def _hue(name: str, rgb: tuple[float, float, float]) -> tuple[HueMark, str]:
     return HueMark(f"{name} mark", (0.0, 0.0, 0.0), 60, hue_deg=h), " ".join(map(str, rgb))
 
 
-_TOOL = (("orange", (1.0, 0.35, 0.02)), ("yellow", (1.0, 0.95, 0.05)), ("magenta", (0.9, 0.05, 0.9)))
+_TOOL = (
+    ("orange", (1.0, 0.35, 0.02)),
+    ("yellow", (1.0, 0.95, 0.05)),
+    ("magenta", (0.9, 0.05, 0.9)),
+)
 _TARGET = (("green", (0.1, 0.75, 0.2)), ("cyan", (0.05, 0.75, 0.85)), ("blue", (0.1, 0.2, 0.95)))
 _TOOL_HUES = [_hue(n, c) for n, c in _TOOL]
 _TARGET_HUES = [_hue(n, c) for n, c in _TARGET]
@@ -157,6 +159,8 @@ def keyed_assets() -> str:
         for (name, _), (_, rgb) in zip(_TOOL + _TARGET, _TOOL_HUES + _TARGET_HUES, strict=True)
     ]
     rows.append('<material name="key_grey" rgba="0.45 0.46 0.5 1" specular="0.2"/>')
+    # the block is a neutral grey: wood's orange hue lies 12° from the tool point's
+    rows.append('<material name="key_block" rgba="0.62 0.6 0.58 1" specular="0.05"/>')
     return "".join(rows)
 
 
@@ -213,32 +217,35 @@ def _f(values: FloatArray | tuple[float, ...]) -> str:
 
 
 def tool_xml() -> str:
-    """The keyed tool on the flange (z along the approach): flange, grey cube, the square
-    peg (collision geoms "peg", its lower part, and "peg_shaft"), the three balls."""
+    """The keyed tool on the flange (z along the approach): flange, grey cube, a thin rod
+    to the orange ball (the tool point), the square peg below it (collision geoms "peg",
+    the part that goes into the hole, and "peg_shaft"), the two arms with their balls."""
     c = _FLANGE_TO_TOOL_M
     tip = c + TIP_MM / 1000.0
     w = PEG_HALF_MM / 1000.0
-    lower = c + 0.012  # the part of the peg that goes into the hole
+    lower = c + 0.015  # below this the peg may go into the hole
     parts = [
         '<inertial pos="0 0 0.08" mass="0.6" diaginertia="0.001 0.001 0.001"/>',
         '<geom class="tool" type="cylinder" size="0.035 0.005" pos="0 0 0.005"/>',
         '<geom class="tool" type="box" size="0.025 0.025 0.025" pos="0 0 0.06" '
         'material="key_grey"/>',
-        f'<geom class="tool" type="box" size="{w:.6g} {w:.6g} {(tip - 0.085) / 2:.6g}" '
-        f'pos="0 0 {(tip + 0.085) / 2:.6g}" material="steel"/>',
+        f'<geom class="tool" type="cylinder" fromto="0 0 0.085 0 0 {c:.6g}" size="0.0012" '
+        'material="key_grey"/>',
+        f'<geom class="tool" type="box" size="{w:.6g} {w:.6g} {(tip - c) / 2:.6g}" '
+        f'pos="0 0 {(tip + c) / 2:.6g}" material="steel"/>',
         f'<geom name="peg" class="collide" group="3" type="box" '
         f'size="{w:.6g} {w:.6g} {(tip - lower) / 2:.6g}" pos="0 0 {(tip + lower) / 2:.6g}"/>',
-        f'<geom name="peg_shaft" class="collide" group="3" type="box" '
-        f'size="{w:.6g} {w:.6g} {(lower - 0.085) / 2:.6g}" pos="0 0 {(lower + 0.085) / 2:.6g}"/>',
+        f'<geom name="peg_shaft" class="collide" group="3" type="capsule" size="0.0025" '
+        f'fromto="0 0 0.085 0 0 {lower:.6g}"/>',
         f'<geom class="tool" type="sphere" size="{_COLLAR_M}" pos="0 0 {c:.6g}" '
         'material="key_orange"/>',
         f'<site name="tool_point" pos="0 0 {c:.6g}" size="0.002"/>',
     ]
     for (name, _), p in zip(_TOOL[1:], mark_layout_mm()[1:], strict=True):
         end = p / 1000.0  # the tool frame is the flange's, shifted to the tool point
-        parts.append(
+        parts.append(  # the arm leaves the peg below the ball: seen from above, behind it
             f'<geom class="tool" type="capsule" size="0.002" '
-            f'fromto="0 0 {c:.6g} {end[0]:.6g} {end[1]:.6g} {c:.6g}" material="key_grey"/>'
+            f'fromto="0 0 {c + 0.01:.6g} {end[0]:.6g} {end[1]:.6g} {c:.6g}" material="key_grey"/>'
             f'<geom class="tool" type="sphere" size="{_BALL_M}" '
             f'pos="{end[0]:.6g} {end[1]:.6g} {c:.6g}" material="key_{name}"/>'
         )
@@ -259,11 +266,11 @@ def block_xml(hole_world_m: FloatArray, pose: BlockPose) -> str:
     half_x, mid = (L - w) / 2, (L + w) / 2
     geoms = [
         f'<geom class="collide" type="box" size="{half_x:.6g} {L:.6g} {h / 2:.6g}" '
-        f'pos="{s * mid:.6g} 0 {-h / 2:.6g}" material="wood"/>'
+        f'pos="{s * mid:.6g} 0 {-h / 2:.6g}" material="key_block"/>'
         for s in (-1, 1)
     ] + [
         f'<geom class="collide" type="box" size="{w:.6g} {half_x:.6g} {h / 2:.6g}" '
-        f'pos="0 {s * mid:.6g} {-h / 2:.6g}" material="wood"/>'
+        f'pos="0 {s * mid:.6g} {-h / 2:.6g}" material="key_block"/>'
         for s in (-1, 1)
     ]
     plug = (h - depth) / 2

@@ -28,7 +28,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core.orientation.termination import RotationStep
-from ..core.safety import SafetyLimits
 from ..core.status import Status
 from ..core.termination import Termination
 from ..methods import make_estimator
@@ -43,9 +42,17 @@ __all__ = ["KeyedResult", "inner_box", "keyed_settings", "run_keyed"]
 
 FloatArray = NDArray[np.float64]
 
-ORIENTATION_STOP = Termination((RotationStep(0.05, count=3),), 40)
-"""The orientation stage stops when three correction turns in a row were each under
-0.05°, after 40 turns at the latest."""
+ORIENTATION_STOP = Termination((RotationStep(0.1, count=2),), 30)
+"""The orientation stage stops when two correction turns in a row were each under 0.1°,
+after 30 turns at the latest (km-rls's turns at 0.05° never came three in a row)."""
+
+
+CORRECTION_MOVE_MM = 35.0
+"""The move towards the target that measures the perspective of Δc (the peg's tip goes
+from 50 to 15 mm above the hole), mm."""
+ORIENTATION_REFINEMENTS = 2
+"""Orientation stages on the corrected goal images after the first (each measured where
+the stage before left the tool)."""
 
 
 def inner_box(
@@ -82,7 +89,9 @@ class KeyedResult:
     Attributes:
         status: how the last position stage ended (the orientation stage's:
             `orientation_status`).
-        iterations: correction moves of the three stages.
+        iterations: correction moves of each stage (position, orientation, the second
+            orientation stage where the perspective is corrected, position).
+        stages: how each stage ended.
         residual_mm: |m − (g + R_g Δc)|, the tool point from its goal, mm.
         tip_residual_mm: the peg's tip from its goal (50 mm above the hole on its axis), mm.
         orientation_error_deg: the angle between the tool's and the target's frames, deg.
@@ -101,6 +110,7 @@ class KeyedResult:
     status: Status
     orientation_status: Status
     iterations: tuple[int, ...]
+    stages: tuple[str, ...]
     residual_mm: float
     tip_residual_mm: float
     orientation_error_deg: float
@@ -149,27 +159,34 @@ def run_keyed(
     proc = config.procedure
     lo, hi = proc.workspace_min_mm, proc.workspace_max_mm
 
+    frames: list[FloatArray] = []  # the frame of each position stage's moves
+
     def in_frame(frame: FloatArray) -> ServoConfig:
+        frames.append(frame)
         at = world.position_mm()[0]
         if np.allclose(frame[0], np.eye(3), atol=1e-6):  # the start frame: the task box
             return position
         low, high = inner_box(np.asarray(lo), np.asarray(hi), frame[0], at)
-        box = SafetyLimits(workspace_min_mm=low, workspace_max_mm=high)
-        return replace(position, safety=replace(position.safety, **_box(box)))
+        box = replace(position.safety, workspace_min_mm=low, workspace_max_mm=high)
+        return replace(position, safety=box)
 
-    def turning(world: KeyedWorld) -> KeyedWorld:
-        return offset_corrected(world, goal_offset_mm(), test_mm=35.0, frames=4)  # type: ignore[arg-type, return-value]
+    def corrected(world: KeyedWorld) -> KeyedWorld:
+        # the tool point sits R Δc from the target, R the last position stage's frame
+        offset = frames[-1] @ np.asarray(goal_offset_mm())
+        return offset_corrected(world, offset, test_mm=CORRECTION_MOVE_MM, frames=4)  # type: ignore[arg-type, return-value]
 
     with KeyedWorld(config.scene, block, rng, config.tracking) as world:
         t_setup = time.perf_counter()
         result: PoseResult = pose_servo(
-            world,  # type: ignore[arg-type]
+            world,
             lambda: make_estimator(proc.estimator),
             lambda: make_estimator("km-rls-rotation"),
             position,
             orientation,
             position_in_frame=in_frame,
-            refine_orientation=turning if correct_perspective else None,  # type: ignore[arg-type]
+            refine_orientation=corrected if correct_perspective else None,  # type: ignore[arg-type]
+            refinements=ORIENTATION_REFINEMENTS,
+            refine_position=corrected if correct_perspective else None,  # type: ignore[arg-type]
         )
         t_servo = time.perf_counter()
         hole = np.asarray(config.scene.hole_mm, dtype=float)
@@ -181,7 +198,8 @@ def run_keyed(
         angle = world.orientation_error_deg()
         last = list(world.frames.last)
         final = result.position
-        goal_px = final.log.goal_px[-1, 0]
+        J = config.scene.n_cameras
+        goal_px = final.log.goal_px[-1, 0] if len(final.log.goal_px) else np.full((J, 2), np.nan)
         axis = world.orientation()[0][:, 2]  # the hole's axis as the tool now has it
         converged = Status(int(result.orientation.status[0])).converged
         insertion = insert(world, final, axis) if converged else None
@@ -194,6 +212,7 @@ def run_keyed(
             status=Status(int(final.status[0])),
             orientation_status=Status(int(result.orientation.status[0])),
             iterations=tuple(int(s.iterations[0]) for s in result.stages),
+            stages=tuple(Status(int(s.status[0])).name for s in result.stages),
             residual_mm=float(np.linalg.norm(offset)),
             tip_residual_mm=tip_residual,
             orientation_error_deg=angle,
@@ -227,8 +246,3 @@ def _lateral(tip: FloatArray, hole: FloatArray, R_g: FloatArray) -> float:
     d = tip - hole
     axis = R_g[:, 2]
     return float(np.linalg.norm(d - (d @ axis) * axis))
-
-
-def _box(box: SafetyLimits) -> dict[str, object]:
-    return {"workspace_min_mm": box.workspace_min_mm, "workspace_max_mm": box.workspace_max_mm}
-

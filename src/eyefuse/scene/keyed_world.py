@@ -49,6 +49,23 @@ FloatArray = NDArray[np.float64]
 Image = NDArray[np.uint8]
 
 
+def _centroid(
+    colour: HueMark, image: Image, centre: FloatArray, size: NDArray[np.int64]
+) -> FloatArray:
+    """The feature-weighted centroid of a mark in its bounding box (plus a 2 px margin)."""
+    half = np.ceil(np.asarray(size) / 2).astype(int) + 2
+    c = np.rint(centre).astype(int)
+    h, w = image.shape[:2]
+    u0, v0 = max(c[0] - half[0], 0), max(c[1] - half[1], 0)
+    u1, v1 = min(c[0] + half[0] + 1, w), min(c[1] + half[1] + 1, h)
+    f = colour.feature(np.ascontiguousarray(image[v0:v1, u0:u1])).astype(float)
+    total = f.sum()
+    if total <= 0:
+        return centre
+    v, u = np.mgrid[v0:v1, u0:u1]
+    return np.array([(f * u).sum() / total, (f * v).sum() / total])
+
+
 class _PointTracker:
     """One track point in one camera: marked when first seen whole, then tracked."""
 
@@ -63,9 +80,14 @@ class _PointTracker:
             if whole and self.ring:  # a frame around the hole, seen closed and concentric
                 whole = blob is not None and blob.hole_offset < MAX_TARGET_HOLE_OFFSET
             if whole and blob is not None:
+                centre = blob.centre_px
+                if self.static:  # a flat mark: the centroid of its feature (the enclosing
+                    centre = _centroid(self.colour, image, centre, blob.size_px)  # circle's
+                    # centre, right for a ball the shaft hides a sliver of, is set by the
+                    # two or three outermost pixels of a disc seen at a slant)
                 search = TARGET_SEARCH_PX if self.static else None
                 self.tracker = TemplateTracker(
-                    image, blob.centre_px, blob.size_px, self.colour, self.tracking, search
+                    image, centre, blob.size_px, self.colour, self.tracking, search
                 )
             return np.full(2, np.nan), False  # it counts from the next frame on
         result = self.tracker.track(image)
@@ -99,7 +121,9 @@ class KeyedWorld:
         self.config, self.block = config, block
         self._noise = camera_generators(rng, config.n_cameras)
         hole_w = task_to_world(config.hole_mm, config.task_origin_mm)
-        xml = build_mjcf(config, tool=tool_xml(), block=block_xml(hole_w, block), assets=keyed_assets())
+        xml = build_mjcf(
+            config, tool=tool_xml(), block=block_xml(hole_w, block), assets=keyed_assets()
+        )
         self.model = mj.MjModel.from_xml_string(xml)
         self.data = mj.MjData(self.model)
         self.arm = Arm(mj, self.model, self.data)
@@ -188,9 +212,7 @@ class KeyedWorld:
         px, ok, images = self._track(self.render_all())
         self.frames.last = images
         K = self.n_points
-        obs = PointsObservation(
-            px[None, :, :K], px[None, :, K:], ok[None, :, :K], ok[None, :, K:]
-        )
+        obs = PointsObservation(px[None, :, :K], px[None, :, K:], ok[None, :, :K], ok[None, :, K:])
         self.observations.append(obs)
         return obs
 
@@ -250,9 +272,7 @@ class KeyedWorld:
         offset = self.tip_true_mm() - hole
         lateral = float(np.linalg.norm(offset - (offset @ axis) * axis))
         u = self.orientation()[0][:, 2] if direction is None else np.asarray(direction, float)
-        res = self.arm.guarded_move(
-            R_TASK @ u, max_travel_mm / 1000.0, self.config.contact_force_n
-        )
+        res = self.arm.guarded_move(R_TASK @ u, max_travel_mm / 1000.0, self.config.contact_force_n)
         self.times.control_s += time.perf_counter() - t0
         depth = float((self.tip_true_mm() - hole) @ axis)
         return InsertionResult(depth >= HOLE_DEPTH_MM / 2, depth, lateral, float(res.force_n))

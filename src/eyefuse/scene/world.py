@@ -44,7 +44,9 @@ def camera_generators(rng: np.random.Generator, n_cameras: int) -> list[np.rando
     seq = rng.bit_generator.seed_seq
     if isinstance(seq, np.random.SeedSequence):  # what default_rng gives
         return [
-            np.random.default_rng(np.random.SeedSequence(seq.entropy, spawn_key=(*seq.spawn_key, j)))
+            np.random.default_rng(
+                np.random.SeedSequence(seq.entropy, spawn_key=(*seq.spawn_key, j))
+            )
             for j in range(n_cameras)
         ]
     return rng.spawn(n_cameras)  # another seed sequence: numpy's own spawn

@@ -105,10 +105,12 @@ def orientation_config(
 
 @dataclass(frozen=True)
 class PoseResult:
-    """The stages' results: position, orientation (its "mm" are degrees), a second
-    orientation stage where one was asked for, position."""
+    """The stages' results: position, orientation (its "mm" are degrees), the refined
+    orientation stages, position, and the refined position stage where they were asked
+    for (`n_orientation` orientation stages)."""
 
     stages: tuple[ServoResult, ...]
+    n_orientation: int = 1
 
     @property
     def position(self) -> ServoResult:
@@ -118,7 +120,7 @@ class PoseResult:
     @property
     def orientation(self) -> ServoResult:
         """The last orientation stage."""
-        return self.stages[-2]
+        return self.stages[self.n_orientation]
 
 
 def pose_servo(
@@ -129,6 +131,8 @@ def pose_servo(
     orientation: ServoConfig | None = None,
     position_in_frame: Callable[[FloatArray], ServoConfig] | None = None,
     refine_orientation: Callable[[PoseWorld], PoseWorld] | None = None,
+    refinements: int = 1,
+    refine_position: Callable[[PoseWorld], PoseWorld] | None = None,
 ) -> PoseResult:
     """Bring the tool's pose to the goal pose in every run (the module docstring).
 
@@ -143,10 +147,14 @@ def pose_servo(
             given in ((B, 3, 3), tool to base, as the robot reports it when the stage
             starts), e.g. with the workspace box turned into that frame; None: `position`
             in both.
-        refine_orientation: after the orientation stage, called with `world`; a second
-            orientation stage then runs on the world it returns (e.g. the goal contrasts
-            corrected for the perspective of Δc, measured where the first stage left the
-            tool: `core.orientation.offset`); None: no second stage.
+        refine_orientation: after the orientation stage, called with `world`; another
+            orientation stage then runs on the world it returns (e.g. the goal images
+            corrected for the perspective of Δc, measured where the stage before left the
+            tool: `core.orientation.offset`), `refinements` times; None: none.
+        refinements: how many refined orientation stages.
+        refine_position: after the last position stage, called with `world`; a position
+            stage with Δc = 0 then runs on the world it returns (whose goal images carry
+            Δc: `core.orientation.offset`); None: none.
 
     Returns:
         The stages' `ServoResult`s; every stage runs every run (a run's statuses say how
@@ -161,9 +169,15 @@ def pose_servo(
     view = ToolFrameView(world)
     first = servo(view, position_estimator(), settings(view))
     turns = [servo(OrientationView(world), orientation_estimator(), orientation)]
-    if refine_orientation is not None:
+    for _ in range(refinements if refine_orientation is not None else 0):
+        assert refine_orientation is not None
         turning = OrientationView(refine_orientation(world))
         turns.append(servo(turning, orientation_estimator(), orientation))
     view = ToolFrameView(world)
-    final = servo(view, position_estimator(), replace(settings(view), retest_after=None))
-    return PoseResult((first, *turns, final))
+    last = replace(settings(view), retest_after=None)
+    final = [servo(view, position_estimator(), last)]
+    if refine_position is not None:
+        view = ToolFrameView(refine_position(world), view.frame)
+        at_zero = replace(last, goal_offset_mm=(0.0, 0.0, 0.0))
+        final.append(servo(view, position_estimator(), at_zero))
+    return PoseResult((first, *turns, *final), len(turns))

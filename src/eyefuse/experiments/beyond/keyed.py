@@ -86,11 +86,15 @@ def _one_run(task: Run) -> dict[str, Any]:
         res = run_keyed(cfg, block, rng)
     except EyefuseError as error:  # reported as a failed run, never silently dropped
         return {**row, "status": "FAILED", "error": str(error), "inserted": False}
+    except Exception as error:  # a defect: the run fails with its type, the sweep goes on
+        message = f"{type(error).__name__}: {error}"
+        return {**row, "status": "FAILED", "error": message, "inserted": False}
     return {
         **row,
         "status": res.status.name,
         "orientation_status": res.orientation_status.name,
         "iterations": list(res.iterations),
+        "stages": list(res.stages),
         "d": res.residual_mm,
         "tip_mm": res.tip_residual_mm,
         "orientation_error_deg": res.orientation_error_deg,
@@ -134,7 +138,7 @@ def run_keyed_sweep(
 ) -> Report:
     """Run the four series; write keyed.json, keyed.csv and keyed.png into `out_dir`."""
     from msgspec import to_builtins
-    from msgspec.structs import asdict, replace
+    from msgspec.structs import asdict
 
     from ..paper.table4 import series_config
 
@@ -149,15 +153,28 @@ def run_keyed_sweep(
         out, "keyed", {"runs_per_series": runs_per_series, "seed": seed, "base": to_builtins(base)}
     )
     done = run_cells(
-        _one_run, cells, pool or Pool(env=RENDERING), checkpoint, resume, "keyed runs", show_progress
+        _one_run,
+        cells,
+        pool or Pool(env=RENDERING),
+        checkpoint,
+        resume,
+        "keyed runs",
+        show_progress,
     )
     rows = [row for name in cells for row in done[name]]
-    series = [{"series": k + 1, **_stats([r for r in rows if r["series"] == k + 1])} for k in range(SERIES)]
+    series = [
+        {"series": k + 1, **_stats([r for r in rows if r["series"] == k + 1])}
+        for k in range(SERIES)
+    ]
     total = _stats(rows)
     n = len(rows)
     need = DONE["inserted"] * n / 64
     criteria = {
-        "inserted": {"value": total["inserted"], "goal": f">= {need:g} of {n}", "met": total["inserted"] >= need},
+        "inserted": {
+            "value": total["inserted"],
+            "goal": f">= {need:g} of {n}",
+            "met": total["inserted"] >= need,
+        },
         "residual_mm": {"value": total["d"], "goal": "<= 1.0", "met": bool(total["d"] <= 1.0)},
         "orientation_deg": {
             "value": total["orientation_deg"],
@@ -179,7 +196,9 @@ def run_keyed_sweep(
     }
     files = [write_json(out, "keyed", data)]
     files.append(
-        write_csv(out, "keyed", [{k: v for k, v in r.items() if k != "end_offset_mm"} for r in rows])
+        write_csv(
+            out, "keyed", [{k: v for k, v in r.items() if k != "end_offset_mm"} for r in rows]
+        )
     )
     ok = [r for r in rows if r["status"] != "FAILED"]
     if ok:
@@ -196,10 +215,29 @@ def run_keyed_sweep(
             )
         )
     checkpoint.clear()
-    del replace
-    header = ["series", "runs", "d [mm]", "tip [mm]", "orient. [deg]", "p95 [deg]", "lateral", "n_i", "inserted"]
+    header = [
+        "series",
+        "runs",
+        "d [mm]",
+        "tip [mm]",
+        "orient. [deg]",
+        "p95 [deg]",
+        "lateral",
+        "n_i",
+        "inserted",
+    ]
     table = [
-        [s["series"], s["runs"], s["d"], s["tip_mm"], s["orientation_deg"], s["orientation_p95_deg"], s["lateral_mm"], s["n_i"], s["inserted"]]
+        [
+            s["series"],
+            s["runs"],
+            s["d"],
+            s["tip_mm"],
+            s["orientation_deg"],
+            s["orientation_p95_deg"],
+            s["lateral_mm"],
+            s["n_i"],
+            s["inserted"],
+        ]
         for s in [*series, {"series": "mean", **total}]
     ]
     text = (
@@ -207,10 +245,15 @@ def run_keyed_sweep(
         "tip: the peg's tip from 50 mm above the hole; before the insertion)\n"
         + compare_table(header, table)
         + "\ndone: "
-        + ", ".join(f"{k} {v['value']:.3g} ({v['goal']}: {'met' if v['met'] else 'NOT met'})" for k, v in criteria.items())
+        + ", ".join(
+            f"{k} {v['value']:.3g} ({v['goal']}: {'met' if v['met'] else 'NOT met'})"
+            for k, v in criteria.items()
+        )
     )
     if total["failed"]:
-        text += f"\nfailed runs: {total['failed']}: " + "; ".join(sorted({r['error'] for r in rows if r['status'] == 'FAILED'})[:5])
+        text += f"\nfailed runs: {total['failed']}: " + "; ".join(
+            sorted({r["error"] for r in rows if r["status"] == "FAILED"})[:5]
+        )
     return Report(text, tuple(files), data)
 
 
