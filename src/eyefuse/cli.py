@@ -161,6 +161,13 @@ def _parser() -> argparse.ArgumentParser:
         "with --sim: the paper's at its reproduced settings; docs/scene.md)",
     )
     _marking_arguments(demo, "")
+    demo.add_argument(
+        "--task",
+        choices=("peg", "keyed"),
+        default="peg",
+        help="peg: the paper's peg-in-hole (default); keyed: a square peg into a block "
+        "turned and tilted at random, position and orientation (docs/orientation.md)",
+    )
     from .nodes.cli import add_parser as add_node_parser
     from .nodes.replay import __doc__ as replay_doc
     from .nodes.replay import add_arguments as add_replay_arguments
@@ -269,6 +276,8 @@ def _demo(args: argparse.Namespace) -> int:
             args.target or args.tool,
             "only in the in-process scene (not with --sim or --nodes)",
         )
+    if args.task == "keyed":
+        return _keyed_demo(args)
     if args.sim:
         from .errors import ConfigError
         from .experiments.demos import run_sim_demo
@@ -308,6 +317,32 @@ def _demo(args: argparse.Namespace) -> int:
     if marking:
         config = replace(config, marking=replace(config.marking, **marking))
     print(run_demo(config, args.out, args.seed).text())
+    return 0
+
+
+def _keyed_demo(args: argparse.Namespace) -> int:
+    """`eyefuse demo --task keyed`: the in-process scene only."""
+    from msgspec.structs import replace
+
+    from .errors import ConfigError
+    from .experiments.keyed_demo import run_keyed_demo
+
+    for flag, value in (("--sim", args.sim), ("--nodes", args.nodes), ("--ui", args.ui)):
+        if value:
+            raise ConfigError(flag, True, "not with --task keyed (the in-process scene only)")
+    for flag, value in (("--target", args.target), ("--tool", args.tool)):
+        if value is not None:
+            raise ConfigError(flag, value, "not with --task keyed (its marks are found by hue)")
+    config = None
+    if args.config is not None or args.method is not None:
+        from .experiments.beyond.keyed import base_config
+        from .scene.config import load_demo_config
+        from .scene.procedure import with_method
+
+        config = load_demo_config(args.config) if args.config is not None else base_config()
+        if args.method is not None:
+            config = replace(config, procedure=with_method(config.procedure, args.method))
+    print(run_keyed_demo(config, args.out, args.seed).text())
     return 0
 
 

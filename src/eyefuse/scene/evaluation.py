@@ -20,17 +20,31 @@ R^j dc (*goal offset*); they sum to the goal-image share exactly.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
 if TYPE_CHECKING:
-    from .world import SceneWorld
+    from .config import SceneConfig
+
 
 __all__ = ["ErrorBudget", "error_budget"]
 
 FloatArray = NDArray[np.float64]
+
+
+class _Scene(Protocol):
+    """What the budget reads of a scene world (`SceneWorld`, `KeyedWorld`)."""
+
+    config: SceneConfig
+
+    @property
+    def n_cameras(self) -> int: ...
+
+    def tool_true_mm(self) -> FloatArray: ...
+
+    def project_true(self, j: int, p_task_mm: FloatArray) -> FloatArray: ...
 
 
 @dataclass(frozen=True)
@@ -55,7 +69,7 @@ class ErrorBudget:
 
 
 def error_budget(
-    world: SceneWorld,
+    world: _Scene,
     tool_px: FloatArray,
     goal_px: FloatArray,
     goal_mm: FloatArray,
@@ -77,7 +91,7 @@ def error_budget(
     m = world.tool_true_mm()
     cams = [j for j in range(world.n_cameras) if valid[j]]
     if target_px is None:
-        target_px = world.observations[-1].target_px[0]
+        target_px = world.observations[-1].target_px[0]  # type: ignore[attr-defined]
     tool_px, goal_px, target_px = tool_px[cams], goal_px[cams], target_px[cams]
     jac = np.vstack(
         [

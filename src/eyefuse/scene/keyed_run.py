@@ -37,6 +37,7 @@ from .keyed import GOAL_ABOVE_MM, BlockPose, goal_offset_mm
 
 if TYPE_CHECKING:
     from .config import DemoConfig
+    from .evaluation import ErrorBudget
 
 __all__ = ["KeyedResult", "inner_box", "keyed_settings", "run_keyed"]
 
@@ -105,6 +106,9 @@ class KeyedResult:
         target_px: (J, 2) tracked target point in the last frame, px.
         goal_px: (J, 2) the last position stage's goal image, px.
         first_images, last_images: J images (RGB) when asked for.
+        budget: where the tool point's residual comes from (`scene.evaluation`: stop,
+            goal image, tool mark; the goal image's share split into the target mark and
+            the measured offset D), None where the last stage made no iteration.
     """
 
     status: Status
@@ -126,6 +130,7 @@ class KeyedResult:
     goal_px: FloatArray
     first_images: list[NDArray[np.uint8]]
     last_images: list[NDArray[np.uint8]]
+    budget: ErrorBudget | None = None
 
 
 def run_keyed(
@@ -151,6 +156,7 @@ def run_keyed(
         MarkingError, IKError, MeasurementError: as the scene and the servo raise them.
     """
     from ..core.orientation.offset import offset_corrected
+    from .evaluation import error_budget
     from .keyed_world import KeyedWorld
     from .procedure import insert
 
@@ -173,7 +179,7 @@ def run_keyed(
     def corrected(world: KeyedWorld) -> KeyedWorld:
         # the tool point sits R Δc from the target, R the last position stage's frame
         offset = frames[-1] @ np.asarray(goal_offset_mm())
-        return offset_corrected(world, offset, test_mm=CORRECTION_MOVE_MM, frames=4)  # type: ignore[arg-type, return-value]
+        return offset_corrected(world, offset, test_mm=CORRECTION_MOVE_MM, frames=4)  # type: ignore[return-value]
 
     with KeyedWorld(config.scene, block, rng, config.tracking) as world:
         t_setup = time.perf_counter()
@@ -200,6 +206,20 @@ def run_keyed(
         final = result.position
         J = config.scene.n_cameras
         goal_px = final.log.goal_px[-1, 0] if len(final.log.goal_px) else np.full((J, 2), np.nan)
+        budget = None
+        if len(final.log.goal_px):  # where the tool point's residual comes from (evaluation)
+            obs_final = world.observations[-1]
+            used = obs_final.tool_valid[0, :, 0] & obs_final.target_valid[0, :, 0]
+            used &= final.log.weights[-1, 0] > 0
+            if used.sum() >= 2:
+                budget = error_budget(
+                    world,
+                    obs_final.tool_px[0, :, 0],
+                    goal_px,
+                    goal,
+                    used,
+                    obs_final.target_px[0, :, 0],
+                )
         axis = world.orientation()[0][:, 2]  # the hole's axis as the tool now has it
         converged = Status(int(result.orientation.status[0])).converged
         insertion = insert(world, final, axis) if converged else None
@@ -213,6 +233,7 @@ def run_keyed(
             orientation_status=Status(int(result.orientation.status[0])),
             iterations=tuple(int(s.iterations[0]) for s in result.stages),
             stages=tuple(Status(int(s.status[0])).name for s in result.stages),
+            budget=budget,
             residual_mm=float(np.linalg.norm(offset)),
             tip_residual_mm=tip_residual,
             orientation_error_deg=angle,
