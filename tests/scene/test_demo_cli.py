@@ -65,3 +65,10 @@ def test_demo_refuses_a_bad_config_file_with_exit_2(tmp_path, capsys, content, m
     err = capsys.readouterr().err
     assert err.startswith("eyefuse: error: ") and message in err
     assert "Traceback" not in err
+
+
+def test_the_keyed_task_refuses_the_modes_it_has_not(tmp_path, capsys):
+    for flags in (["--sim"], ["--nodes"], ["--target", "one-view"]):
+        assert main(["demo", "--task", "keyed", "--out", str(tmp_path), *flags]) == 2
+        err = capsys.readouterr().err
+        assert flags[0] in err and "--task keyed" in err

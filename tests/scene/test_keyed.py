@@ -67,7 +67,17 @@ def test_each_track_point_lights_only_its_own_feature_channel():
     from eyefuse.scene.keyed import _TARGET, _TOOL
 
     colours = [c for _, c in _TOOL + _TARGET]
-    others = [(0.72, 0.55, 0.33), (0.58, 0.42, 0.24), (0.5, 0.5, 0.5), (1, 1, 1), (0.6, 0.62, 0.66)]
+    # the keyed scene's other materials: tool grey, block, steel, table, floor, arm, white
+    # (no wood: its hue is 12° from the orange point's, which is why the block is grey)
+    others = [
+        (0.45, 0.46, 0.5),
+        (0.62, 0.6, 0.58),
+        (0.6, 0.62, 0.66),
+        (0.78, 0.76, 0.72),
+        (0.32, 0.33, 0.36),
+        (0.82, 0.82, 0.78),
+        (1, 1, 1),
+    ]
     for shade in (1.0, 0.6):  # lit and in half shadow
         patch = (np.array([colours + others]) * shade * 255).astype(np.uint8)
         for k, mark in enumerate(TOOL_COLOURS + TARGET_COLOURS):
@@ -137,13 +147,23 @@ def test_the_insertion_goes_along_the_given_axis(keyed_world):
 
 
 def test_one_keyed_run_at_small_resolution():
+    """The whole procedure at 320x240 (a quarter of the pixels): every stage converges,
+    the frame ends within 4° of the block's (from 26° off; 2.8° measured), the tool point
+    within 8 mm of its goal (5.0 mm measured), and the guarded move along the tool's axis
+    is made. (At this resolution
+    the lateral error can exceed the 1.5 mm clearance: whether the peg goes in is the
+    sweep's measure, `reproduce keyed`, not this test's.)"""
+    from eyefuse.experiments.beyond.keyed import base_config
     from eyefuse.scene.keyed_run import run_keyed
 
-    cfg = DemoConfig()
+    cfg = base_config()
     cams = tuple(replace(c, width=320, height=240) for c in cfg.scene.cameras)
     cfg = replace(cfg, scene=replace(cfg.scene, cameras=cams))
     res = run_keyed(cfg, BlockPose(-20.0, 10.0, 200.0), np.random.default_rng(4))
-    assert res.orientation_status.converged and res.status.converged
-    assert res.orientation_error_deg < 1.5
-    assert res.residual_mm < 5.0
-    assert res.inserted
+    assert len(res.stages) == 6  # position, orientation and its two refinements, position x2
+    assert res.orientation_status.converged and res.status.converged, res.stages
+    assert res.orientation_error_deg < 4.0
+    assert res.residual_mm < 8.0
+    assert np.isfinite(res.depth_mm)  # the insertion was made
+    assert res.inserted or res.contact_force_n > cfg.scene.contact_force_n
+    assert res.valid_fraction.shape == (3, 6) and res.valid_fraction[:, 0].min() > 0.5
