@@ -6,7 +6,7 @@ import pytest
 from msgspec.structs import replace
 
 from eyefuse.errors import ConfigError
-from eyefuse.scene.config import DemoConfig, SceneConfig
+from eyefuse.scene.config import SceneConfig
 from eyefuse.scene.frames import R_TASK, task_to_world
 from eyefuse.scene.keyed import (
     GOAL_ABOVE_MM,
