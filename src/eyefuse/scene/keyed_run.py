@@ -1,19 +1,18 @@
 """The keyed-peg procedure (issue 11): `pose_servo` on the keyed scene, then the guarded
-insertion along the estimated hole axis.
+insertion along the estimated hole axis (docs/orientation.md, "The scene").
 
 1. The marks are found in every camera's first image (each track point by its hue).
-2. `servo.pose.pose_servo`: the tool point to Δc in the tool's frame (the peg's tip 50 mm
-   above the hole along the tool's axis), the tool's frame turned onto the target's (the
-   orientation stage on the track points' contrasts), the tool point to Δc again, now in
-   the target's frame. The position stages are the scene's `km-rls` procedure (test moves
-   35 mm z first, new test moves after 9 iterations, covariance stop); the workspace box
-   applies to where the arm reports the tool point, in the frame of the stage's moves
-   (`inner_box`).
-3. Before the orientation stage, the goal contrasts are corrected for the perspective of
-   the offset Δc (`core.orientation.offset`): the tool's marks are Δc from the target's,
-   so a camera sees them from another direction, which contrasts cannot tell from a turn.
-4. The force-guarded insertion along the tool's z axis as the robot reports it: the hole's
-   axis as the orientation stage estimated it (`procedure.insert`).
+2. `servo.pose.pose_servo`: the tool point to Δc in the tool's start frame (the peg's tip
+   50 mm above the hole along the tool's axis), the tool's frame turned onto the
+   target's (the orientation stage on the track points' contrasts), twice more on goal
+   images corrected for the perspective of the offset (`core.orientation.offset`: the
+   tool's marks are Δc from the target's, so a camera sees them from another direction,
+   which contrasts cannot tell from a turn), the tool point to Δc again, now in the frame
+   the orientation reached, and once more with Δc = 0 on the corrected goal image. The
+   position stages are the configuration's procedure; the workspace box applies to where
+   the arm reports the tool point, in the frame of the stage's moves (`inner_box`).
+3. The force-guarded insertion along the tool's z axis as the robot reports it: the
+   hole's axis as the orientation stages estimated it (`procedure.insert`).
 """
 
 from __future__ import annotations
@@ -149,7 +148,9 @@ def run_keyed(
         block: the block's pose.
         rng: the image noise.
         keep_images: keep the first and last images.
-        correct_perspective: correct the orientation stage's goal for Δc's perspective.
+        correct_perspective: the refined orientation stages and the last position stage
+            on goal images corrected for the perspective of Δc (False: pose_servo's three
+            plain stages).
 
     Raises:
         ConfigError: the procedure's estimator needs true cameras.
