@@ -10,9 +10,12 @@
    then along the target's axes ("50 mm above the hole" along a tilted hole's axis).
 
 The stages are coupled through the world only (the tool point stage 1 reached is where
-stage 2 turns about; the frame stage 2 reached is the frame stage 3 offsets in). The
-alternative, one fusion equation with six unknowns, is `core.orientation.stacked`;
-docs/orientation.md compares the two on the same runs.
+stage 2 turns about; the frame stage 2 reached is the frame stage 3 offsets in). Where
+the goal offset's perspective matters (the keyed scene), the orientation stage may be
+repeated on goal images corrected for it, and a last position stage run with Δc = 0 on
+the corrected goal image (`refine_orientation`, `refine_position`;
+`core.orientation.offset`). The alternative, one fusion equation with six unknowns, is
+`core.orientation.stacked`; docs/orientation.md compares the two on the same runs.
 """
 
 from __future__ import annotations
