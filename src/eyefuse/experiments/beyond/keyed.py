@@ -12,6 +12,7 @@ checkpoint per series (--resume).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -168,7 +169,7 @@ def run_keyed_sweep(
     ]
     total = _stats(rows)
     n = len(rows)
-    need = DONE["inserted"] * n / 64
+    need = math.ceil(DONE["inserted"] * n / 64)  # 63 of 64, scaled for a shorter sweep
     criteria = {
         "inserted": {
             "value": total["inserted"],
