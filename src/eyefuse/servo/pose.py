@@ -10,9 +10,12 @@
    then along the target's axes ("50 mm above the hole" along a tilted hole's axis).
 
 The stages are coupled through the world only (the tool point stage 1 reached is where
-stage 2 turns about; the frame stage 2 reached is the frame stage 3 offsets in). The
-alternative, one fusion equation with six unknowns, is `core.orientation.stacked`;
-docs/orientation.md compares the two on the same runs.
+stage 2 turns about; the frame stage 2 reached is the frame stage 3 offsets in). Where
+the goal offset's perspective matters (the keyed scene), the orientation stage may be
+repeated on goal images corrected for it, and a last position stage run with Δc = 0 on
+the corrected goal image (`refine_orientation`, `refine_position`;
+`core.orientation.offset`). The alternative, one fusion equation with six unknowns, is
+`core.orientation.stacked`; docs/orientation.md compares the two on the same runs.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
+from numpy.typing import NDArray
 
 from ..core.estimators.base import Estimator
 from ..core.health import HealthSettings
@@ -32,6 +36,8 @@ from ..world import PoseWorld
 from .config import ServoConfig
 from .loop import servo
 from .result import ServoResult
+
+FloatArray = NDArray[np.float64]
 
 __all__ = [
     "ORIENTATION_HEALTH",
@@ -113,9 +119,12 @@ def orientation_config(
 
 @dataclass(frozen=True)
 class PoseResult:
-    """The three stages' results (`stages[1]` the orientation stage; its "mm" are deg)."""
+    """The stages' results: position, orientation (its "mm" are degrees), the refined
+    orientation stages, position, and the refined position stage where they were asked
+    for (`n_orientation` orientation stages)."""
 
     stages: tuple[ServoResult, ...]
+    n_orientation: int = 1
 
     @property
     def position(self) -> ServoResult:
@@ -124,7 +133,8 @@ class PoseResult:
 
     @property
     def orientation(self) -> ServoResult:
-        return self.stages[1]
+        """The last orientation stage."""
+        return self.stages[self.n_orientation]
 
 
 def pose_servo(
@@ -133,6 +143,10 @@ def pose_servo(
     orientation_estimator: Callable[[], Estimator],
     position: ServoConfig | None = None,
     orientation: ServoConfig | None = None,
+    position_in_frame: Callable[[FloatArray], ServoConfig] | None = None,
+    refine_orientation: Callable[[PoseWorld], PoseWorld] | None = None,
+    refinements: int = 1,
+    refine_position: Callable[[PoseWorld], PoseWorld] | None = None,
 ) -> PoseResult:
     """Bring the tool's pose to the goal pose in every run (the module docstring).
 
@@ -143,6 +157,18 @@ def pose_servo(
             frame (stage 1 uses it in the tool's start frame, stage 3 in the frame the
             orientation stage reached).
         orientation: the orientation stage's (`orientation_config()` by default).
+        position_in_frame: the position stages' settings for the frame their moves are
+            given in ((B, 3, 3), tool to base, as the robot reports it when the stage
+            starts), e.g. with the workspace box turned into that frame; None: `position`
+            in both.
+        refine_orientation: after the orientation stage, called with `world`; another
+            orientation stage then runs on the world it returns (e.g. the goal images
+            corrected for the perspective of Δc, measured where the stage before left the
+            tool: `core.orientation.offset`), `refinements` times; None: none.
+        refinements: how many refined orientation stages.
+        refine_position: after the last position stage, called with `world`; a position
+            stage with Δc = 0 then runs on the world it returns (whose goal images carry
+            Δc: `core.orientation.offset`); None: none.
 
     Returns:
         The stages' `ServoResult`s; every stage runs every run (a run's statuses say how
@@ -150,7 +176,22 @@ def pose_servo(
     """
     position = position or ServoConfig()
     orientation = orientation or orientation_config()
-    first = servo(ToolFrameView(world), position_estimator(), position)
-    turn = servo(OrientationView(world), orientation_estimator(), orientation)
-    final = servo(ToolFrameView(world), position_estimator(), replace(position, retest_after=None))
-    return PoseResult((first, turn, final))
+
+    def settings(view: ToolFrameView) -> ServoConfig:
+        return position if position_in_frame is None else position_in_frame(view.frame)
+
+    view = ToolFrameView(world)
+    first = servo(view, position_estimator(), settings(view))
+    turns = [servo(OrientationView(world), orientation_estimator(), orientation)]
+    for _ in range(refinements if refine_orientation is not None else 0):
+        assert refine_orientation is not None
+        turning = OrientationView(refine_orientation(world))
+        turns.append(servo(turning, orientation_estimator(), orientation))
+    view = ToolFrameView(world)
+    last = replace(settings(view), retest_after=None)
+    final = [servo(view, position_estimator(), last)]
+    if refine_position is not None:
+        view = ToolFrameView(refine_position(world), view.frame)
+        at_zero = replace(last, goal_offset_mm=(0.0, 0.0, 0.0))
+        final.append(servo(view, position_estimator(), at_zero))
+    return PoseResult((first, *turns, *final), len(turns))
