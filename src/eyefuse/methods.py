@@ -130,8 +130,8 @@ _register(MethodSpec(
     gain=1.0,
 ))  # fmt: skip
 _register(MethodSpec(
-    "selfcal", "km-rls until the cameras calibrate themselves, then the pinhole model",
-    lambda **_: _self_calibrating(),
+    "selfcal", "km-rls-s1 until the cameras calibrate themselves, then the pinhole model",
+    lambda **_: _self_calibrating(), gain=1.0,
 ))  # fmt: skip
 
 

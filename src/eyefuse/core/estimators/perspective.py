@@ -101,8 +101,9 @@ class SelfCalibrating(Estimator):
         self.c = np.zeros((B, 3))  # the tool, relative to the pose before the test moves
         self.t = np.full((B, 3), np.nan)  # the target, same frame
         self.switched_at = np.full(B, -1, dtype=np.int64)
-        self.curvature = np.zeros(B)  # κ̂ of the calibrated cameras at t̂, px/mm²
-        self._first = np.zeros((B, 3))  # the tool at the first frame
+        self.affine_chi2 = np.zeros(B)  # Σ of km-rls's innovation χ² over its rows and frames
+        self.affine_dof = np.zeros(B)  # their degrees of freedom (rows used)
+        self.affine_rejected = np.zeros(B, dtype=bool)  # km-rls's own model failed its test
         self._frames = 0
         self._origin_set = False
 
@@ -125,8 +126,6 @@ class SelfCalibrating(Estimator):
     def update(self, frame: Frame) -> Estimate:
         weights = np.where(np.isfinite(frame.tool_px).all(axis=-1), frame.weights, 0.0)
         self.c = self.c + frame.moved_mm
-        if self._frames == 0:
-            self._first = self.c.copy()
         self.calibration.add(self.c, frame.tool_px, weights)
         target_px = frame.goal_px if frame.target_px is None else frame.target_px
         offset = np.zeros(3) if frame.goal_offset_mm is None else np.asarray(frame.goal_offset_mm)
@@ -134,6 +133,7 @@ class SelfCalibrating(Estimator):
         self.target.add(np.where(seen_target[..., None], target_px, 0.0),
                         np.where(seen_target, frame.weights, 0.0))  # fmt: skip
         affine = self.affine.update(frame)
+        self._judge_affine()
         sigma = np.sqrt(self.target.noise_var_px2)
         self.calibration.update(sigma)
         use = self.calibration.determined & seen_target & (self.target.count > 0)
@@ -142,8 +142,7 @@ class SelfCalibrating(Estimator):
         t, cov, ok, disagree = self._triangulate(use, frame.weights, sigma, guess)
         flags |= np.where(disagree, _CALIBRATION, np.int8(0)).astype(np.int8)
         p = self.c - t - offset
-        self.curvature = self._curvature(np.where(ok[:, None], t, 0.0), use)
-        ok = ok & (self.curvature > self.settings.affine.curvature_px_per_mm2)
+        ok = ok & self.affine_rejected
         mode = ok.astype(np.int8)
         newly = ok & (self.switched_at < 0)
         self.switched_at[newly] = self._frames
@@ -156,19 +155,17 @@ class SelfCalibrating(Estimator):
         est = Estimate.from_error(error, self.D, covariance)
         return Estimate(est.xi, est.error_mm, est.covariance_mm2, mode, flags)
 
-    def _curvature(self, t: FloatArray, use: np.ndarray) -> FloatArray:
-        """(B,) κ̂, px/mm²: how fast the calibrated cameras' Jacobians change at t along
-        the approach (from the first frame's tool position to t, the direction the
-        tool's positions determine best), the largest over the cameras in use of
-        ‖∂A_j/∂u‖_F/√2 (per image row)."""
-        u = t - self._first
-        u = u / np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-12)
-        h = 1.0  # mm: central differences of an analytic Jacobian
-        _, A_plus, _ = self.calibration.predict(t + h * u)
-        _, A_minus, _ = self.calibration.predict(t - h * u)
-        rate = np.linalg.norm(A_plus - A_minus, axis=(-2, -1)) / (2 * h * np.sqrt(2))
-        rate = np.where(use, rate, 0.0)
-        return np.asarray(np.nan_to_num(rate.max(axis=1, initial=0.0)), dtype=float)
+    def _judge_affine(self) -> None:
+        """Test km-rls's own model against its innovations: the tool images it predicted
+        (f + rᵀ Δm, with its covariance, its curvature allowance included) against the
+        ones seen, χ² summed over its rows and frames; beyond the 1 − `consistency_p`
+        quantile the affine model is rejected for the run (and stays so)."""
+        used = self.affine.innovation_chi2 > 0
+        self.affine_chi2 = self.affine_chi2 + self.affine.innovation_chi2.sum(axis=1)
+        self.affine_dof = self.affine_dof + used.sum(axis=1)
+        dof = np.maximum(self.affine_dof, 1)
+        beyond = self.affine_chi2 > chi2.isf(self.settings.consistency_p, dof)
+        self.affine_rejected |= beyond & (self.affine_dof > 0)
 
     def _triangulate(
         self, use: np.ndarray, weights: FloatArray, sigma: FloatArray, guess: FloatArray

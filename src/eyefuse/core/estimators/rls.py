@@ -99,6 +99,9 @@ class KnownMotionRLS(Estimator):
         self.target = StaticTarget(n_runs, n_cameras, self.settings.prior_noise_px)
         self.p = np.zeros((n_runs, 3))
         self._outlying = np.zeros((n_runs, n_cameras), dtype=bool)  # last goal an outlier
+        self.innovation_chi2 = np.zeros((n_runs, 2 * n_cameras))
+        """(B, 2J) the last frame's tool images against km-rls's prediction, χ² (1 degree
+        per row; 0 where the row was not used): how well its own model holds."""
 
     def new_test_moves(
         self, H: np.ndarray, D: np.ndarray, moved_mm: np.ndarray, goal_shift_px: np.ndarray
@@ -151,6 +154,10 @@ class KnownMotionRLS(Estimator):
         noise = 1.0 / np.maximum(w, 1e-12)
         gain = np.where(w[..., None] > 0, Pf / (Pf[..., :1] + noise[..., None]), 0.0)
         innovation = y - self.x[..., 0]
+        # the tool image against its prediction, in units of the predicted variance
+        # (χ², 1 degree per row used under km-rls's own model; 0 where unused)
+        predicted = (Pf[..., 0] + noise) * self.target.noise_var_px2[:, None]
+        self.innovation_chi2 = np.where(w > 0, innovation**2 / predicted, 0.0)
         self.x = self.x + gain * innovation[..., None]
         self.P = self.P - gain[..., :, None] * Pf[..., None, :]
         self.P = 0.5 * (self.P + np.swapaxes(self.P, -1, -2))

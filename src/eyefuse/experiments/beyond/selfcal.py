@@ -103,7 +103,7 @@ def _config(method: str) -> ServoConfig:
         gain=own if own is not None else REPRODUCED.gain,
         termination=Termination((), MOVES),
         health=None,
-        calibration_moves=method == "selfcal",
+        calibration_moves=True,  # every method: the same frames, so the same noise
     )
 
 
