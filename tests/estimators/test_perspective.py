@@ -82,3 +82,21 @@ def test_settings_are_checked() -> None:
         PerspectiveSettings(consistency_p=2.0)
     with pytest.raises(ConfigError, match="iterations"):
         PerspectiveSettings(iterations=0)
+
+
+def test_it_switches_where_the_affine_model_fails_and_only_there() -> None:
+    """Cameras half a metre away bend the images along the approach beyond what km-rls's
+    own model allows (its innovations reject it); three metres away they do not, and
+    selfcal is km-rls at s = 1 given the tour's better R̂ (no run in pinhole mode)."""
+    near, far = world(2.0, runs=8, distance=500.0), world(2.0, runs=8, distance=3000.0)
+    cfg = ServoConfig(
+        test_moves_mm=D, gain=1.0, termination=Termination((), 20), health=None,
+        calibration_moves=True,
+    )  # fmt: skip
+    est_near, est_far = make_estimator("selfcal"), make_estimator("selfcal")
+    servo(near, est_near, cfg)
+    result = servo(far, est_far, cfg)
+    assert isinstance(est_near, SelfCalibrating) and isinstance(est_far, SelfCalibrating)
+    assert est_near.affine_rejected.mean() >= 0.75
+    assert est_far.affine_rejected.mean() <= 0.25
+    assert np.all(result.log.mode[:, ~est_far.affine_rejected] == 0)

@@ -160,3 +160,34 @@ def test_a_single_wrong_goal_image_is_left_out(rng):
     case.frames = _with_camera_change(case, 1, 12, np.array([60.0, -40.0]), once=True)
     assert _mean_error(case, 30.0) < 1.05 * clean
     assert _mean_error(case, np.inf) > 2.0 * clean
+
+
+def test_refit_jacobian_takes_the_plane_through_more_poses(rng):
+    """Exact affine images at the ten poses of a tour: R̂ is the true Jacobian and its
+    covariance is (Σ (X − X̄)(X − X̄)ᵀ)⁻¹ (plus the prior's drift); four poses or poses in
+    a plane leave R̂ as it was."""
+    B, J = 3, 2
+    est = KnownMotionRLS(RLSSettings(curvature_px_per_mm2=0.0))
+    est.reset(B, J)
+    R = rng.normal(size=(B, J, 2, 3))
+    corners = 50.0 * np.array(
+        [[0, 0, 0], [1, 0, 0], [1, 1, 0], [1, 1, 1], [0, 1, 1], [0, 1, 0], [0, 0, 0],
+         [0, 0, 1], [1, 0, 1], [1, 1, 1]], dtype=float,
+    )  # fmt: skip
+    X = np.broadcast_to(corners[:, None, :], (len(corners), B, 3)) - 20.0
+    px = 300.0 + np.einsum("bjui,lbi->lbju", R, X)
+    valid = np.ones((len(corners), B, J), dtype=bool)
+    before = est.x.copy()
+    est.refit_jacobian(X[:4], px[:4], valid[:4])  # the test moves' four: not more
+    np.testing.assert_array_equal(est.x, before)
+    flat = X.copy()
+    flat[..., 2] = 0.0
+    est.refit_jacobian(flat, px, valid)  # coplanar: does not determine R
+    np.testing.assert_array_equal(est.x, before)
+    valid[:, 0, 1] = False  # run 0 camera 1 saw nothing: its rows stay
+    est.refit_jacobian(X, px, valid)
+    np.testing.assert_allclose(est.x[1:, :, 1:], R[1:].reshape(B - 1, 2 * J, 3), atol=1e-9)
+    np.testing.assert_allclose(est.x[0, :2, 1:], R[0, 0], atol=1e-9)
+    np.testing.assert_array_equal(est.x[0, 2:, 1:], before[0, 2:, 1:])
+    Xc = corners - corners.mean(axis=0)
+    np.testing.assert_allclose(est.P[1, 0, 1:, 1:], np.linalg.inv(Xc.T @ Xc), rtol=1e-9)

@@ -122,6 +122,8 @@ class SelfCalibrating(Estimator):
             self._origin_set = True
         for offset, px, seen in zip(offsets_mm, tool_px, valid, strict=True):
             self.calibration.add(self.c + offset, px, np.asarray(seen, dtype=float))
+        if len(offsets_mm) > 4:  # more than the test moves' poses: a better R̂ for km-rls
+            self.affine.refit_jacobian(offsets_mm, tool_px, valid)
 
     def update(self, frame: Frame) -> Estimate:
         weights = np.where(np.isfinite(frame.tool_px).all(axis=-1), frame.weights, 0.0)

@@ -119,6 +119,45 @@ class KnownMotionRLS(Estimator):
         self.P = np.where(changed[:, None, None, None], keep, self.P)
         super().new_test_moves(H, D, moved_mm, goal_shift_px)
 
+    def refit_jacobian(
+        self, offsets_mm: np.ndarray, tool_px: np.ndarray, valid: np.ndarray
+    ) -> None:
+        """R̂ from the tool's images at more poses than the test moves' four (a calibration
+        tour): per image row the least-squares plane f = f̄ + rᵀ (X − X̄) through them, its
+        covariance (Σ (X − X̄)(X − X̄)ᵀ)⁻¹ per σ² (inflated like the test moves' prior).
+        Taken per camera where it has at least five poses spanning 3-D; else R̂ stays.
+
+        Args:
+            offsets_mm: (L, B, 3) the poses (any common origin), mm.
+            tool_px: (L, B, J, 2) the tool's images there, px.
+            valid: (L, B, J) seen.
+        """
+        w = np.where(valid & np.isfinite(tool_px).all(axis=-1), 1.0, 0.0)  # (L, B, J)
+        X = np.where(np.isfinite(offsets_mm), offsets_mm, 0.0)[:, :, None, :]  # (L, B, 1, 3)
+        y = np.where(w[..., None] > 0, tool_px, 0.0)
+        n = w.sum(axis=0)  # (B, J)
+        safe_n = np.maximum(n, 1.0)[..., None]
+        Xc = X - (w[..., None] * X).sum(axis=0) / safe_n
+        yc = y - (w[..., None] * y).sum(axis=0) / safe_n
+        S = np.einsum("lbj,lbji,lbjk->bjik", w, Xc, Xc)  # (B, J, 3, 3)
+        ev = np.linalg.eigvalsh(S)
+        ok = (n >= 5) & (ev[..., 0] > 1e-6 * np.maximum(ev[..., -1], 1e-300))
+        if not ok.any():
+            return
+        S_inv = np.linalg.inv(np.where(ok[..., None, None], S, np.eye(3)))
+        cross = np.einsum("lbj,lbji,lbju->bjiu", w, Xc, yc)
+        R = np.swapaxes(S_inv @ cross, -1, -2)  # (B, J, 2, 3)
+        B, J = n.shape
+        rows = np.repeat(ok, 2, axis=1)  # (B, 2J)
+        self.x[..., 1:] = np.where(rows[..., None], R.reshape(B, 2 * J, 3), self.x[..., 1:])
+        D = self.D if np.isfinite(self.D).all() else np.eye(3)
+        prior = self._prior_cov(np.repeat(S_inv, 2, axis=1), D)  # (B, 2J, 3, 3)
+        fresh = self.P.copy()
+        fresh[..., 1:, :] = 0.0
+        fresh[..., :, 1:] = 0.0
+        fresh[..., 1:, 1:] = prior
+        self.P = np.where(rows[..., None, None], fresh, self.P)
+
     def _prior_cov(self, C_r: np.ndarray, test_moves: np.ndarray) -> np.ndarray:
         """C_r inflated by the Jacobian change between the test moves' centre and here."""
         positions = np.cumsum(np.concatenate([np.zeros((3, 1)), test_moves], axis=1), axis=1)

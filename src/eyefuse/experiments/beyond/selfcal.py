@@ -12,13 +12,17 @@ Cameras sit at 30° elevation on an arc around the scene centre (`arc_cameras`),
 at 70 px/mm, no distortion (the oracle needs none). Each run starts `travel(d)` =
 min(375 mm, 0.3 d) from its target (the paper's 375 mm, shortened so that cameras half a
 metre away keep the tool in front of them), targets uniform in a cube of half-width
-min(50 mm, 0.05 d); test moves 50 mm along x, y, z; every method at the reproduced gain s
-(`km-rls-s1` at s = 1), 50 correction moves, no early stop, health monitor off, common
-random numbers (each run's own streams, `experiments.streams`). `selfcal` makes the
-calibration tour after the test moves (`ServoConfig.calibration_moves`); the others do
-not need it. Residual: the simulator's true ‖m − g‖ after n moves (as `compare`).
-Bounds: `compare`'s (the noise-free approach, four tool-only test frames, so for
-`selfcal`, whose tour adds six more, they are a little high).
+min(50 mm, 0.05 d); test moves 50 mm along x, y, z; every method at its own gain where
+its registration names one (`km-rls-s1` and `selfcal` s = 1), else the reproduced s;
+50 correction moves, no early stop, health monitor off, common random numbers (each
+run's own streams, `experiments.streams`). Every method makes the calibration tour after
+the test moves (`ServoConfig.calibration_moves`): `selfcal` needs it, the others do not
+use its frames, and so every method sees the same noise frame for frame (without it the
+tour's extra frames shifted `selfcal`'s noise against the others', which moved the
+comparison by 2-7 % at 200 runs by chance alone). Residual: the simulator's true
+‖m − g‖ after n moves (as `compare`). Bounds: `compare`'s (the noise-free approach, four
+tool-only test frames, so for `selfcal`, which uses the tour's six more, they are a
+little high).
 
 Per cell and method: mean (and standard error) and 95th percentile residual after 10, 20,
 50 moves; for `selfcal` the share of runs in pinhole mode at the end and the median move
