@@ -16,7 +16,7 @@ Old names stay as aliases, so stored results keep their labels ("KF" in `table1.
 | `km-kf-target` | | the same with the static target in the state |
 | `km-rls` | | known motion + filtered target + H refined by every move |
 | `km-rls-s1` | | `km-rls` with full correction moves, s = 1 |
-| `selfcal` | | `km-rls` until the cameras calibrate themselves, then the pinhole model |
+| `selfcal` | | `km-rls` (s = 1) until its model fails and the cameras calibrate, then pinhole |
 | `km-rls-rotation` | | `km-rls` for the orientation stage (its curvature in px/deg²) |
 
 Adding an estimator: one module with the class, one `_register(MethodSpec(...))` line here.
@@ -130,7 +130,7 @@ _register(MethodSpec(
     gain=1.0,
 ))  # fmt: skip
 _register(MethodSpec(
-    "selfcal", "km-rls-s1 until the cameras calibrate themselves, then the pinhole model",
+    "selfcal", "km-rls-s1 until its affine model fails and the cameras calibrate, then pinhole",
     lambda **_: _self_calibrating(), gain=1.0,
 ))  # fmt: skip
 

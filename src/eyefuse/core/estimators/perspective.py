@@ -7,15 +7,17 @@ target at t, unknown; the goal is g = t + Δc with Δc (`Frame.goal_offset_mm`) 
 3-D; the error is p = c_k − g.
 
 1. Until then, and in every run or frame where the pinhole model is not usable, the
-   estimate is `KnownMotionRLS`'s (the best affine estimator, `km-rls`), which sees every
-   frame either way.
+   estimate is `KnownMotionRLS`'s (the best affine estimator, `km-rls`; registered to run
+   at s = 1 like `km-rls-s1`), which sees every frame either way; its R̂ is the plane
+   through the tool's images at all test and calibration-tour poses
+   (`KnownMotionRLS.refit_jacobian`) instead of H D⁻¹ from four.
 2. Every frame adds the tool's image at c_k (and the test moves add their poses,
    `test_poses`) to `OnlineCalibration`, which calibrates each camera once its points
    determine it and refines it every frame after.
-3. Pinhole mode, in a run with at least two calibrated cameras in use whose Jacobians
-   change along the approach faster than the affine estimator allows for (κ̂ at t̂ above
-   `RLSSettings.curvature_px_per_mm2`, `_curvature`: there the affine model is wrong
-   beyond what km-rls is built for; below it km-rls is the better estimator): the target is
+3. Pinhole mode, in a run with at least two calibrated cameras in use where km-rls's own
+   model has been rejected by its innovations (`_judge_affine`: the χ² of the tool images
+   it predicted, summed over its rows and frames, beyond the 1 − `consistency_p` quantile;
+   where its model holds, km-rls is the better estimator; no geometry constant): the target is
    static, so the Kalman filter over the error p (state p, plant p ← p + Δm with zero
    process noise: known moves, static target) reduces to the running means b̂_j of the
    target's images (`StaticTarget`, Var σ²/(w_j N_j)) and a Gauss–Newton triangulation
