@@ -100,3 +100,18 @@ def test_it_switches_where_the_affine_model_fails_and_only_there() -> None:
     assert est_near.affine_rejected.mean() >= 0.75
     assert est_far.affine_rejected.mean() <= 0.25
     assert np.all(result.log.mode[:, ~est_far.affine_rejected] == 0)
+
+
+def test_a_goal_offset_takes_it_to_the_pinhole_where_calibrated() -> None:
+    """km-rls's model holds three metres away, but it can apply Δc only through R̂:
+    with a goal offset the calibrated runs end in pinhole mode anyway."""
+    w = world(2.0, runs=8, distance=3000.0)
+    cfg = ServoConfig(
+        test_moves_mm=D, gain=1.0, termination=Termination((), 20), health=None,
+        calibration_moves=True, goal_offset_mm=(0.0, 0.0, 30.0),
+    )  # fmt: skip
+    est = make_estimator("selfcal")
+    result = servo(w, est, cfg)
+    assert isinstance(est, SelfCalibrating)
+    assert est.affine_rejected.mean() <= 0.25
+    assert (result.log.mode[-1] == 1).mean() >= 0.75

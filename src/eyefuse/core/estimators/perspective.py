@@ -17,7 +17,8 @@ target at t, unknown; the goal is g = t + Δc with Δc (`Frame.goal_offset_mm`) 
 3. Pinhole mode, in a run with at least two calibrated cameras in use where km-rls's own
    model has been rejected by its innovations (`_judge_affine`: the χ² of the tool images
    it predicted, summed over its rows and frames, beyond the 1 − `consistency_p` quantile;
-   where its model holds, km-rls is the better estimator; no geometry constant): the target is
+   where its model holds, km-rls is the better estimator; no geometry constant), or where
+   a goal offset Δc ≠ 0 is given (km-rls can apply it only through R̂): the target is
    static, so the Kalman filter over the error p (state p, plant p ← p + Δm with zero
    process noise: known moves, static target) reduces to the running means b̂_j of the
    target's images (`StaticTarget`, Var σ²/(w_j N_j)) and a Gauss–Newton triangulation
@@ -146,7 +147,9 @@ class SelfCalibrating(Estimator):
         t, cov, ok, disagree = self._triangulate(use, frame.weights, sigma, guess)
         flags |= np.where(disagree, _CALIBRATION, np.int8(0)).astype(np.int8)
         p = self.c - t - offset
-        ok = ok & self.affine_rejected
+        # km-rls can apply a goal offset only through R̂ (its error grows with ‖Δc‖ and R̂'s
+        # error, which its innovations do not test); the pinhole applies it in 3-D
+        ok = ok & (self.affine_rejected | bool(np.any(offset != 0.0)))
         mode = ok.astype(np.int8)
         newly = ok & (self.switched_at < 0)
         self.switched_at[newly] = self._frames
