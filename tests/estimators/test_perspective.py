@@ -82,3 +82,36 @@ def test_settings_are_checked() -> None:
         PerspectiveSettings(consistency_p=2.0)
     with pytest.raises(ConfigError, match="iterations"):
         PerspectiveSettings(iterations=0)
+
+
+def test_it_switches_where_the_affine_model_fails_and_only_there() -> None:
+    """Cameras half a metre away bend the images along the approach beyond what km-rls's
+    own model allows (its innovations reject it); three metres away they do not, and
+    selfcal is km-rls at s = 1 given the tour's better R̂ (no run in pinhole mode)."""
+    near, far = world(2.0, runs=8, distance=500.0), world(2.0, runs=8, distance=3000.0)
+    cfg = ServoConfig(
+        test_moves_mm=D, gain=1.0, termination=Termination((), 20), health=None,
+        calibration_moves=True,
+    )  # fmt: skip
+    est_near, est_far = make_estimator("selfcal"), make_estimator("selfcal")
+    servo(near, est_near, cfg)
+    result = servo(far, est_far, cfg)
+    assert isinstance(est_near, SelfCalibrating) and isinstance(est_far, SelfCalibrating)
+    assert est_near.affine_rejected.mean() >= 0.75
+    assert est_far.affine_rejected.mean() <= 0.25
+    assert np.all(result.log.mode[:, ~est_far.affine_rejected] == 0)
+
+
+def test_a_goal_offset_takes_it_to_the_pinhole_where_calibrated() -> None:
+    """km-rls's model holds three metres away, but it can apply Δc only through R̂:
+    with a goal offset the calibrated runs end in pinhole mode anyway."""
+    w = world(2.0, runs=8, distance=3000.0)
+    cfg = ServoConfig(
+        test_moves_mm=D, gain=1.0, termination=Termination((), 20), health=None,
+        calibration_moves=True, goal_offset_mm=(0.0, 0.0, 30.0),
+    )  # fmt: skip
+    est = make_estimator("selfcal")
+    result = servo(w, est, cfg)
+    assert isinstance(est, SelfCalibrating)
+    assert est.affine_rejected.mean() <= 0.25
+    assert (result.log.mode[-1] == 1).mean() >= 0.75

@@ -7,15 +7,18 @@ target at t, unknown; the goal is g = t + Δc with Δc (`Frame.goal_offset_mm`) 
 3-D; the error is p = c_k − g.
 
 1. Until then, and in every run or frame where the pinhole model is not usable, the
-   estimate is `KnownMotionRLS`'s (the best affine estimator, `km-rls`), which sees every
-   frame either way.
+   estimate is `KnownMotionRLS`'s (the best affine estimator, `km-rls`; registered to run
+   at s = 1 like `km-rls-s1`), which sees every frame either way; its R̂ is the plane
+   through the tool's images at all test and calibration-tour poses
+   (`KnownMotionRLS.refit_jacobian`) instead of H D⁻¹ from four.
 2. Every frame adds the tool's image at c_k (and the test moves add their poses,
    `test_poses`) to `OnlineCalibration`, which calibrates each camera once its points
    determine it and refines it every frame after.
-3. Pinhole mode, in a run with at least two calibrated cameras in use whose Jacobians
-   change along the approach faster than the affine estimator allows for (κ̂ at t̂ above
-   `RLSSettings.curvature_px_per_mm2`, `_curvature`: there the affine model is wrong
-   beyond what km-rls is built for; below it km-rls is the better estimator): the target is
+3. Pinhole mode, in a run with at least two calibrated cameras in use where km-rls's own
+   model has been rejected by its innovations (`_judge_affine`: the χ² of the tool images
+   it predicted, summed over its rows and frames, beyond the 1 − `consistency_p` quantile;
+   where its model holds, km-rls is the better estimator; no geometry constant), or where
+   a goal offset Δc ≠ 0 is given (km-rls can apply it only through R̂): the target is
    static, so the Kalman filter over the error p (state p, plant p ← p + Δm with zero
    process noise: known moves, static target) reduces to the running means b̂_j of the
    target's images (`StaticTarget`, Var σ²/(w_j N_j)) and a Gauss–Newton triangulation
@@ -101,8 +104,9 @@ class SelfCalibrating(Estimator):
         self.c = np.zeros((B, 3))  # the tool, relative to the pose before the test moves
         self.t = np.full((B, 3), np.nan)  # the target, same frame
         self.switched_at = np.full(B, -1, dtype=np.int64)
-        self.curvature = np.zeros(B)  # κ̂ of the calibrated cameras at t̂, px/mm²
-        self._first = np.zeros((B, 3))  # the tool at the first frame
+        self.affine_chi2 = np.zeros(B)  # Σ of km-rls's innovation χ² over its rows and frames
+        self.affine_dof = np.zeros(B)  # their degrees of freedom (rows used)
+        self.affine_rejected = np.zeros(B, dtype=bool)  # km-rls's own model failed its test
         self._frames = 0
         self._origin_set = False
 
@@ -121,12 +125,12 @@ class SelfCalibrating(Estimator):
             self._origin_set = True
         for offset, px, seen in zip(offsets_mm, tool_px, valid, strict=True):
             self.calibration.add(self.c + offset, px, np.asarray(seen, dtype=float))
+        if len(offsets_mm) > 4:  # more than the test moves' poses: a better R̂ for km-rls
+            self.affine.refit_jacobian(offsets_mm, tool_px, valid)
 
     def update(self, frame: Frame) -> Estimate:
         weights = np.where(np.isfinite(frame.tool_px).all(axis=-1), frame.weights, 0.0)
         self.c = self.c + frame.moved_mm
-        if self._frames == 0:
-            self._first = self.c.copy()
         self.calibration.add(self.c, frame.tool_px, weights)
         target_px = frame.goal_px if frame.target_px is None else frame.target_px
         offset = np.zeros(3) if frame.goal_offset_mm is None else np.asarray(frame.goal_offset_mm)
@@ -134,6 +138,7 @@ class SelfCalibrating(Estimator):
         self.target.add(np.where(seen_target[..., None], target_px, 0.0),
                         np.where(seen_target, frame.weights, 0.0))  # fmt: skip
         affine = self.affine.update(frame)
+        self._judge_affine()
         sigma = np.sqrt(self.target.noise_var_px2)
         self.calibration.update(sigma)
         use = self.calibration.determined & seen_target & (self.target.count > 0)
@@ -142,8 +147,9 @@ class SelfCalibrating(Estimator):
         t, cov, ok, disagree = self._triangulate(use, frame.weights, sigma, guess)
         flags |= np.where(disagree, _CALIBRATION, np.int8(0)).astype(np.int8)
         p = self.c - t - offset
-        self.curvature = self._curvature(np.where(ok[:, None], t, 0.0), use)
-        ok = ok & (self.curvature > self.settings.affine.curvature_px_per_mm2)
+        # km-rls can apply a goal offset only through R̂ (its error grows with ‖Δc‖ and R̂'s
+        # error, which its innovations do not test); the pinhole applies it in 3-D
+        ok = ok & (self.affine_rejected | bool(np.any(offset != 0.0)))
         mode = ok.astype(np.int8)
         newly = ok & (self.switched_at < 0)
         self.switched_at[newly] = self._frames
@@ -156,19 +162,17 @@ class SelfCalibrating(Estimator):
         est = Estimate.from_error(error, self.D, covariance)
         return Estimate(est.xi, est.error_mm, est.covariance_mm2, mode, flags)
 
-    def _curvature(self, t: FloatArray, use: np.ndarray) -> FloatArray:
-        """(B,) κ̂, px/mm²: how fast the calibrated cameras' Jacobians change at t along
-        the approach (from the first frame's tool position to t, the direction the
-        tool's positions determine best), the largest over the cameras in use of
-        ‖∂A_j/∂u‖_F/√2 (per image row)."""
-        u = t - self._first
-        u = u / np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-12)
-        h = 1.0  # mm: central differences of an analytic Jacobian
-        _, A_plus, _ = self.calibration.predict(t + h * u)
-        _, A_minus, _ = self.calibration.predict(t - h * u)
-        rate = np.linalg.norm(A_plus - A_minus, axis=(-2, -1)) / (2 * h * np.sqrt(2))
-        rate = np.where(use, rate, 0.0)
-        return np.asarray(np.nan_to_num(rate.max(axis=1, initial=0.0)), dtype=float)
+    def _judge_affine(self) -> None:
+        """Test km-rls's own model against its innovations: the tool images it predicted
+        (f + rᵀ Δm, with its covariance, its curvature allowance included) against the
+        ones seen, χ² summed over its rows and frames; beyond the 1 − `consistency_p`
+        quantile the affine model is rejected for the run (and stays so)."""
+        used = self.affine.innovation_chi2 > 0
+        self.affine_chi2 = self.affine_chi2 + self.affine.innovation_chi2.sum(axis=1)
+        self.affine_dof = self.affine_dof + used.sum(axis=1)
+        dof = np.maximum(self.affine_dof, 1)
+        beyond = self.affine_chi2 > chi2.isf(self.settings.consistency_p, dof)
+        self.affine_rejected |= beyond & (self.affine_dof > 0)
 
     def _triangulate(
         self, use: np.ndarray, weights: FloatArray, sigma: FloatArray, guess: FloatArray

@@ -99,6 +99,9 @@ class KnownMotionRLS(Estimator):
         self.target = StaticTarget(n_runs, n_cameras, self.settings.prior_noise_px)
         self.p = np.zeros((n_runs, 3))
         self._outlying = np.zeros((n_runs, n_cameras), dtype=bool)  # last goal an outlier
+        self.innovation_chi2 = np.zeros((n_runs, 2 * n_cameras))
+        """(B, 2J) the last frame's tool images against km-rls's prediction, χ² (1 degree
+        per row; 0 where the row was not used): how well its own model holds."""
 
     def new_test_moves(
         self, H: np.ndarray, D: np.ndarray, moved_mm: np.ndarray, goal_shift_px: np.ndarray
@@ -115,6 +118,45 @@ class KnownMotionRLS(Estimator):
         keep[..., 1:, 1:] = self._prior_cov(C_r, D)
         self.P = np.where(changed[:, None, None, None], keep, self.P)
         super().new_test_moves(H, D, moved_mm, goal_shift_px)
+
+    def refit_jacobian(
+        self, offsets_mm: np.ndarray, tool_px: np.ndarray, valid: np.ndarray
+    ) -> None:
+        """R̂ from the tool's images at more poses than the test moves' four (a calibration
+        tour): per image row the least-squares plane f = f̄ + rᵀ (X − X̄) through them, its
+        covariance (Σ (X − X̄)(X − X̄)ᵀ)⁻¹ per σ² (inflated like the test moves' prior).
+        Taken per camera where it has at least five poses spanning 3-D; else R̂ stays.
+
+        Args:
+            offsets_mm: (L, B, 3) the poses (any common origin), mm.
+            tool_px: (L, B, J, 2) the tool's images there, px.
+            valid: (L, B, J) seen.
+        """
+        w = np.where(valid & np.isfinite(tool_px).all(axis=-1), 1.0, 0.0)  # (L, B, J)
+        X = np.where(np.isfinite(offsets_mm), offsets_mm, 0.0)[:, :, None, :]  # (L, B, 1, 3)
+        y = np.where(w[..., None] > 0, tool_px, 0.0)
+        n = w.sum(axis=0)  # (B, J)
+        safe_n = np.maximum(n, 1.0)[..., None]
+        Xc = X - (w[..., None] * X).sum(axis=0) / safe_n
+        yc = y - (w[..., None] * y).sum(axis=0) / safe_n
+        S = np.einsum("lbj,lbji,lbjk->bjik", w, Xc, Xc)  # (B, J, 3, 3)
+        ev = np.linalg.eigvalsh(S)
+        ok = (n >= 5) & (ev[..., 0] > 1e-6 * np.maximum(ev[..., -1], 1e-300))
+        if not ok.any():
+            return
+        S_inv = np.linalg.inv(np.where(ok[..., None, None], S, np.eye(3)))
+        cross = np.einsum("lbj,lbji,lbju->bjiu", w, Xc, yc)
+        R = np.swapaxes(S_inv @ cross, -1, -2)  # (B, J, 2, 3)
+        B, J = n.shape
+        rows = np.repeat(ok, 2, axis=1)  # (B, 2J)
+        self.x[..., 1:] = np.where(rows[..., None], R.reshape(B, 2 * J, 3), self.x[..., 1:])
+        D = self.D if np.isfinite(self.D).all() else np.eye(3)
+        prior = self._prior_cov(np.repeat(S_inv, 2, axis=1), D)  # (B, 2J, 3, 3)
+        fresh = self.P.copy()
+        fresh[..., 1:, :] = 0.0
+        fresh[..., :, 1:] = 0.0
+        fresh[..., 1:, 1:] = prior
+        self.P = np.where(rows[..., None, None], fresh, self.P)
 
     def _prior_cov(self, C_r: np.ndarray, test_moves: np.ndarray) -> np.ndarray:
         """C_r inflated by the Jacobian change between the test moves' centre and here."""
@@ -151,6 +193,10 @@ class KnownMotionRLS(Estimator):
         noise = 1.0 / np.maximum(w, 1e-12)
         gain = np.where(w[..., None] > 0, Pf / (Pf[..., :1] + noise[..., None]), 0.0)
         innovation = y - self.x[..., 0]
+        # the tool image against its prediction, in units of the predicted variance
+        # (χ², 1 degree per row used under km-rls's own model; 0 where unused)
+        predicted = (Pf[..., 0] + noise) * self.target.noise_var_px2[:, None]
+        self.innovation_chi2 = np.where(w > 0, innovation**2 / predicted, 0.0)
         self.x = self.x + gain * innovation[..., None]
         self.P = self.P - gain[..., :, None] * Pf[..., None, :]
         self.P = 0.5 * (self.P + np.swapaxes(self.P, -1, -2))
