@@ -189,7 +189,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _marking_arguments(parser: argparse.ArgumentParser, only: str) -> None:
-    """--target and --tool: how the scene's marks are found (docs/scene.md)."""
+    """--target, --tool and --centres: how the scene's marks are found (docs/scene.md)."""
     parser.add_argument(
         "--target",
         choices=["every-view", "one-view"],
@@ -204,6 +204,14 @@ def _marking_arguments(parser: argparse.ArgumentParser, only: str) -> None:
         default=None,
         help=f"how the tool is found{only}: its orange mark (default) or its motion in a "
         "survey of known moves",
+    )
+    parser.add_argument(
+        "--centres",
+        choices=["enclosing-circle", "outline"],
+        default=None,
+        help=f"where a mark's centre is{only}: its blob's enclosing circle (default) or a "
+        "sub-pixel fit of its outline (the hole's ellipse), the goal taken from the "
+        "ring's centre (docs/selfcal.md)",
     )
 
 
@@ -227,7 +235,7 @@ def _reproduce(args: argparse.Namespace) -> int:
     experiment = get(args.name)
     scene = tuple(
         (key, value)
-        for key in ("target", "tool", "method")
+        for key in ("target", "tool", "centres", "method")
         if (value := getattr(args, key)) is not None
     ) + ((("paper", "no"),) if args.no_paper else ())
     if scene and experiment.name != "table4":
@@ -260,13 +268,13 @@ def _demo(args: argparse.Namespace) -> int:
     from .experiments.common import check_out
 
     check_out(args.out)
-    if (args.sim or args.nodes) and (args.target or args.tool):
+    if (args.sim or args.nodes) and (args.target or args.tool or args.centres):
         from .errors import ConfigError
 
-        flag = "--target" if args.target else "--tool"
+        flag = "--target" if args.target else "--tool" if args.tool else "--centres"
         raise ConfigError(
             flag,
-            args.target or args.tool,
+            args.target or args.tool or args.centres,
             "only in the in-process scene (not with --sim or --nodes)",
         )
     if args.sim:
@@ -304,7 +312,7 @@ def _demo(args: argparse.Namespace) -> int:
     config = load_demo_config(args.config)
     if args.method is not None:
         config = replace(config, procedure=with_method(config.procedure, args.method))
-    marking = {k: v for k in ("target", "tool") if (v := getattr(args, k)) is not None}
+    marking = {k: v for k in ("target", "tool", "centres") if (v := getattr(args, k)) is not None}
     if marking:
         config = replace(config, marking=replace(config.marking, **marking))
     print(run_demo(config, args.out, args.seed).text())

@@ -134,6 +134,12 @@ class MarkingConfig(Settings, frozen=True):
         cameras: the camera models of the one-view transfer: "selfcal" (calibrated from
             the survey, `core.selfcal.calibrate`) or "true" (the scene's exact cameras;
             evaluation only).
+        centres: where a mark's centre is: "enclosing-circle", the centre of its
+            thresholded blob's smallest enclosing circle (`vision.detect`); "outline", a
+            sub-pixel fit of its outline (the target: the ellipse of the hole's outline,
+            `vision.centres`), and the goal taken from the ring's centre, which lies
+            `scene.mjcf.TARGET_MARK_CENTRE_MM` above the hole's opening (the ring's
+            middle; the servo's dc is shifted by it).
         survey_mm: the survey box's side, mm (each corner's move is flipped to stay
             inside the procedure's workspace box). The models must reach the target,
             several box sides away: 35 mm left them 2-16 px off there, 70 mm 0.2-4.6 px.
@@ -143,6 +149,7 @@ class MarkingConfig(Settings, frozen=True):
     target_view: Annotated[int, integer(0, 5)] = 0
     tool: Literal["mark", "motion"] = "mark"
     cameras: Literal["selfcal", "true"] = "selfcal"
+    centres: Literal["enclosing-circle", "outline"] = "enclosing-circle"
     survey_mm: Annotated[float, number(10.0, 150.0)] = 100.0
 
     @property

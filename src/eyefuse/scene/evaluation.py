@@ -61,6 +61,7 @@ def error_budget(
     goal_mm: FloatArray,
     valid: NDArray[np.bool_],
     target_px: FloatArray | None = None,
+    target_mm: FloatArray | None = None,
 ) -> ErrorBudget:
     """Split the final error of an approach into its sources.
 
@@ -73,6 +74,8 @@ def error_budget(
             weighted > 0); the others are left out.
         target_px: (J, 2) the tracked target in the last frame, px (default: the
             world's last observation); it splits the goal-image share.
+        target_mm: (3,) the point the target's tracking aims at, task frame, mm (default:
+            the hole's centre; the ring's centre with `marking.centres = "outline"`).
     """
     m = world.tool_true_mm()
     cams = [j for j in range(world.n_cameras) if valid[j]]
@@ -94,8 +97,8 @@ def error_budget(
     pinv = np.linalg.pinv(jac)
     true_m = np.stack([world.project_true(j, m)[0] for j in cams])
     true_goal = np.stack([world.project_true(j, goal_mm)[0] for j in cams])
-    hole = np.asarray(world.config.hole_mm, dtype=float)
-    true_target = np.stack([world.project_true(j, hole)[0] for j in cams])
+    aim = np.asarray(world.config.hole_mm if target_mm is None else target_mm, dtype=float)
+    true_target = np.stack([world.project_true(j, aim)[0] for j in cams])
     stop = pinv @ (tool_px - goal_px).ravel()
     goal = pinv @ (goal_px - true_goal).ravel()
     tool = -pinv @ (tool_px - true_m).ravel()

@@ -34,6 +34,10 @@ SHAFT_RADIUS_M = 0.0025
 SHOULDER_HEIGHT_M = 0.672  # 26.45 inch, mounting surface to shoulder axis
 N_WALL = 16
 RING_OUTER_M = 0.020
+RING_HALF_THICKNESS_M = 0.0003
+TARGET_MARK_CENTRE_MM = 1000.0 * RING_HALF_THICKNESS_M
+"""How far the target ring's centre (the middle of the slab, what the centre of its
+outline images) lies above the hole's opening, mm."""
 CUBE_HALF_M = 0.030
 
 _ARM_KP = (4000.0, 4000.0, 2500.0, 400.0, 400.0, 150.0)
@@ -122,6 +126,7 @@ def _holed_cube(cfg: SceneConfig) -> str:
     depth = cfg.hole_depth_mm / 1000.0
     h = CUBE_HALF_M
     half_t = RING_OUTER_M * np.tan(np.pi / N_WALL)
+    ring = RING_HALF_THICKNESS_M
     rc, half_r = (rh + RING_OUTER_M) / 2, (RING_OUTER_M - rh) / 2
     geoms: list[str] = []
     for k in range(N_WALL):
@@ -131,8 +136,8 @@ def _holed_cube(cfg: SceneConfig) -> str:
             f'<geom name="wall{k}" class="collide" type="box" '
             f'size="{half_r:.6g} {half_t:.6g} {h:.6g}" '
             f'pos="{c[0]:.6g} {c[1]:.6g} {-h:.6g}" euler="0 0 {phi:.6g}" material="holewall"/>'
-            f'<geom class="visual" type="box" size="{half_r:.6g} {half_t:.6g} 0.0003" '
-            f'pos="{c[0]:.6g} {c[1]:.6g} 0.0003" euler="0 0 {phi:.6g}" material="targetmark"/>'
+            f'<geom class="visual" type="box" size="{half_r:.6g} {half_t:.6g} {ring:.6g}" '
+            f'pos="{c[0]:.6g} {c[1]:.6g} {ring:.6g}" euler="0 0 {phi:.6g}" material="targetmark"/>'
         )
     inner = 0.014
     mid, half_w = (inner + h) / 2, (h - inner) / 2

@@ -352,23 +352,24 @@ def run_peg_in_hole(
     proc = config.procedure
     proc.servo_config()  # refuse contradicting settings before building the scene
     check_reach(config)
+    hole = np.asarray(config.scene.hole_mm, dtype=float)
+    goal = hole + np.asarray(proc.goal_offset_mm)
+    aim, servo_proc = _aim(config)
     with SceneWorld(config.scene, rng, config.tracking, config.marking, proc.safety()) as world:
         t_setup = time.perf_counter()
-        result = approach(world, proc)
+        result = approach(world, servo_proc)
         t_servo = time.perf_counter()
-        goal = np.asarray(config.scene.hole_mm) + np.asarray(proc.goal_offset_mm)
         offset = world.tool_true_mm() - goal
         last = list(world.frames.last)
         goal_px = result.log.goal_px[-1, 0]
         final = world.observations[-1]
         used = final.valid[0] & (result.log.weights[-1, 0] > 0)  # the cameras the servo used
-        budget = error_budget(world, final.tool_px[0], goal_px, goal, used)
+        budget = error_budget(world, final.tool_px[0], goal_px, goal, used, target_mm=aim)
         insertion = insert(world, result)
         t_insert = time.perf_counter()
         tool_px = np.stack([o.tool_px[0] for o in world.observations])
         valid = np.stack([o.valid[0] for o in world.observations])
         times = world.times
-        hole = np.asarray(config.scene.hole_mm)
         lateral = float(np.linalg.norm((goal + offset - hole)[:2]))
         return PegInHoleResult(
             status=Status(int(result.status[0])),
@@ -397,3 +398,19 @@ def run_peg_in_hole(
             last_images=last if keep_images else [],
             marking=world.marking,
         )
+
+
+def _aim(config: DemoConfig) -> tuple[FloatArray, ProcedureConfig]:
+    """The point the target's marking aims at and the procedure that reaches the goal from
+    it: the hole's centre and `config.procedure`, or with `marking.centres = "outline"`
+    the ring's centre (`scene.mjcf.TARGET_MARK_CENTRE_MM` above the hole's opening, task
+    z down) and dc shifted by as much, so that the goal stays the hole + dc."""
+    from .mjcf import TARGET_MARK_CENTRE_MM
+
+    hole = np.asarray(config.scene.hole_mm, dtype=float)
+    proc = config.procedure
+    if config.marking.centres != "outline":
+        return hole, proc
+    up = np.array([0.0, 0.0, TARGET_MARK_CENTRE_MM])
+    x, y, z = (float(v) for v in np.asarray(proc.goal_offset_mm) + up)
+    return hole - up, msgspec.structs.replace(proc, goal_offset_mm=(x, y, z))

@@ -186,6 +186,7 @@ def mark_by_survey(
             if not np.all(np.isfinite(tool_px[-1, j])):
                 tool_reason[j] = "the tool mark is not (fully) in view"
     hole = np.asarray(world.config.hole_mm)
+    outline = marking.centres == "outline"
     report = MarkingReport(
         positions_mm=X,
         tool_px=tool_px,
@@ -193,7 +194,7 @@ def mark_by_survey(
         calibration_rms_px=np.full(J, np.nan),
         calibration_reason=[None] * J,
         target_view=None,
-        target_full_px=np.stack([_full_target(last[j]) for j in range(J)]),
+        target_full_px=np.stack([_full_target(last[j], outline) for j in range(J)]),
         target_true_px=np.stack([world.project_true(j, hole)[0] for j in range(J)]),
         tool_true_px=np.array(truth),
     )
@@ -227,6 +228,7 @@ def _one_view(
 ) -> list[GivenMark | str | None]:
     """The target marked in one view and transferred: per camera a mark or why not."""
     J = world.n_cameras
+    outline = marking.centres == "outline"
     models, rms, reasons = _models(world, marking, X, tool_px)
     report.calibration_rms_px, report.calibration_reason = rms, reasons
     order = [(marking.target_view + i) % J for i in range(J)]
@@ -234,7 +236,7 @@ def _one_view(
         (
             j
             for j in order
-            if models[j] is not None and not isinstance(MarkTracker._target(last[j]), str)
+            if models[j] is not None and not isinstance(MarkTracker._target(last[j], outline), str)
         ),
         None,
     )
@@ -244,7 +246,7 @@ def _one_view(
         )
         return [why] * J
     report.target_view = view
-    found = MarkTracker._target(last[view])
+    found = MarkTracker._target(last[view], outline)
     assert not isinstance(found, str)
     px, size, colour = found
     usable = [j for j in range(J) if models[j] is not None]
@@ -276,8 +278,8 @@ def _one_view(
     return out
 
 
-def _full_target(image: Image) -> FloatArray:
-    found = MarkTracker._target(image)
+def _full_target(image: Image, outline: bool) -> FloatArray:
+    found = MarkTracker._target(image, outline)
     return np.full(2, np.nan) if isinstance(found, str) else np.asarray(found[0], float)
 
 

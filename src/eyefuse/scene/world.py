@@ -136,7 +136,8 @@ class SceneWorld:
         self.observations: list[Observation] = []
         self.scores: list[FloatArray] = []  # (J, 2) tool, target match scores (NaN: unmarked)
         tracking = tracking or TrackerConfig()
-        self.marks = [MarkTracker(tracking) for _ in range(config.n_cameras)]
+        outline = marking is not None and marking.centres == "outline"
+        self.marks = [MarkTracker(tracking, outline=outline) for _ in range(config.n_cameras)]
         """Each camera's marking and tracking."""
         self.marking: MarkingReport | None = None
         """What the survey found (None: no survey)."""

@@ -16,6 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import ConfigError
+from .centres import hole_centre
 from .detect import detect_mark
 from .features import GREEN_MARK, ORANGE_MARK, MarkColour
 from .template import TemplateTracker, TrackerConfig
@@ -113,6 +114,9 @@ class MarkTracker:
     Args:
         tracking: the template trackers' parameters.
         manual: marks given by pixel coordinates (None: find them automatically).
+        outline: an automatically found target is centred on the ellipse of its hole's
+            outline (`vision.centres.hole_centre`, sub-pixel) instead of its blob's
+            enclosing circle.
 
     Attributes:
         tool: the tool's tracker (None until marked).
@@ -123,10 +127,14 @@ class MarkTracker:
     """
 
     def __init__(
-        self, tracking: TrackerConfig | None = None, manual: ManualMarks | None = None
+        self,
+        tracking: TrackerConfig | None = None,
+        manual: ManualMarks | None = None,
+        outline: bool = False,
     ) -> None:
         self.tracking = tracking or TrackerConfig()
         self.manual = manual
+        self.outline = outline
         self.tool: TemplateTracker | None = None
         self.target: TemplateTracker | None = None
         self.frames = 0
@@ -172,7 +180,7 @@ class MarkTracker:
         found_target = (
             (target.centre_px, target.size_px, target.colour)
             if target is not None
-            else self._target(image)
+            else self._target(image, self.outline)
         )
         if isinstance(found_tool, str) or isinstance(found_target, str):
             self.problem = found_tool if isinstance(found_tool, str) else str(found_target)
@@ -255,7 +263,7 @@ class MarkTracker:
         tool = self._tool(image)
         if isinstance(tool, str):
             return tool
-        target = self._target(image)
+        target = self._target(image, self.outline)
         if isinstance(target, str):
             return target
         return (tool[0], tool[1]), (target[0], target[1])
@@ -269,13 +277,21 @@ class MarkTracker:
         return tool.centre_px, tool.size_px, ORANGE_MARK
 
     @staticmethod
-    def _target(image: Image) -> tuple[FloatArray, NDArray[np.int64], MarkColour] | str:
-        """The target mark found by its colour (whole, concentric), or why not usable."""
+    def _target(
+        image: Image, outline: bool = False
+    ) -> tuple[FloatArray, NDArray[np.int64], MarkColour] | str:
+        """The target mark found by its colour (whole, concentric), or why not usable;
+        with `outline`, centred on its hole's outline (`vision.centres.hole_centre`)."""
         target = detect_mark(image, GREEN_MARK)
         whole = target is not None and target.hole_offset < MAX_TARGET_HOLE_OFFSET
         if target is None or target.touches_border or not whole:
             return "the target mark is not (fully) in view"
-        return target.centre_px, target.size_px, GREEN_MARK
+        if not outline:
+            return target.centre_px, target.size_px, GREEN_MARK
+        fit = hole_centre(GREEN_MARK.feature(image), target.centre_px, max(target.size_px) / 2)
+        if isinstance(fit, str):
+            return f"the target mark's centre: {fit}"
+        return fit.centre_px, target.size_px, GREEN_MARK
 
     def _given(self, image: Image) -> _Found | str:
         """The manual marks as (centre, size), or why they do not fit `image`."""

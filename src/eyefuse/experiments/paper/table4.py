@@ -488,9 +488,9 @@ def table4(options: Options) -> Report:
 
     variant = dict(options.scene)
     chosen: dict[str, Any] = {}
-    if variant:  # --target, --tool, --method (docs/scene.md)
+    if variant:  # --target, --tool, --centres, --method (docs/scene.md)
         base = DemoConfig()
-        marking = {k: variant[k] for k in ("target", "tool") if k in variant}
+        marking = {k: variant[k] for k in ("target", "tool", "centres") if k in variant}
         if marking:
             base = replace(base, marking=replace(base.marking, **marking))
         chosen = {"base": base, "eyefuse": variant.get("method", True)}
