@@ -28,3 +28,11 @@ def test_within_twice_the_repeatability_is_agreement() -> None:
 def test_runs_not_sent_a_move_are_not_judged() -> None:
     v = judge_motion(np.zeros((2, 3)), np.ones((2, 3)), np.array([False, True]), 0.0)
     assert v.failed.tolist() == [False, True]
+
+
+def test_a_move_just_longer_than_the_tolerance_made_as_commanded_is_not_stalled() -> None:
+    commanded = np.array([[-0.174, 0.076, -0.063], [0.0, 0.0, 0.21]])
+    reported = commanded + np.array([[0.00026, 0.0, 0.0], [0.0, 0.0, -0.21]])
+    v = judge_motion(commanded, reported, np.ones(2, dtype=bool), repeatability_mm=0.1)
+    assert np.linalg.norm(commanded[0]) > 0.2 >= np.linalg.norm(reported[0])
+    assert v.failed.tolist() == [False, True] and v.stalled.tolist() == [False, True]

@@ -86,6 +86,9 @@ def judge_motion(
     error = reported_mm - commanded_mm
     off = np.any(~(np.abs(error) <= slack[:, None]), axis=1)  # NaN reports count as off
     still = np.linalg.norm(reported_mm, axis=1) <= slack  # NaN: not still, but off
-    stalled = moving & (length > slack) & still
+    # a move barely longer than the tolerance, made as commanded, reads "still" too: only a
+    # move that is also off stalled (seen in the scene: 0.2 mm commanded and made to 0.3 um
+    # at a 0.2 mm tolerance was called stalled and stopped a converging servo)
+    stalled = moving & off & (length > slack) & still
     mismatch = moving & off & ~stalled
     return MotionVerdict(stalled, mismatch, error, commanded_mm, tolerance)
