@@ -74,3 +74,66 @@ def test_a_disc_without_a_hole_or_a_covered_hole_is_refused():
     assert blob is not None
     why = hole_centre(GREEN_MARK.feature(covered), blob.centre_px, max(blob.size_px) / 2)
     assert isinstance(why, str) and "outline" in why
+
+
+def _ball(centre, radius=6.6, blur=1.5, noise=2.0, seed=0, shape=(80, 80), ball=True):
+    """An RGB image of an orange ball whose top a grey shaft hides, on a background that
+    is light grey above and dark wood below (what a blurred edge mixes in differs round
+    the ball), area-averaged from a supersampled render; and the background alone."""
+    h, w = shape
+    v, u = np.mgrid[0 : h * SUPER, 0 : w * SUPER]
+    u = (u + 0.5) / SUPER - 0.5
+    v = (v + 0.5) / SUPER - 0.5
+    back = np.where((v < centre[1] + 2.0)[..., None], [200.0, 200, 195], [120.0, 85, 50])
+    disc = ((u - centre[0]) ** 2 + (v - centre[1]) ** 2 <= radius**2)[..., None]
+    shaft = ((np.abs(u - centre[0]) <= 0.4 * radius) & (v <= centre[1] - 0.8 * radius))[..., None]
+    scene = np.where(disc, [250.0, 115, 15], back) if ball else back
+    scene = np.where(shaft, [150.0, 155, 165], scene) if ball else scene
+
+    def render(x):
+        x = x.reshape(h, SUPER, w, SUPER, 3).mean(axis=(1, 3))
+        if blur > 0:
+            x = cv2.GaussianBlur(x, (0, 0), blur)
+        x = x + np.random.default_rng(seed).normal(0, noise, x.shape)
+        return np.clip(np.rint(x), 0, 255).astype(np.uint8)
+
+    return render(scene), render(back)
+
+
+@pytest.mark.parametrize("blur", [0.0, 1.5])
+def test_the_ball_centre_with_its_background_is_sub_pixel(blur):
+    from eyefuse.vision.centres import ball_centre
+    from eyefuse.vision.features import ORANGE_MARK
+
+    rng = np.random.default_rng(5)
+    cover, threshold = [], []
+    for k in range(10):
+        centre = np.array([40.0, 40.0]) + rng.uniform(-0.5, 0.5, 2)
+        image, back = _ball(centre, blur=blur, seed=k)
+        start = centre + rng.uniform(-2, 2, 2)  # the template's point, a little off
+        with_bg = ball_centre(image, ORANGE_MARK, start, 6.0, back)
+        without = ball_centre(image, ORANGE_MARK, start, 6.0)
+        assert not isinstance(with_bg, str) and not isinstance(without, str)
+        assert with_bg.coverage and not without.coverage
+        assert abs(with_bg.radius_px - 6.6) < 0.5
+        cover.append(np.linalg.norm(with_bg.centre_px - centre))
+        threshold.append(np.linalg.norm(without.centre_px - centre))
+    # measured: sharp 0.09 max (threshold model 0.19 mean); blurred by 1.5 px 0.25 max,
+    # 0.20 mean (the contrast behind the ball changes within the blur's reach of its
+    # edge), the threshold model 1.35 mean
+    assert max(cover) < (0.1 if blur == 0 else 0.3)
+    if blur > 0:  # the threshold moves with what the blur mixes in: grey above, wood below
+        assert np.mean(threshold) > 3 * np.mean(cover)
+
+
+def test_the_ball_centre_is_refused_without_a_ball_and_the_coverage_needs_a_background():
+    from eyefuse.vision.centres import ball_centre
+    from eyefuse.vision.features import ORANGE_MARK
+
+    image, back = _ball(np.array([40.2, 39.7]))
+    why = ball_centre(back, ORANGE_MARK, np.array([40.0, 40.0]), 6.0)
+    assert isinstance(why, str) and "outline" in why
+    # a "background" that has the ball in it: no ray measures coverage, threshold model
+    fit = ball_centre(image, ORANGE_MARK, np.array([40.0, 40.0]), 6.0, image)
+    assert not isinstance(fit, str) and not fit.coverage
+    assert isinstance(ball_centre(image, ORANGE_MARK, np.array([5.0, 40.0]), 6.0), str)

@@ -32,6 +32,7 @@ from numpy.typing import NDArray
 from ..core.safety import SafetyLimits, orient_test_move
 from ..core.selfcal import CalibrationSettings, calibrate, spread_moves
 from ..errors import ConfigError
+from ..vision.centres import hole_centre
 from ..vision.epipolar import Camera, Transfer, transfer
 from ..vision.features import GREEN_MARK
 from ..vision.marks import GivenMark, MarkTracker
@@ -149,6 +150,7 @@ def mark_by_survey(
 
     The arm ends where it started; `world.frames.first` is the survey's last frame.
     """
+    outline = marking.centres == "outline"
     start = world.position_mm()[0].copy()
     moves = survey_moves(marking.survey_mm, start, limits)
     frames = [world.render_all()]
@@ -180,13 +182,12 @@ def mark_by_survey(
             tool_given[j] = GivenMark(end, found.size_px, found.colour)
         else:
             for k, f in enumerate(frames):
-                det = MarkTracker._tool(f[j])
+                det = MarkTracker._tool(f[j], outline)
                 if not isinstance(det, str):
                     tool_px[k, j] = det[0]
             if not np.all(np.isfinite(tool_px[-1, j])):
                 tool_reason[j] = "the tool mark is not (fully) in view"
     hole = np.asarray(world.config.hole_mm)
-    outline = marking.centres == "outline"
     report = MarkingReport(
         positions_mm=X,
         tool_px=tool_px,
@@ -272,7 +273,13 @@ def _one_view(
             out.append(GivenMark(px, size, colour))
         elif r.found:
             scaled = np.maximum(np.rint(np.asarray(size) * r.scale), 3).astype(np.int64)
-            out.append(GivenMark(r.px, scaled, GREEN_MARK))
+            px_j = r.px
+            if outline:  # the transferred point seeds the hole's outline there
+                fit = hole_centre(GREEN_MARK.feature(last[j]), r.px, float(max(scaled)) / 2)
+                if not isinstance(fit, str):
+                    px_j = fit.centre_px
+                    report.transfers[j] = replace(r, px=px_j)
+            out.append(GivenMark(px_j, scaled, GREEN_MARK))
         else:
             out.append(f"target not transferred from camera {view}: {r.reason}")
     return out

@@ -15,6 +15,25 @@ true image, per camera). A centre model fits the outline at sub-pixel precision 
   (measured against the true images, 2 seeds x 4 camera placements x 8 poses: inner
   ellipse 0.05-0.14 px mean per camera, outer 0.10-0.27 px, enclosing circle 0.29-0.67).
 
+* **The ball** (`ball_centre`): the tool mark is a ball whose top the peg's shaft hides;
+  its outline, where the shaft does not cross it, is a circle about the ball's centre.
+  Along rays from an approximate centre, the outline is where the ball covers half of
+  the pixel. With a picture of the static background B (the camera's image with the
+  ball elsewhere) that is measured, not assumed: the feature is linear in the image
+  (`MarkColour.linear`), so a pixel covering a fraction a of the ball reads
+  F = B + a (F_ball - B), a = (F - B) / (F_ball - B), and the outline is a = 1/2 on
+  each ray (the *coverage* model). Without B, or where B is not behind the ball (a ray
+  whose coverage is not 0 beyond the ball), the outline is where the clipped feature
+  falls below the mark's detection threshold (the *threshold* model, the detector's
+  rule at sub-pixel precision). The centre is the smallest circle enclosing the outline
+  points (OpenCV's `minEnclosingCircle`): the shaft's sliver lies inside it. Measured
+  against the true images (seeds 2 and 3, 4 camera placements, 12 poses from the start
+  to the goal; ball radius about 6.6 px): template tracking 0.14 / 0.19 / 0.34 px mean
+  in the three cameras (the third blurred by 1.5 px), the threshold model 0.13 / 0.16 /
+  0.22, the coverage model 0.08 / 0.10 / 0.17 (0.20 near the goal, where the template
+  and the threshold model err by 0.45 px: the blur mixes the ring and the cube behind
+  the ball into its edge, and the threshold moves with what is mixed in).
+
 What the centre is the centre *of*: the ring is a slab 0.6 mm thick on the cube's top
 face, so its outline's centre is the image of the slab's middle, 0.3 mm above the hole's
 opening (`scene.mjcf.TARGET_MARK_CENTRE_MM`); the scene accounts for that in the goal.
@@ -28,8 +47,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._optional import import_cv2
+from .features import MarkColour
 
-__all__ = ["OutlineFit", "hole_centre", "ray_profiles"]
+__all__ = ["BallFit", "OutlineFit", "ball_centre", "hole_centre", "ray_profiles"]
 
 FloatArray = NDArray[np.float64]
 
@@ -151,4 +171,121 @@ def hole_centre(
             return "the hole's outline is centred outside the ring"
         centre = fit.centre_px
     assert fit is not None
+    return fit
+
+
+BALL_RAYS = 90
+"""Rays from the approximate ball centre (every 4 degrees)."""
+MIN_BALL_RAYS = 45
+"""Fewest rays with an outline point a ball's centre is fitted from."""
+MAX_FAR_COVERAGE = 0.25
+"""Largest |coverage| 3-5 px beyond the ball's outline on a ray the coverage model uses:
+more says the background picture is not what is behind the ball there."""
+MIN_BALL_CONTRAST = 50.0
+"""Smallest difference of the ball's feature from the background's on a ray (units of
+the feature, grey levels for a unit weight), for the coverage to be measured there."""
+
+
+@dataclass(frozen=True)
+class BallFit:
+    """A ball's centre from its outline.
+
+    Attributes:
+        centre_px: (2,) the centre (u, v), px.
+        radius_px: the enclosing circle's radius, px.
+        rays: rays that gave an outline point.
+        coverage: True: the coverage model (with a background); False: the threshold model.
+    """
+
+    centre_px: FloatArray
+    radius_px: float
+    rays: int
+    coverage: bool
+
+
+def _crossings(
+    values: NDArray[np.float32], radii: FloatArray, level: float, first: int
+) -> FloatArray:
+    """Per ray (row), the radius where `values` first falls below `level` after sample
+    `first`, linearly interpolated (NaN: it does not)."""
+    out = np.full(len(values), np.nan)
+    for i, p in enumerate(values):
+        below = np.flatnonzero(p[first:] < level)
+        if below.size == 0:
+            continue
+        k = first + int(below[0])
+        if k == 0 or not p[k - 1] >= level:  # the ray starts below the level
+            continue
+        f = (p[k - 1] - level) / (p[k - 1] - p[k])
+        out[i] = radii[k - 1] + f * (radii[k] - radii[k - 1])
+    return out
+
+
+def ball_centre(
+    image: NDArray[np.uint8],
+    colour: MarkColour,
+    centre_px: FloatArray,
+    radius_px: float,
+    background: NDArray[np.uint8] | None = None,
+) -> BallFit | str:
+    """The centre of a ball mark from its outline (coverage model with `background`,
+    else the threshold model; module docstring).
+
+    Args:
+        image: (H, W, 3) uint8 RGB.
+        colour: the ball's feature channel.
+        centre_px: (2,) approximate centre (the template tracker's), within about half
+            the ball's radius.
+        radius_px: approximate radius, px.
+        background: (H, W, 3) uint8 RGB, the same camera's image with the ball elsewhere
+            (at least `2 radius + 8` px away from `centre_px`).
+
+    Returns:
+        The fit, or why there is none (too few outline points; a circle far from the
+        approximate one).
+    """
+    cv2 = import_cv2()
+    h, w = image.shape[:2]
+    half = int(np.ceil(2.0 * radius_px + 8.0))
+    c0 = np.asarray(centre_px, dtype=float)
+    u0, v0 = int(np.floor(c0[0])) - half, int(np.floor(c0[1])) - half
+    if u0 < 0 or v0 < 0 or u0 + 2 * half + 2 > w or v0 + 2 * half + 2 > h:
+        return "the ball is too close to the image border"
+    rows, cols = slice(v0, v0 + 2 * half + 2), slice(u0, u0 + 2 * half + 2)
+    patch = np.ascontiguousarray(image[rows, cols])
+    origin = np.array([u0, v0], dtype=float)
+    centre, radius = c0 - origin, float(radius_px)
+    fit: BallFit | None = None
+    for _ in range(2):  # the second pass from the first one's circle
+        length = radius + 6.0
+        angles, radii, values = ray_profiles(colour.linear(patch), centre, length, BALL_RAYS)
+        first = int(np.searchsorted(radii, 0.5 * radius))
+        inside = float(np.median(values[:, : first + 1]))
+        r = np.full(BALL_RAYS, np.nan)
+        coverage = background is not None
+        if background is not None:
+            back = np.ascontiguousarray(background[rows, cols])
+            _, _, behind = ray_profiles(colour.linear(back), centre, length, BALL_RAYS)
+            contrast = inside - behind
+            cover = (values - behind) / np.where(np.abs(contrast) > 1e-6, contrast, np.inf)
+            far = (radii >= radius + 3.0) & (radii <= radius + 5.0)
+            usable = np.all(np.abs(cover[:, far]) <= MAX_FAR_COVERAGE, axis=1)
+            usable &= np.all(contrast[:, far] >= MIN_BALL_CONTRAST, axis=1)
+            r = np.where(usable, _crossings(cover.astype(np.float32), radii, 0.5, first), np.nan)
+            coverage = int(np.isfinite(r).sum()) >= MIN_BALL_RAYS
+        if not coverage:
+            _, _, clipped = ray_profiles(colour.feature(patch), centre, length, BALL_RAYS)
+            r = _crossings(clipped, radii, float(colour.threshold), first)
+        ok = np.isfinite(r)
+        if int(ok.sum()) < MIN_BALL_RAYS:
+            return f"the ball's outline found on {int(ok.sum())} of {BALL_RAYS} rays"
+        points = centre + r[ok, None] * np.stack([np.cos(angles[ok]), np.sin(angles[ok])], axis=1)
+        (cu, cv), found = cv2.minEnclosingCircle(points.astype(np.float32))
+        if not 0.5 * radius_px <= found <= 1.5 * radius_px:
+            return f"the ball's outline spans a circle of {found:.1f} px, not about {radius_px:.1f}"
+        centre, radius = np.array([cu, cv], dtype=float), float(found)
+        fit = BallFit(centre + origin, radius, int(ok.sum()), coverage)
+    assert fit is not None
+    if np.linalg.norm(fit.centre_px - c0) > radius_px:
+        return "the ball's outline is centred more than a radius from the tracked point"
     return fit

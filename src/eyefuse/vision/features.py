@@ -40,6 +40,15 @@ class MarkColour:
         out: NDArray[np.uint8] = cv2.transform(image, m)
         return out.reshape(image.shape[:2])
 
+    def linear(self, image: NDArray[np.uint8]) -> NDArray[np.float32]:
+        """(H, W) float32 projection ``w_r R + w_g G + w_b B``, not clipped: linear in the
+        image, so a pixel that mixes the mark and its background maps to the same mix
+        of their values (what a blurred edge does; `vision.centres`)."""
+        cv2 = import_cv2()
+        m = np.array([self.weights], dtype=np.float32)
+        out: NDArray[np.float32] = cv2.transform(image.astype(np.float32), m)
+        return out.reshape(image.shape[:2])
+
 
 ORANGE_MARK = MarkColour("orange tool mark", (1.5, -0.45, -3.0), threshold=60)
 """The tool mark: the peg's orange tip (saturated orange; wood, grey and white map to 0)."""

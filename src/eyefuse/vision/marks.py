@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import ConfigError
-from .centres import hole_centre
+from .centres import ball_centre, hole_centre
 from .detect import detect_mark
 from .features import GREEN_MARK, ORANGE_MARK, MarkColour
 from .template import TemplateTracker, TrackerConfig
@@ -114,9 +114,13 @@ class MarkTracker:
     Args:
         tracking: the template trackers' parameters.
         manual: marks given by pixel coordinates (None: find them automatically).
-        outline: an automatically found target is centred on the ellipse of its hole's
-            outline (`vision.centres.hole_centre`, sub-pixel) instead of its blob's
-            enclosing circle.
+        outline: sub-pixel centre models of the marks (`vision.centres`) instead of their
+            blobs' enclosing circles: an automatically found target is centred on the
+            ellipse of its hole's outline (`hole_centre`); the tool on its ball's outline
+            (`ball_centre`) at the marking and in every frame, seeded by the template
+            tracker; the coverage model once the ball is clear of where it was in the
+            marking image (the background picture), the template's point in a frame
+            where the outline cannot be fitted.
 
     Attributes:
         tool: the tool's tracker (None until marked).
@@ -135,6 +139,12 @@ class MarkTracker:
         self.tracking = tracking or TrackerConfig()
         self.manual = manual
         self.outline = outline
+        self._background: Image | None = None  # the marking image (outline)
+        self._background_px = np.full(2, np.nan)  # the tool in it
+        self._ball_px = 0.0  # the ball's radius (outline)
+        self.outline_frames = [0, 0, 0]
+        """Frames whose tool point came from the coverage model, the threshold model, the
+        template (outline only)."""
         self.tool: TemplateTracker | None = None
         self.target: TemplateTracker | None = None
         self.frames = 0
@@ -175,7 +185,9 @@ class MarkTracker:
             return self.problem
         image = np.ascontiguousarray(image)
         found_tool = (
-            (tool.centre_px, tool.size_px, tool.colour) if tool is not None else self._tool(image)
+            (tool.centre_px, tool.size_px, tool.colour)
+            if tool is not None
+            else self._tool(image, self.outline)
         )
         found_target = (
             (target.centre_px, target.size_px, target.colour)
@@ -190,6 +202,7 @@ class MarkTracker:
             found_target,
         )
         self.tool = TemplateTracker(image, tool_px, tool_size, tool_colour, self.tracking)
+        self._keep_background(image, tool_px, tool_size)
         self.target = TemplateTracker(
             image,
             target_px,
@@ -222,14 +235,39 @@ class MarkTracker:
             return Marks.invalid()
         assert self.tool is not None and self.target is not None
         rt, rg = self.tool.track(image), self.target.track(image)
+        tool_px = self._ball(image, rt.position_px) if rt.valid and self.outline else rt.position_px
         return Marks(
-            rt.position_px if rt.valid else np.full(2, np.nan),
+            tool_px if rt.valid else np.full(2, np.nan),
             rg.position_px if rg.valid else np.full(2, np.nan),
             rt.valid,
             rg.valid,
             rt.score,
             rg.score,
         )
+
+    def _keep_background(self, image: Image, tool_px: FloatArray, size: NDArray[np.int64]) -> None:
+        if self.outline:
+            self._background = image.copy()
+            self._background_px = np.asarray(tool_px, dtype=float).copy()
+            self._ball_px = float(max(size)) / 2
+
+    def _ball(self, image: Image, tracked_px: FloatArray) -> FloatArray:
+        """The tool point from its ball's outline, seeded by the template's `tracked_px`."""
+        assert self.tool is not None
+        clear = np.linalg.norm(tracked_px - self._background_px) > 2 * self._ball_px + 8
+        fit = ball_centre(
+            image,
+            self.tool.colour,
+            tracked_px,
+            self._ball_px,
+            self._background if clear else None,
+        )
+        if isinstance(fit, str):
+            self.outline_frames[2] += 1
+            return tracked_px
+        self.outline_frames[0 if fit.coverage else 1] += 1
+        self._ball_px = fit.radius_px
+        return fit.centre_px
 
     def _check(self, image: Image) -> str | None:
         """Why `image` cannot be used (None: it can)."""
@@ -251,6 +289,7 @@ class MarkTracker:
             return found
         (tool_px, tool_size), (target_px, target_size) = found
         self.tool = TemplateTracker(image, tool_px, tool_size, ORANGE_MARK, self.tracking)
+        self._keep_background(image, tool_px, tool_size)
         self.target = TemplateTracker(
             image, target_px, target_size, GREEN_MARK, self.tracking, search_px=TARGET_SEARCH_PX
         )
@@ -260,7 +299,7 @@ class MarkTracker:
 
     def _detect(self, image: Image) -> _Found | str:
         """(centre, size) of the tool and of the target mark, or why they are not usable."""
-        tool = self._tool(image)
+        tool = self._tool(image, self.outline)
         if isinstance(tool, str):
             return tool
         target = self._target(image, self.outline)
@@ -269,12 +308,20 @@ class MarkTracker:
         return (tool[0], tool[1]), (target[0], target[1])
 
     @staticmethod
-    def _tool(image: Image) -> tuple[FloatArray, NDArray[np.int64], MarkColour] | str:
-        """The tool mark found by its colour, or why it is not usable."""
+    def _tool(
+        image: Image, outline: bool = False
+    ) -> tuple[FloatArray, NDArray[np.int64], MarkColour] | str:
+        """The tool mark found by its colour, or why it is not usable; with `outline`,
+        centred on its ball's outline (`vision.centres.ball_centre`, threshold model)."""
         tool = detect_mark(image, ORANGE_MARK)
         if tool is None or tool.touches_border:
             return "the tool mark is not (fully) in view"
-        return tool.centre_px, tool.size_px, ORANGE_MARK
+        if not outline:
+            return tool.centre_px, tool.size_px, ORANGE_MARK
+        fit = ball_centre(image, ORANGE_MARK, tool.centre_px, float(max(tool.size_px)) / 2)
+        if isinstance(fit, str):
+            return f"the tool mark's centre: {fit}"
+        return fit.centre_px, tool.size_px, ORANGE_MARK
 
     @staticmethod
     def _target(
