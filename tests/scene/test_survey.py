@@ -152,6 +152,25 @@ def test_marking_config_is_checked():
     with pytest.raises(ConfigError, match=r"marking\.target_view"):
         convert({"marking": {"target_view": 3}}, DemoConfig)
     assert not MarkingConfig().surveys and MarkingConfig(tool="motion").surveys
+    with pytest.raises(ConfigError, match=r"marking.centres"):
+        convert({"marking": {"centres": "centroid"}}, DemoConfig)
+
+
+def test_outline_centres_aim_at_the_ring_and_keep_the_goal():
+    from msgspec.structs import replace
+
+    from eyefuse.scene.mjcf import TARGET_MARK_CENTRE_MM
+    from eyefuse.scene.procedure import _aim
+
+    plain = DemoConfig()
+    aim, proc = _aim(plain)
+    assert proc is plain.procedure and np.allclose(aim, plain.scene.hole_mm)
+    outline = replace(plain, marking=MarkingConfig(centres="outline"))
+    aim, proc = _aim(outline)
+    up = np.array([0.0, 0.0, TARGET_MARK_CENTRE_MM])  # task z points down
+    np.testing.assert_allclose(aim, np.asarray(plain.scene.hole_mm) - up)
+    goal = np.asarray(plain.scene.hole_mm) + np.asarray(plain.procedure.goal_offset_mm)
+    np.testing.assert_allclose(aim + np.asarray(proc.goal_offset_mm), goal)
 
 
 def test_default_marking_makes_no_survey(world):
@@ -176,6 +195,9 @@ def test_table4_options_reach_the_sweep(tmp_path, monkeypatch, capsys):
     assert main([*args, "--method", "selfcal", "--no-paper"]) == 0
     assert seen["eyefuse"] is False and seen["base"].procedure.estimator == "selfcal"
     assert seen["base"].procedure.calibration_moves and not seen["base"].marking.surveys
+    assert main([*args, "--method", "selfcal", "--no-paper", "--centres", "outline"]) == 0
+    assert seen["base"].marking == MarkingConfig(centres="outline")
+    assert not seen["base"].marking.surveys  # a centre model needs no survey
     # another experiment does not take them
     assert (
         main(["reproduce", "table1", "--runs", "1", "--target", "one-view", "--out", str(tmp_path)])

@@ -190,3 +190,37 @@ def test_camera_j_noise_is_the_scene_worlds_spawned_generator(seed):
     for j in range(4):
         np.testing.assert_array_equal(camera_noise(seed, j).random(8), spawned[j].random(8))
     assert not np.array_equal(camera_noise(seed, 0).random(8), camera_noise(seed, 1).random(8))
+
+
+def test_outline_centres_land_on_the_ball_and_the_ring_in_every_view():
+    """With `marking.centres = "outline"` (vision.centres) the tracked points are the true
+    images themselves, not displacements from a marking that is off: the ball's centre,
+    and the ring's (TARGET_MARK_CENTRE_MM above the hole), in the sharp, the distorted
+    and the blurred default views, from the start to the goal."""
+    from eyefuse.scene.config import MarkingConfig
+    from eyefuse.scene.mjcf import TARGET_MARK_CENTRE_MM
+
+    config = SceneConfig()
+    ring = np.asarray(config.hole_mm) - np.array([0.0, 0.0, TARGET_MARK_CENTRE_MM])
+    goal = np.asarray(config.hole_mm) + np.array([0.0, 0.0, -50.0])
+    marking = MarkingConfig(centres="outline")
+    with SceneWorld(config, np.random.default_rng(5), marking=marking) as w:
+        tool, target = [], []
+        for f in (0.25, 0.5, 0.75, 1.0, 1.0, 1.0):
+            aim = w.tool_true_mm() + f * (goal - w.tool_true_mm())
+            if f == 1.0:
+                aim = aim + np.random.default_rng(len(tool)).uniform(-6, 6, 3)
+            for _ in range(4):  # in pieces the tracker follows
+                w.move((aim - w.tool_true_mm())[None] / 2, np.array([True]))
+            obs = w.observe()
+            assert obs.valid.all()
+            m = w.tool_true_mm()
+            tool.append([obs.tool_px[0, j] - w.project_true(j, m)[0] for j in range(3)])
+            target.append([obs.target_px[0, j] - w.project_true(j, ring)[0] for j in range(3)])
+        tool_err = np.linalg.norm(tool, axis=2)
+        target_err = np.linalg.norm(target, axis=2)
+        assert all(m.outline_frames[0] >= 5 for m in w.marks)  # the coverage model in use
+        # measured: tool 0.03-0.40 px (the largest in the blurred view near the goal),
+        # target 0.02-0.17 px; the enclosing circles err 0.3-0.7 px on the target
+        assert tool_err.max() < 0.5 and np.sqrt(np.mean(tool_err**2)) < 0.25
+        assert target_err.max() < 0.3
