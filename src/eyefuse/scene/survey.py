@@ -37,6 +37,7 @@ from ..vision.epipolar import Camera, Transfer, transfer
 from ..vision.features import GREEN_MARK
 from ..vision.marks import GivenMark, MarkTracker
 from ..vision.motion import find_tool
+from .mjcf import TARGET_MARK_CENTRE_MM
 
 if TYPE_CHECKING:
     from .config import MarkingConfig
@@ -97,7 +98,8 @@ class MarkingReport:
         transfers: (J,) the epipolar transfers (one-view; empty otherwise).
         target_full_px: (J, 2) where the full marking (the colour detector in every view)
             puts the target in the last frame (NaN: not whole).
-        target_true_px: (J, 2) the hole centre's true image (evaluation).
+        target_true_px: (J, 2) the true image of the point the target's marking aims at
+            (evaluation): the hole's centre, the ring's with `marking.centres = "outline"`.
         tool_true_px: (K, J, 2) the ball centre's true image in every frame (evaluation).
         marked: (J,) the cameras that were marked.
         problems: (J,) why a camera was not marked (None: it was).
@@ -187,7 +189,9 @@ def mark_by_survey(
                     tool_px[k, j] = det[0]
             if not np.all(np.isfinite(tool_px[-1, j])):
                 tool_reason[j] = "the tool mark is not (fully) in view"
-    hole = np.asarray(world.config.hole_mm)
+    hole = np.asarray(world.config.hole_mm, dtype=float)
+    # the point the target's marking aims at: the hole, or the ring's centre (outline)
+    aim = hole - np.array([0.0, 0.0, TARGET_MARK_CENTRE_MM]) if outline else hole
     report = MarkingReport(
         positions_mm=X,
         tool_px=tool_px,
@@ -196,7 +200,7 @@ def mark_by_survey(
         calibration_reason=[None] * J,
         target_view=None,
         target_full_px=np.stack([_full_target(last[j], outline) for j in range(J)]),
-        target_true_px=np.stack([world.project_true(j, hole)[0] for j in range(J)]),
+        target_true_px=np.stack([world.project_true(j, aim)[0] for j in range(J)]),
         tool_true_px=np.array(truth),
     )
     targets: list[GivenMark | str | None] = [None] * J  # None: detect by colour
