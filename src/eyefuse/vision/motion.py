@@ -40,23 +40,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._optional import import_cv2
-from .features import MarkColour
+from .image_motion import flow_vectors, foreground_masks, grey_image, image_motions
+from .learnt import LearntColour, learn_colour
+from .tip import find_ball
 
 __all__ = ["FoundTool", "LearntColour", "find_tool"]
 
 FloatArray = NDArray[np.float64]
 Image = NDArray[np.uint8]
 
-NOISE_SIGMAS = 6.0
-"""Foreground: a pixel differs from the background by more than this many noise sigmas."""
-MIN_THRESHOLD = 20.0
-"""Lowest foreground threshold, grey levels (a noise-free render still aliases edges)."""
-MODES = 6
-"""Flow clusters tried per move."""
-HYPOTHESES = 4
-"""Image motions tried, each followed to a ball track; the most consistent track wins."""
-BACKGROUND_FRAMES = 11
-"""Frames whose median is the static background."""
 FLOW_MOVES = 12
 """The first moves whose corners' flow proposes the image motion (they must span 3-D;
 every later frame is then followed by the ball itself)."""
@@ -66,34 +58,10 @@ image motion puts it (the flow's A erred by 10-15 % where the wrist's corners ou
 the tool's)."""
 MAX_RADIUS_SPREAD = 0.15
 """Largest spread (std / median) of the ball's radius over the frames."""
-MAX_CIRCLE_RMS = 0.25
-"""Largest rms distance of the outline from the fitted circle, in radii."""
 MAX_TIP_RESIDUAL_PX = 1.5
 """Largest disagreement of a frame's ball centre with the pinhole image of one rigid
 point fitted to all of them, px (the centres scatter by 0.1-0.5 px; something else taken
 for the ball is off by its size)."""
-
-
-class LearntColour(MarkColour):
-    """A colour feature learnt from the images: ``clip(w . RGB + offset)``.
-
-    Attributes:
-        offset: added after the projection (the background maps to about 0).
-    """
-
-    offset: float
-
-    def __init__(
-        self, name: str, weights: tuple[float, float, float], threshold: int, offset: float
-    ) -> None:
-        super().__init__(name, weights, threshold)
-        object.__setattr__(self, "offset", float(offset))
-
-    def feature(self, image: NDArray[np.uint8]) -> NDArray[np.uint8]:
-        cv2 = import_cv2()
-        m = np.array([[*self.weights, self.offset]], dtype=np.float32)
-        out: NDArray[np.uint8] = cv2.transform(image, m)
-        return out.reshape(image.shape[:2])
 
 
 @dataclass(frozen=True)
@@ -117,118 +85,6 @@ class FoundTool:
     size_px: NDArray[np.int64]
 
 
-def _grey(image: Image) -> NDArray[np.uint8]:
-    cv2 = import_cv2()
-    out: NDArray[np.uint8] = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
-    return out
-
-
-def _foreground(stack: NDArray[np.uint8]) -> tuple[NDArray[np.bool_], NDArray[np.int16], float]:
-    """(K, H, W) foreground masks, (K, H, W) colour distance to the background, threshold."""
-    cv2 = import_cv2()
-    # the median of up to BACKGROUND_FRAMES frames spread over the survey: the tool
-    # covers a pixel in one or two of them
-    pick = np.unique(np.linspace(0, len(stack) - 1, min(len(stack), BACKGROUND_FRAMES)).round())
-    background = np.median(stack[pick.astype(int)], axis=0).astype(np.int16)
-    diff = np.abs(stack.astype(np.int16) - background[None]).max(axis=-1).astype(np.int16)
-    # the sensor noise, robustly, from one channel's differences (most pixels are static)
-    one = stack[:, ::4, ::4, 1].astype(np.int16) - background[None, ::4, ::4, 1]
-    sigma = 1.4826 * float(np.median(np.abs(one)))
-    threshold = max(NOISE_SIGMAS * sigma, MIN_THRESHOLD)
-    kernel = np.ones((3, 3), np.uint8)
-    masks = np.stack(
-        [
-            cv2.morphologyEx((d > threshold).astype(np.uint8), cv2.MORPH_OPEN, kernel) > 0
-            for d in diff
-        ]
-    )
-    return masks, diff, threshold
-
-
-def _flows(a: NDArray[np.uint8], b: NDArray[np.uint8], mask_a: NDArray[np.bool_]) -> FloatArray:
-    """(n, 2) flow vectors of the moving foreground's corners from a to b, px.
-
-    Corners (``cv2.goodFeaturesToTrack``) followed into b by pyramidal Lucas-Kanade and
-    back, kept where they return within 1 px and moved by more than 1 px.
-    """
-    cv2 = import_cv2()
-    pts = cv2.goodFeaturesToTrack(a, 400, 0.01, 3, mask=mask_a.astype(np.uint8))
-    if pts is None or len(pts) < 4:
-        return np.zeros((0, 2))
-    lk = {
-        "winSize": (15, 15),
-        "maxLevel": 4,
-        "criteria": (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01),
-    }
-    nxt, st, _ = cv2.calcOpticalFlowPyrLK(a, b, pts, None, **lk)
-    back, st2, _ = cv2.calcOpticalFlowPyrLK(b, a, nxt, None, **lk)
-    good = (st.ravel() == 1) & (st2.ravel() == 1)
-    good &= np.linalg.norm((back - pts).reshape(-1, 2), axis=1) < 1.0
-    flow = (nxt - pts).reshape(-1, 2)[good].astype(float)
-    out: FloatArray = flow[np.linalg.norm(flow, axis=1) > 1.0]
-    return out
-
-
-def _modes(flow: FloatArray, radius: float = 1.5, most: int = MODES) -> list[FloatArray]:
-    """The densest clusters of flow vectors (each the mean of its members), densest first."""
-    left, out = flow.copy(), list[FloatArray]()
-    while len(left) >= 3 and len(out) < most:
-        near = np.linalg.norm(left[:, None] - left[None], axis=2) < radius
-        best = int(np.argmax(near.sum(axis=1)))
-        if near[best].sum() < 3:
-            break
-        out.append(left[near[best]].mean(axis=0))
-        left = left[~near[best]]
-    return out
-
-
-def _image_motion(moves: FloatArray, flows: list[FloatArray]) -> list[FloatArray] | str:
-    """Candidates A (2, 3) for the one image motion per mm that the flow vectors of all
-    moves share, best first (at most `HYPOTHESES`).
-
-    Hypotheses from one flow mode of each of three independent moves; each is scored by
-    the flow vectors of every move that agree with its prediction A m_k.
-    """
-    axes = [int(np.argmax(np.abs(m) / np.linalg.norm(m))) for m in moves]
-    pick = []
-    for axis in range(3):  # the move along each axis whose flow is the richest
-        along = [
-            k
-            for k, a in enumerate(axes)
-            if a == axis
-            and len(flows[k]) >= 3
-            and abs(moves[k, a]) > 0.99 * np.linalg.norm(moves[k])
-        ]
-        pick.append(max(along, key=lambda k: len(flows[k])) if along else None)
-
-    if any(k is None for k in pick):
-        return "the moving tool was not seen in three independent moves"
-    chosen = [k for k in pick if k is not None]
-    M3 = moves[chosen]
-    if abs(np.linalg.det(M3)) < 1e-6 * np.prod(np.linalg.norm(M3, axis=1)):
-        return "the survey's moves do not span 3-D"
-    modes = [_modes(flows[k]) for k in chosen]
-    scored: list[tuple[float, FloatArray]] = []
-    for d0 in modes[0]:
-        for d1 in modes[1]:
-            for d2 in modes[2]:
-                A: FloatArray = np.asarray(
-                    np.linalg.solve(M3, np.stack([d0, d1, d2])).T, dtype=float
-                )
-                score = 0.0
-                for m, f in zip(moves, flows, strict=True):
-                    pred = A @ m
-                    tol = max(2.0, 0.05 * float(np.linalg.norm(pred)))
-                    score += (
-                        float(np.mean(np.linalg.norm(f - pred, axis=1) < tol)) if len(f) else 0.0
-                    )
-                scored.append((score, A))
-    if not scored:
-        return "no flow shared by the moves: the moving tool was not found"
-    scored.sort(key=lambda t: -t[0])
-    return [A for _, A in scored[:HYPOTHESES]]
-
-
 def _rigid_fit(
     X: FloatArray, centres: FloatArray, seen: NDArray[np.bool_]
 ) -> tuple[FloatArray, FloatArray]:
@@ -248,100 +104,6 @@ def _rigid_fit(
         return sol, affine
     pinhole: FloatArray = h[:, :2] / h[:, 2:3]
     return sol, pinhole
-
-
-def _fit_circle(points: FloatArray) -> tuple[FloatArray, float, float]:
-    """Kasa's algebraic circle through (N, 2) points: centre, radius, rms distance."""
-    x, y = points[:, 0], points[:, 1]
-    M = np.stack([x, y, np.ones_like(x)], axis=1)
-    sol, *_ = np.linalg.lstsq(M, x * x + y * y, rcond=None)
-    centre = sol[:2] / 2
-    radius = float(np.sqrt(max(sol[2] + centre @ centre, 0.0)))
-    rms = float(np.sqrt(np.mean((np.hypot(x - centre[0], y - centre[1]) - radius) ** 2)))
-    return centre, radius, rms
-
-
-def _ball(
-    mask: NDArray[np.bool_], tip: FloatArray, u: FloatArray
-) -> tuple[FloatArray, float] | str:
-    """Centre and radius of the ball at the tip (`tip`, pointing along u), or why not."""
-    cv2 = import_cv2()
-    h, w = mask.shape
-    reach = 40
-    u0, v0 = int(max(tip[0] - reach, 0)), int(max(tip[1] - reach, 0))
-    u1, v1 = int(min(tip[0] + reach + 1, w)), int(min(tip[1] + reach + 1, h))
-    win = mask[v0:v1, u0:u1].astype(np.uint8)
-    if win.size == 0 or not win.any():
-        return "no foreground at the tool's tip"
-    dist = cv2.distanceTransform(win, cv2.DIST_L2, 5)
-    # walking from the tip along -u, the distance to the outline grows to the ball's
-    # radius at its centre, then falls where the shaft joins: the first maximum
-    vv, uu = np.mgrid[v0:v1, u0:u1]
-    rel = np.stack([uu - tip[0], vv - tip[1]], axis=-1)
-    along = -(rel @ u)
-    across = np.abs(rel @ np.array([-u[1], u[0]]))
-    profile = np.zeros(reach)
-    where = np.zeros((reach, 2), dtype=int)
-    for t in range(reach):
-        near = (np.abs(along - t) <= 0.5) & (across <= 2.0)
-        if near.any():
-            scored = np.where(near, dist, -1.0)
-            iy, ix = np.unravel_index(int(np.argmax(scored)), scored.shape)
-            profile[t], where[t] = scored[iy, ix], (iy, ix)
-    peaks = [
-        t
-        for t in range(1, reach - 2)
-        if profile[t] >= 2.0 and profile[t] >= profile[t - 1] and profile[t] > profile[t + 2]
-    ]
-    if not peaks:
-        return f"the tool's tip is no ball (thickest {profile.max():.1f} px)"
-    iy, ix = where[peaks[0]]
-    r0 = float(profile[peaks[0]])
-    c = np.array([u0 + ix, v0 + iy], dtype=float)
-    contours, _ = cv2.findContours(win, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    outline = np.vstack([k.reshape(-1, 2) for k in contours]).astype(float) + np.array([u0, v0])
-    radius = r0
-    for _ in range(3):
-        rel = outline - c
-        dist_c = np.hypot(rel[:, 0], rel[:, 1])
-        keep = (dist_c < 1.6 * radius + 1.5) & (rel @ u >= -0.3 * radius)
-        if keep.sum() < 8:
-            return "too little of the ball's outline is seen"
-        c, radius, rms = _fit_circle(outline[keep] + 0.0)
-    if rms > MAX_CIRCLE_RMS * radius:
-        return f"the tip's outline is no circle (rms {rms:.2f} px at radius {radius:.1f} px)"
-    return c, radius
-
-
-def _learn_colour(
-    images: Sequence[Image], centres: FloatArray, radii: FloatArray, masks: NDArray[np.bool_]
-) -> LearntColour:
-    """Fisher's discriminant of the ball's pixels against the whole scene's.
-
-    The background is every 4th pixel of the frames, away from the ball (the wood, the
-    table, the arm, the other mark: whatever the tool will pass over); the offset puts
-    the scene's 99.5th percentile at 0 and the ball's mean at 200, so that the channel is
-    dark nearly everywhere but on the tool.
-    """
-    inner, outer = [], []
-    for image, c, r in zip(images, centres, radii, strict=True):
-        if not np.all(np.isfinite(c)):
-            continue
-        h, w = image.shape[:2]
-        vv, uu = np.mgrid[0:h, 0:w]
-        d = np.hypot(uu - c[0], vv - c[1])
-        inner.append(image[(d < 0.6 * r)].astype(float))
-        far = d > 2.5 * r
-        outer.append(image[::4, ::4][far[::4, ::4]].astype(float))
-    a, b = np.vstack(inner), np.vstack(outer)
-    cov = np.cov(a.T) + np.cov(b.T) + np.eye(3)
-    w = np.linalg.solve(cov, a.mean(axis=0) - b.mean(axis=0))
-    top = float(np.percentile(b @ w, 99.5))
-    span = max(float(a.mean(axis=0) @ w) - top, 1e-6)
-    w *= 200.0 / span
-    offset = -top * 200.0 / span
-    weights = (float(w[0]), float(w[1]), float(w[2]))
-    return LearntColour("tool (learnt from its motion)", weights, 100, offset)
 
 
 def _track(
@@ -388,18 +150,25 @@ def _track(
     radii = np.full(K, np.nan)
     for _ in range(2):  # from frame to frame, then again with A refined by the ball
         last, last_k, last_r = tip0, 0, 0.0
+        A_now = A
         for k in range(K):
             if np.isfinite(radii[k]):
                 last, last_k, last_r = centres[k], k, radii[k]
                 continue
-            guess = last + A @ (X[k] - X[last_k]) + last_r * u  # the tip, from the ball
-            found = _ball(masks[k], guess, u)
+            guess = last + A_now @ (X[k] - X[last_k]) + last_r * u  # the tip, from the ball
+            found = find_ball(masks[k], guess, u)
             if not isinstance(found, str):
                 centres[k], radii[k] = found
                 last, last_k, last_r = found[0], k, found[1]
+                # the guesses follow the ball's own motion as soon as it determines one:
+                # the flow's A errs by 10-20 % where the wrist's corners outvote the
+                # tool's, 7 px on a 35 mm move, more than the ball's radius
+                got = np.isfinite(radii)
+                if got.sum() >= 4 and np.linalg.matrix_rank(X[got] - X[got][0], tol=1e-3) == 3:
+                    A_now = _rigid_fit(X, centres, got)[0][1:].T
         seen = np.isfinite(radii)
         if seen.sum() < 5 or np.linalg.matrix_rank(X[seen] - X[seen][0], tol=1e-3) < 3:
-            why = _ball(masks[0], tip0, u)
+            why = find_ball(masks[0], tip0, u)
             return f"the tool's tip was found in {int(seen.sum())} of {K} frames" + (
                 f" ({why})" if isinstance(why, str) else ""
             )
@@ -448,13 +217,13 @@ def find_tool(
         return f"{len(images)} frames at positions of shape {X.shape}: need K >= 4 and (K, 3)"
     a_axis = np.array([0.0, 0.0, 1.0]) if axis is None else np.asarray(axis, float)
     stack = np.stack([np.ascontiguousarray(i) for i in images])
-    masks, _, threshold = _foreground(stack)
-    greys = [_grey(i) for i in images]
+    masks, _, threshold = foreground_masks(stack)
+    greys = [grey_image(i) for i in images]
     steps = np.diff(X, axis=0)
     moving = np.linalg.norm(steps, axis=1) > 1e-6
     first = np.nonzero(moving)[0][:FLOW_MOVES]
-    flows = [_flows(greys[k], greys[k + 1], masks[k]) for k in first]
-    hypotheses = _image_motion(steps[first], flows)
+    flows = [flow_vectors(greys[k], greys[k + 1], masks[k]) for k in first]
+    hypotheses = image_motions(steps[first], flows)
     if isinstance(hypotheses, str):
         return hypotheses
     tracks: list[tuple[FloatArray, FloatArray, FloatArray, float, FloatArray] | str] = []
@@ -468,6 +237,6 @@ def find_tool(
         return str(tracks[0])
     # the most frames on one rigid track, then the tightest fit
     centres, radii, A, _, fitted = max(good, key=lambda t: (int(np.isfinite(t[1]).sum()), -t[3]))
-    colour = _learn_colour(images, centres, radii, masks)
+    colour = learn_colour(images, centres, radii, masks)
     side = int(np.ceil(2 * np.nanmedian(radii))) + 1
     return FoundTool(centres, radii, A, fitted, colour, np.array([side, side]))
