@@ -32,10 +32,12 @@ from numpy.typing import NDArray
 from ..core.safety import SafetyLimits, orient_test_move
 from ..core.selfcal import CalibrationSettings, calibrate, spread_moves
 from ..errors import ConfigError
+from ..vision.centres import hole_centre
 from ..vision.epipolar import Camera, Transfer, transfer
 from ..vision.features import GREEN_MARK
 from ..vision.marks import GivenMark, MarkTracker
 from ..vision.motion import find_tool
+from .mjcf import TARGET_MARK_CENTRE_MM
 
 if TYPE_CHECKING:
     from .config import MarkingConfig
@@ -96,7 +98,8 @@ class MarkingReport:
         transfers: (J,) the epipolar transfers (one-view; empty otherwise).
         target_full_px: (J, 2) where the full marking (the colour detector in every view)
             puts the target in the last frame (NaN: not whole).
-        target_true_px: (J, 2) the hole centre's true image (evaluation).
+        target_true_px: (J, 2) the true image of the point the target's marking aims at
+            (evaluation): the hole's centre, the ring's with `marking.centres = "outline"`.
         tool_true_px: (K, J, 2) the ball centre's true image in every frame (evaluation).
         marked: (J,) the cameras that were marked.
         problems: (J,) why a camera was not marked (None: it was).
@@ -149,6 +152,7 @@ def mark_by_survey(
 
     The arm ends where it started; `world.frames.first` is the survey's last frame.
     """
+    outline = marking.centres == "outline"
     start = world.position_mm()[0].copy()
     moves = survey_moves(marking.survey_mm, start, limits)
     frames = [world.render_all()]
@@ -180,12 +184,14 @@ def mark_by_survey(
             tool_given[j] = GivenMark(end, found.size_px, found.colour)
         else:
             for k, f in enumerate(frames):
-                det = MarkTracker._tool(f[j])
+                det = MarkTracker._tool(f[j], outline)
                 if not isinstance(det, str):
                     tool_px[k, j] = det[0]
             if not np.all(np.isfinite(tool_px[-1, j])):
                 tool_reason[j] = "the tool mark is not (fully) in view"
-    hole = np.asarray(world.config.hole_mm)
+    hole = np.asarray(world.config.hole_mm, dtype=float)
+    # the point the target's marking aims at: the hole, or the ring's centre (outline)
+    aim = hole - np.array([0.0, 0.0, TARGET_MARK_CENTRE_MM]) if outline else hole
     report = MarkingReport(
         positions_mm=X,
         tool_px=tool_px,
@@ -193,8 +199,8 @@ def mark_by_survey(
         calibration_rms_px=np.full(J, np.nan),
         calibration_reason=[None] * J,
         target_view=None,
-        target_full_px=np.stack([_full_target(last[j]) for j in range(J)]),
-        target_true_px=np.stack([world.project_true(j, hole)[0] for j in range(J)]),
+        target_full_px=np.stack([_full_target(last[j], outline) for j in range(J)]),
+        target_true_px=np.stack([world.project_true(j, aim)[0] for j in range(J)]),
         tool_true_px=np.array(truth),
     )
     targets: list[GivenMark | str | None] = [None] * J  # None: detect by colour
@@ -227,6 +233,7 @@ def _one_view(
 ) -> list[GivenMark | str | None]:
     """The target marked in one view and transferred: per camera a mark or why not."""
     J = world.n_cameras
+    outline = marking.centres == "outline"
     models, rms, reasons = _models(world, marking, X, tool_px)
     report.calibration_rms_px, report.calibration_reason = rms, reasons
     order = [(marking.target_view + i) % J for i in range(J)]
@@ -234,7 +241,7 @@ def _one_view(
         (
             j
             for j in order
-            if models[j] is not None and not isinstance(MarkTracker._target(last[j]), str)
+            if models[j] is not None and not isinstance(MarkTracker._target(last[j], outline), str)
         ),
         None,
     )
@@ -244,7 +251,7 @@ def _one_view(
         )
         return [why] * J
     report.target_view = view
-    found = MarkTracker._target(last[view])
+    found = MarkTracker._target(last[view], outline)
     assert not isinstance(found, str)
     px, size, colour = found
     usable = [j for j in range(J) if models[j] is not None]
@@ -270,14 +277,20 @@ def _one_view(
             out.append(GivenMark(px, size, colour))
         elif r.found:
             scaled = np.maximum(np.rint(np.asarray(size) * r.scale), 3).astype(np.int64)
-            out.append(GivenMark(r.px, scaled, GREEN_MARK))
+            px_j = r.px
+            if outline:  # the transferred point seeds the hole's outline there
+                fit = hole_centre(GREEN_MARK.feature(last[j]), r.px, float(max(scaled)) / 2)
+                if not isinstance(fit, str):
+                    px_j = fit.centre_px
+                    report.transfers[j] = replace(r, px=px_j)
+            out.append(GivenMark(px_j, scaled, GREEN_MARK))
         else:
             out.append(f"target not transferred from camera {view}: {r.reason}")
     return out
 
 
-def _full_target(image: Image) -> FloatArray:
-    found = MarkTracker._target(image)
+def _full_target(image: Image, outline: bool) -> FloatArray:
+    found = MarkTracker._target(image, outline)
     return np.full(2, np.nan) if isinstance(found, str) else np.asarray(found[0], float)
 
 
