@@ -251,12 +251,8 @@ class Arm:
         q = q_start
         for i in range(1, n + 1):
             q_next = self.ik(start + delta_m * (i / n), q)
-            for s in range(1, steps_per + 1):
-                if self.interrupted():
-                    self.hold()
-                    return
-                self.data.ctrl[:] = q + (q_next - q) * (s / steps_per)
-                self._mj.mj_step(self.model, self.data)
+            if not self._step_to(q, q_next, steps_per):
+                return
             q = q_next
         self.settle()
 
@@ -278,15 +274,22 @@ class Arm:
         for i in range(1, n + 1):
             R = R0 @ Rotation.from_rotvec(turn * (i / n)).as_matrix()
             q_next = self.ik(start + delta_m * (i / n), q, orientation=R)
-            for s in range(1, steps_per + 1):
-                if self.interrupted():
-                    self.hold()
-                    return
-                self.data.ctrl[:] = q + (q_next - q) * (s / steps_per)
-                self._mj.mj_step(self.model, self.data)
+            if not self._step_to(q, q_next, steps_per):
+                return
             q = q_next
         self.orientation = R0 @ Rotation.from_rotvec(turn).as_matrix()
         self.settle()
+
+    def _step_to(self, q: FloatArray, q_next: FloatArray, steps: int) -> bool:
+        """Servo the joint targets from `q` to `q_next` over `steps` physics steps; False
+        if a halt interrupted it (the arm then holds where it is)."""
+        for s in range(1, steps + 1):
+            if self.interrupted():
+                self.hold()
+                return False
+            self.data.ctrl[:] = q + (q_next - q) * (s / steps)
+            self._mj.mj_step(self.model, self.data)
+        return True
 
     def hold(self) -> None:
         """Stop where the arm is: set-points to the measured joints, then settle briefly."""
