@@ -41,7 +41,7 @@ def test_written_files_are_complete_and_readable_by_others(tmp_path):
 def test_out_that_is_a_file_is_refused_before_any_work(tmp_path, monkeypatch, capsys):
     import eyefuse.experiments.paper.tables12 as tables12
 
-    monkeypatch.setattr(tables12, "add_cells_on_one_trajectory", _fail)
+    monkeypatch.setattr(tables12, "stops_of_criteria", _fail)
     out = tmp_path / "file"
     out.write_text("keep me")
     assert main(["reproduce", "table1", "--out", str(out), "--no-progress"]) == 2
@@ -53,7 +53,7 @@ def test_out_that_is_a_file_is_refused_before_any_work(tmp_path, monkeypatch, ca
 def test_out_under_a_file_is_refused_before_any_work(tmp_path, monkeypatch, capsys):
     import eyefuse.experiments.paper.tables12 as tables12
 
-    monkeypatch.setattr(tables12, "add_cells_on_one_trajectory", _fail)
+    monkeypatch.setattr(tables12, "stops_of_criteria", _fail)
     (tmp_path / "file").write_text("")
     out = tmp_path / "file" / "sub"
     assert main(["reproduce", "table1", "--out", str(out), "--no-progress"]) == 2
@@ -64,7 +64,7 @@ def test_out_under_a_file_is_refused_before_any_work(tmp_path, monkeypatch, caps
 def test_read_only_out_is_refused_before_any_work(tmp_path, monkeypatch, capsys):
     import eyefuse.experiments.paper.tables12 as tables12
 
-    monkeypatch.setattr(tables12, "add_cells_on_one_trajectory", _fail)
+    monkeypatch.setattr(tables12, "stops_of_criteria", _fail)
     out = tmp_path / "ro"
     out.mkdir()
     out.chmod(0o555)
