@@ -240,9 +240,13 @@ class Pool:
                     index[remote.remote(fn, tasks[i], env)] = i
                 # what finished within half a second: Ctrl-C stays responsive
                 ready, _ = ray.wait(list(index), num_returns=len(index), timeout=0.5)
+                # out of `index` before any result is read: a task that raised must not
+                # leave finished ones to be cancelled (cancelling a task that has just
+                # finished aborts Ray's driver: "Tried to complete task that was not
+                # pending", seen here with Ray 2.61)
+                done = [(ref, index.pop(ref)) for ref in ready]
                 out = []
-                for ref in ready:
-                    i = index.pop(ref)
+                for ref, i in done:
                     try:
                         out.append((i, ray.get(ref)))
                     except _lost_errors(ray) as error:
