@@ -616,9 +616,6 @@ class NetworkWorld:
                 )
                 if paired and not missing:
                     break
-                self._trigger_seq += 1
-                self._probes_upto = self._trigger_seq
-                probe, state_seq = self._trigger_seq, -1 if state is None else state.seq
             left = end - time.monotonic()
             if left <= 0:
                 parts = []
@@ -645,13 +642,7 @@ class NetworkWorld:
                     + " (are those nodes running, on this rig and these endpoints, with "
                     "these camera names?)"
                 )
-            self.bus.publish(
-                "servo/trigger",
-                sign(
-                    Trigger(seq=probe, state_seq=state_seq, stamp_ns=self._clock(), probe=True),
-                    self._key,
-                ),
-            )
+            self.probe()
             with self._cond:
                 self._cond.wait(timeout=min(0.2, left))
         assert state is not None  # the loop ends only with a state
