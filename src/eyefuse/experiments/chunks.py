@@ -107,9 +107,12 @@ def chunk_size(bytes_per_run: int, chunk_runs: int | None = None, budget: int | 
     return max(1, min(MAX_CHUNK, budget // max(1, bytes_per_run)))
 
 
-def chunks(runs: int, bytes_per_run: int, chunk_runs: int | None = None) -> list[range]:
-    """Runs 0 .. runs - 1 in chunks of at most `chunk_size(bytes_per_run, chunk_runs)`."""
-    return plan(runs, chunk_size(bytes_per_run, chunk_runs))
+def chunks(
+    runs: int, bytes_per_run: int, chunk_runs: int | None = None, workers: int = 1
+) -> list[range]:
+    """Runs 0 .. runs - 1 in chunks of at most `chunk_size(bytes_per_run, chunk_runs)`,
+    the memory shared by `workers` chunks in memory at once (one in every worker)."""
+    return plan(runs, chunk_size(bytes_per_run * workers, chunk_runs))
 
 
 def chunk_tasks(

@@ -277,7 +277,7 @@ def _in_window(runner: _Runner[R], n: int, ahead: int, ordered: bool) -> _Finish
         while taken < n:
             limit = min(n, taken + ahead + 1)
             finished = runner.send(list(range(started, limit)))
-            started = max(started, limit)
+            started = limit  # taken only grows: so does limit
             if not ordered:
                 for pair in finished:
                     taken += 1

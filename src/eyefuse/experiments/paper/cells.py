@@ -30,7 +30,7 @@ from .settings import PaperSettings
 __all__ = [
     "Cell",
     "CellTally",
-    "add_cells_on_one_trajectory",
+    "add_stops",
     "cells_on_one_trajectory",
     "run_bytes",
     "run_cell",
@@ -186,16 +186,10 @@ def run_bytes(settings: PaperSettings, n_cameras: int) -> int:
     return servo_run_bytes(n_cameras, iterations) + stream_bytes(normals) + stream_bytes(3)
 
 
-def add_cells_on_one_trajectory(
-    tallies: Mapping[str, CellTally],
-    settings: PaperSettings,
-    method: str,
-    n_cameras: int,
-    streams: RunStreams,
-) -> None:
-    """Add `streams`' runs to the tally of every criterion of `tallies` (criterion text ->
-    tally), from one uncapped batch (`stops_of_criteria`)."""
-    stops = stops_of_criteria(settings, method, n_cameras, streams, tuple(tallies))
+def add_stops(tallies: Mapping[str, CellTally], stops: Sequence[Stop]) -> None:
+    """Add the next runs to the tally of every criterion of `tallies` (criterion text ->
+    tally), from where each criterion stopped them (`stops_of_criteria` of the same
+    criteria, in the same order)."""
     for tally, (status, at, residual) in zip(tallies.values(), stops, strict=True):
         tally.add(status, at, residual)
 
@@ -233,7 +227,8 @@ def cells_on_one_trajectory(
 ) -> dict[str, Cell]:
     """`run_cell` for every criterion of `criteria`, from one uncapped batch of `runs`."""
     tallies = {c: CellTally(settings.iteration_offset) for c in criteria}
-    add_cells_on_one_trajectory(tallies, settings, method, n_cameras, RunStreams(seed, range(runs)))
+    streams = RunStreams(seed, range(runs))
+    add_stops(tallies, stops_of_criteria(settings, method, n_cameras, streams, criteria))
     return {c: t.cell() for c, t in tallies.items()}
 
 

@@ -65,8 +65,8 @@ def _end_distribution(name: str, cameras: int, options: Options) -> Report:
     pool = Pool(options.workers, options.ray, start="fork")
     tally = CellTally(settings.iteration_offset)
     end = np.empty((runs, 3))  # every run's end position: the CSV lists them all
-    need = run_bytes(settings, cameras) * pool.n_workers  # a chunk in every worker
-    tasks = [(options.seed, part, cameras) for part in chunks(runs, need, options.chunk_runs)]
+    parts = chunks(runs, run_bytes(settings, cameras), options.chunk_runs, pool.n_workers)
+    tasks = [(options.seed, part, cameras) for part in parts]
     for (_, part, _), (status, iterations, residual, ends) in zip(
         tasks, pool.imap(_ends, tasks, name, options.progress), strict=True
     ):

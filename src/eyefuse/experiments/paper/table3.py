@@ -118,7 +118,7 @@ def _cells(keys: list[Key], runs: int, seed: int, options: Options | None = None
     stats = {k: (Mean(), Quantile(runs), Mean(), Mean()) for k in keys}  # d, d, n_i, conv.
     chunk_runs = options.chunk_runs if options is not None else None
     pool = Pool(options.workers if options else 1, options.ray if options else None, start="fork")
-    parts = chunks(runs, _runs_bytes() * pool.n_workers, chunk_runs)
+    parts = chunks(runs, _runs_bytes(), chunk_runs, pool.n_workers)
     tasks: list[_Task] = [(seed, r, k) for r, k in chunk_tasks(parts, keys, pool.n_workers)]
     show = options is not None and options.progress
     for (_, _, cells), found in zip(tasks, pool.imap(_chunk, tasks, "table3", show), strict=True):

@@ -23,7 +23,7 @@ from ..common import (
 )
 from ..pool import Pool
 from ..streams import RunStreams
-from .cells import Cell, CellTally, Stop, run_bytes, stops_of_criteria
+from .cells import Cell, CellTally, Stop, add_stops, run_bytes, stops_of_criteria
 from .settings import AS_PRINTED, REPRODUCED, PaperSettings
 
 __all__ = ["CRITERIA", "PAPER_RUNS", "PAPER_TABLE1", "PAPER_TABLE2"]
@@ -110,14 +110,11 @@ def _cells(groups: list[Group], options: Options, label: str) -> dict[Group, dic
     pool = Pool(options.workers, options.ray, start="fork")
     tallies = {g: {c: CellTally(g[0].iteration_offset) for c in CRITERIA} for g in groups}
     need = max(run_bytes(settings, cameras) for settings, _, cameras in groups)
-    parts = chunks(options.n_runs, need * pool.n_workers, options.chunk_runs)
+    parts = chunks(options.n_runs, need, options.chunk_runs, pool.n_workers)
     tasks = [_Task(options.seed, r, g) for r, g in chunk_tasks(parts, groups, pool.n_workers)]
     for task, stops in zip(tasks, pool.imap(_stops, tasks, label, options.progress), strict=True):
         for group, by_criterion in zip(task.groups, stops, strict=True):
-            for tally, (status, at, residual) in zip(
-                tallies[group].values(), by_criterion, strict=True
-            ):
-                tally.add(status, at, residual)
+            add_stops(tallies[group], by_criterion)
     return {g: {c: t.cell() for c, t in by.items()} for g, by in tallies.items()}
 
 
