@@ -4,7 +4,9 @@ from __future__ import annotations
 
 from enum import IntEnum
 
-__all__ = ["Status"]
+import numpy as np
+
+__all__ = ["CONVERGED", "Status"]
 
 
 class Status(IntEnum):
@@ -45,3 +47,9 @@ class Status(IntEnum):
     @property
     def converged(self) -> bool:
         return self in (Status.IMAGE_STEP, Status.CARTESIAN_STEP, Status.COVARIANCE)
+
+
+CONVERGED = np.zeros(max(Status) + 1, dtype=bool)
+"""Indexed by an array of status codes: which of them claim convergence
+(`Status.converged`), without a Python loop over the runs."""
+CONVERGED[[int(s) for s in Status if s.converged]] = True

@@ -40,7 +40,7 @@ from ..core.lastaxis import norm_last
 from ..core.rank import RankWatch
 from ..core.safety import DivergenceWatch, bound_move, inside_box
 from ..core.selfcal.motions import spread_moves
-from ..core.status import Status
+from ..core.status import CONVERGED, Status
 from ..core.termination import Progress
 from ..errors import RankDeficientError
 from ..world import Observation, World
@@ -60,8 +60,6 @@ BoolArray = NDArray[np.bool_]
 _RUNNING = int(Status.RUNNING)
 _ABORTED = int(Status.ABORTED)
 _UNDETERMINED = int(Status.UNDETERMINED)
-_CONVERGED = np.zeros(max(Status) + 1, dtype=bool)  # indexed by a status code
-_CONVERGED[[int(s) for s in Status if s.converged]] = True
 _DIVERGED = int(Status.DIVERGED)
 
 
@@ -357,7 +355,7 @@ def stop(run: RunState) -> bool:
         if run.k == 0:  # the first frame's, of the cameras the monitor let in
             run.removable_first = frame[0]
         run.evidence = evidence(frame, run.removable_first)
-        stopped[_CONVERGED[stopped] & ~run.evidence] = _RUNNING
+        stopped[CONVERGED[stopped] & ~run.evidence] = _RUNNING
     else:  # the paper's criteria alone: not judged (and not paid for)
         run.evidence = np.ones(run.status.shape, dtype=bool)
     stopped = termination.with_max_iterations(run.k, stopped)

@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ...core.affine import affine_from_test_moves
-from ...core.status import Status
+from ...core.status import CONVERGED, Status
 from ...core.termination import Criterion, Progress, Termination
 from ...methods import make_estimator
 from ...servo import ServoConfig, ServoResult, servo
@@ -41,8 +41,6 @@ __all__ = [
 ]
 
 _CONVERGED = [int(s) for s in Status if s.converged]
-_IS_CONVERGED = np.zeros(max(Status) + 1, dtype=bool)  # indexed by a status code
-_IS_CONVERGED[_CONVERGED] = True
 _RUNNING, _MAX_ITERATIONS = int(Status.RUNNING), int(Status.MAX_ITERATIONS)
 
 
@@ -315,7 +313,7 @@ def stops_on_trajectory(
             running = status[i] == _RUNNING
             fire = shared[i].check(progress)
             if require_evidence:  # as the servo does: a claim stands only on evidence
-                fire[_IS_CONVERGED[fire] & ~log.evidence[k]] = _RUNNING
+                fire[CONVERGED[fire] & ~log.evidence[k]] = _RUNNING
             new = running & (fire != _RUNNING)
             status[i][new] = fire[new]
             at[i][new] = k
