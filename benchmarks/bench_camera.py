@@ -19,7 +19,6 @@ and checks the tracked tool against the drawn truth. Figures go in docs/benchmar
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import socket
@@ -31,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from eyefuse._optional import import_cv2
+from eyefuse.experiments.common import write_json_at
 from eyefuse.nodes.schema import new_key
 from eyefuse.vision.draw import draw_marks
 from eyefuse.vision.marks import MarkTracker
@@ -179,7 +179,7 @@ def main() -> None:
         print(f"{key:<14} {value:10.2f}")
     if args.json:
         meta = {"machine": platform.processor() or platform.machine(), "frames": args.frames}
-        Path(args.json).write_text(json.dumps({**out, **meta}, indent=2))
+        write_json_at(Path(args.json), {**out, **meta})
 
 
 if __name__ == "__main__":

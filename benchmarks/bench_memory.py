@@ -14,12 +14,13 @@ docs/benchmarks.md.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import subprocess
 import sys
 import time
 from pathlib import Path
+
+from eyefuse.experiments.common import write_json_at
 
 PAGE = os.sysconf("SC_PAGE_SIZE")
 
@@ -75,7 +76,7 @@ def main() -> None:
         file=sys.stderr,
     )
     if args.json:
-        Path(args.json).write_text(json.dumps(figures, indent=2) + "\n")
+        write_json_at(Path(args.json), figures)
     sys.exit(child.returncode)
 
 

@@ -44,6 +44,7 @@ from typing import Any
 
 import numpy as np
 
+from eyefuse.experiments.common import write_json_at
 from eyefuse.nodes.launch import Launcher, NodeSpec
 from eyefuse.nodes.schema import new_key
 from eyefuse.scene.config import SceneConfig
@@ -196,7 +197,7 @@ def main() -> None:
         "figures_ms": figures,
     }
     if args.json is not None:
-        args.json.write_text(json.dumps(report, indent=2))
+        write_json_at(Path(args.json), report)
         print(f"wrote {args.json}")
 
 

@@ -29,7 +29,6 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 import argparse  # noqa: E402
 import cProfile  # noqa: E402
 import hashlib  # noqa: E402
-import json  # noqa: E402
 import platform  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -37,6 +36,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 from eyefuse.core.estimators.base import Estimate, Frame  # noqa: E402
+from eyefuse.experiments.common import write_json_at  # noqa: E402
 from eyefuse.methods import make_estimator  # noqa: E402
 from eyefuse.scene.config import SceneConfig  # noqa: E402
 from eyefuse.scene.procedure import PROCEDURES  # noqa: E402
@@ -231,7 +231,7 @@ def main() -> None:
             print("  phases, median µs: " + ", ".join(f"{k} {v:.0f}" for k, v in phases.items()))
         report[method] = best
     if args.json is not None:
-        args.json.write_text(json.dumps(report, indent=2))
+        write_json_at(Path(args.json), report)
         print(f"wrote {args.json}")
 
 

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import filecmp
-import json
 import os
 import platform
 import resource
@@ -29,6 +28,8 @@ import tempfile
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
+
+from eyefuse.experiments.common import write_json_at
 
 
 @dataclass
@@ -100,7 +101,7 @@ def main() -> None:
     if args.json:
         meta = {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count()}
         data = {"runs_per_series": args.runs, "results": [asdict(r) for r in results], **meta}
-        Path(args.json).write_text(json.dumps(data, indent=2) + "\n")
+        write_json_at(Path(args.json), data)
 
 
 if __name__ == "__main__":

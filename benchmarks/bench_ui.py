@@ -1,6 +1,6 @@
 """What the operator page's live view costs the servo loop.
 
-    python benchmarks/bench_ui.py [--runs 3] [--json FILE] [--no-browser]
+    python benchmarks/bench_ui.py [--runs 3] [--json FILE] [--no-browser] [--browser-nice N]
 
 The simulated rig of `eyefuse demo --nodes` (servo, the MuJoCo robot unpaced, three
 rendering camera nodes; OS processes on loopback) runs the same seed `--runs` times in
@@ -23,7 +23,9 @@ median over the runs, and the relative difference; `--json` writes every run.
 The camera nodes, the robot, the page's process and the browser share this machine's
 cores, so the figure includes what they take from the servo; on a real rig the cameras
 are other machines. A loaded machine (other jobs) widens the spread: the load average is
-printed with the figures.
+printed with the figures. `--browser-nice N` runs the browser's processes at that nice
+value, as an operator would start a browser that shares its machine with the rig
+(`nice -n 19 chromium ...`): it then takes what the rig leaves.
 """
 
 from __future__ import annotations
@@ -41,6 +43,7 @@ from typing import Any
 
 import numpy as np
 
+from eyefuse.experiments.common import write_json_at
 from eyefuse.nodes.launch import Launcher
 from eyefuse.nodes.rig import SimulatedRig, free_endpoint
 from eyefuse.nodes.schema import new_key
@@ -98,7 +101,9 @@ def _browser_pids(profile: str) -> list[int]:
     return sorted(set(browsers + children))
 
 
-def _run(with_page: bool, browser: bool, seed: int, work: Path) -> dict[str, Any]:
+def _run(
+    with_page: bool, browser: bool, seed: int, work: Path, browser_nice: int = 0
+) -> dict[str, Any]:
     """One run of the rig; the servo's figures from its summary.json."""
     out = work / f"{'with' if with_page else 'without'}-{time.monotonic_ns()}"
     servo_args = ("--operator", "--operator-wait-s", "120", "--frame-deadline-ms", "2000")
@@ -136,6 +141,8 @@ def _run(with_page: bool, browser: bool, seed: int, work: Path) -> dict[str, Any
             page.goto(server.url)
             page.wait_for_selector(".tile")
             browser_pids = _browser_pids(profile)
+            for pid in browser_pids if browser_nice else ():
+                os.setpriority(os.PRIO_PROCESS, pid, browser_nice)
         if not with_page:  # no status: wait for the servo's log line instead
             log = out / "logs" / "servo.log"
             while "waiting for the operator" not in log.read_text(errors="replace"):
@@ -189,6 +196,14 @@ def main() -> int:
     parser.add_argument("--runs", type=int, default=3, help="runs per configuration (3)")
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--no-browser", action="store_true", help="the page's server only")
+    parser.add_argument(
+        "--browser-nice",
+        type=int,
+        default=0,
+        choices=range(20),
+        metavar="N",
+        help="the browser's nice value, 0-19 (0: as the rig)",
+    )
     parser.add_argument("--json", type=Path, help="write every run here")
     args = parser.parse_args()
     os.environ.setdefault("MUJOCO_GL", "egl")
@@ -197,7 +212,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(args.runs):
             for with_page in (False, True):
-                run = _run(with_page, not args.no_browser, args.seed, Path(tmp))
+                run = _run(with_page, not args.no_browser, args.seed, Path(tmp), args.browser_nice)
                 runs.append(run)
                 print(
                     f"run {i + 1} {'with   ' if with_page else 'without'}: {run['status']} "
@@ -249,25 +264,24 @@ def main() -> int:
     )
     print(f"  load average before {load0[0]:.2f}, after {load1[0]:.2f} ({os.cpu_count()} cores)")
     if args.json:
-        args.json.write_text(
-            json.dumps(
-                {
-                    "runs": runs,
-                    "medians": table,
-                    "relative_cost": rel,
-                    "servo_cpu_relative": cpu,
-                    "direct_cost": direct,
-                    "same_run": same,
-                    "browser": not args.no_browser,
-                    "load_average": [load0, load1],
-                    "machine": {
-                        "cpus": os.cpu_count(),
-                        "python": sys.version.split()[0],
-                        "platform": platform.platform(),
-                    },
+        write_json_at(
+            args.json,
+            {
+                "runs": runs,
+                "medians": table,
+                "relative_cost": rel,
+                "servo_cpu_relative": cpu,
+                "direct_cost": direct,
+                "same_run": same,
+                "browser": not args.no_browser,
+                "browser_nice": args.browser_nice,
+                "load_average": [load0, load1],
+                "machine": {
+                    "cpus": os.cpu_count(),
+                    "python": sys.version.split()[0],
+                    "platform": platform.platform(),
                 },
-                indent=1,
-            )
+            },
         )
     return 0
 

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import io
-import json
 import os
 import platform
 import resource
@@ -32,6 +31,8 @@ import tarfile
 import tempfile
 import time
 from pathlib import Path
+
+from eyefuse.experiments.common import write_json_at
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -131,7 +132,7 @@ def main() -> None:
         print(f"| {label} | {w:.2f} s | {c:.2f} s | {w / w0:.2f} | {c / c0:.2f} |")
     print(f"load average after: {load}")
     if args.json:
-        Path(args.json).write_text(json.dumps(figures, indent=2) + "\n")
+        write_json_at(Path(args.json), figures)
 
 
 if __name__ == "__main__":

@@ -42,6 +42,7 @@ __all__ = [
     "write_csv",
     "write_csv_rows",
     "write_json",
+    "write_json_at",
 ]
 
 T = TypeVar("T")
@@ -172,8 +173,14 @@ def atomic_write(path: Path, write: Callable[[Path], object]) -> Path:
 def write_json(out: Path, name: str, data: dict[str, Any]) -> Path:
     """Write `out/name.json` atomically (numpy values converted, NaN as null)."""
     out.mkdir(parents=True, exist_ok=True)
+    return write_json_at(out / f"{name}.json", data)
+
+
+def write_json_at(path: Path, data: dict[str, Any]) -> Path:
+    """Write the JSON file `path` atomically (its folder must exist; numpy values
+    converted, NaN as null): what `write_json` writes, at a path of the caller's."""
     text = json.dumps(_plain(data), indent=2) + "\n"
-    return atomic_write(out / f"{name}.json", lambda p: p.write_text(text))
+    return atomic_write(path, lambda p: p.write_text(text))
 
 
 def write_csv(out: Path, name: str, rows: Sequence[dict[str, Any]]) -> Path:
