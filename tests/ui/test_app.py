@@ -21,6 +21,7 @@ from eyefuse.nodes.schema import (
     Points,
     RobotState,
     ServoStatus,
+    SurveyStatus,
     TrackedPoint,
     new_key,
     sign,
@@ -223,6 +224,19 @@ def test_images_and_points_reach_the_tile() -> None:
     # a camera named in the key but not in the message is not believed
     bus.deliver("camera/cam1/image", Image(camera="cam0", seq=9, capture_ns=1, jpeg=b"x"))
     assert client.get("/api/image/cam1").status_code == 404
+
+
+def test_a_page_with_the_key_takes_only_a_signed_survey() -> None:
+    bus, view, _client = page()
+    done = SurveyStatus(servo="s", seq=1, stamp_ns=1, stage="done", steps=33, step=33)
+    bus.deliver("servo/survey", done)  # unsigned: the page suggests nothing from it
+    bus.deliver("servo/survey", sign(done, new_key()))  # another rig's key
+    assert view.survey is None
+    bus.deliver("servo/survey", sign(done, b"k" * 32))
+    assert view.survey is not None and view.survey.stage == "done"
+    bus, view, _client = page(key=None)  # a view-only page shows what the network carries
+    bus.deliver("servo/survey", done)
+    assert view.survey is not None
 
 
 def test_a_silent_camera_is_lost_while_another_speaks() -> None:

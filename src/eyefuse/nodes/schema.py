@@ -6,13 +6,14 @@ version, a missing or mistyped field) with a `SchemaError` naming what was wrong
 never raises anything else, so a node that receives garbage logs it, counts it and goes on.
 
 Every message a node acts on is signed (`Signed`): commands, heartbeats and halts, the
-operator's actions, the robot's state, the servo's triggers and target marks, and the
-cameras' points. `sign(message, key)` puts an HMAC-SHA256 of the message's encoding (with
-an empty `signature`) into `signature`; a node acts only on what `verify(message, key)`
+operator's actions, the robot's state, the servo's triggers and target marks, the
+cameras' points, and the survey's calibrations (the page suggests targets from them).
+`sign(message, key)` puts an HMAC-SHA256 of the message's encoding (with an empty
+`signature`) into `signature`; a node acts only on what `verify(message, key)`
 accepts, so a process that does not hold the rig's key can neither move the arm nor feed
 the servo pixels or positions. The key is 32 random bytes per rig (`new_key`), given to
 every node in a file or in the environment, never on a command line. Not signed: what is
-only shown or recorded (`Image` previews, `Frame`, `ServoStatus`, `SurveyStatus`).
+only shown or recorded (`Image` previews, `Frame`, `ServoStatus`).
 
 Times are `time.time_ns()` of the machine that stamped them (nanoseconds since the epoch);
 between machines they are comparable only as well as the clocks are synchronised (NTP or
@@ -437,6 +438,8 @@ class SurveyStatus(_Message, frozen=True, tag="survey_status"):
         settled_ns: done: when the robot settled back at the start (images captured
             since show the pose the models are calibrated about).
         reason: why the survey failed ("" it did not).
+        signature: as in `Command` (a page that holds the rig key suggests targets only
+            from calibrations that verify).
     """
 
     servo: str
@@ -448,6 +451,7 @@ class SurveyStatus(_Message, frozen=True, tag="survey_status"):
     cameras: tuple[SurveyCamera, ...] = ()
     settled_ns: int = 0
     reason: str = ""
+    signature: bytes = b""
 
 
 Message = (
@@ -505,9 +509,30 @@ def decode(data: bytes | bytearray | memoryview) -> Message:
         raise SchemaError(f"malformed {header.type!r} message: {error}") from None
 
 
-Signed = Command | Heartbeat | Halt | Operator | RobotState | Trigger | TargetMark | Points
+Signed = (
+    Command
+    | Heartbeat
+    | Halt
+    | Operator
+    | RobotState
+    | Trigger
+    | TargetMark
+    | Points
+    | SurveyStatus
+)
 """The messages a node acts on only if they verify under the rig key."""
-S = TypeVar("S", Command, Heartbeat, Halt, Operator, RobotState, Trigger, TargetMark, Points)
+S = TypeVar(
+    "S",
+    Command,
+    Heartbeat,
+    Halt,
+    Operator,
+    RobotState,
+    Trigger,
+    TargetMark,
+    Points,
+    SurveyStatus,
+)
 
 
 def new_key() -> bytes:

@@ -169,8 +169,14 @@ class Survey:
 
     def _publish(self, stage: Any, **fields: Any) -> None:
         self._seq += 1
-        self._last = SurveyStatus(
-            servo=self.world.servo_id, seq=self._seq, stamp_ns=time.time_ns(), stage=stage, **fields
+        self._last = self.world.sign(
+            SurveyStatus(
+                servo=self.world.servo_id,
+                seq=self._seq,
+                stamp_ns=time.time_ns(),
+                stage=stage,
+                **fields,
+            )
         )
         self.world.bus.publish("servo/survey", self._last)
 

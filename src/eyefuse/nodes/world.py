@@ -51,6 +51,7 @@ from .schema import (
     Message,
     Points,
     RobotState,
+    S,
     Trigger,
     sign,
     verify,
@@ -579,6 +580,10 @@ class NetworkWorld:
         return GuardedMove(answer.position_mm, float(answer.force_n))
 
     # --- readiness ---------------------------------------------------------------------
+
+    def sign(self, message: S) -> S:
+        """`message` signed with the rig key (what this servo publishes for others to act on)."""
+        return sign(message, self._key)
 
     def probe(self) -> None:
         """Ask every camera who is there: a probe `Trigger`, answered without capturing
