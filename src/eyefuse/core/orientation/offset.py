@@ -38,7 +38,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ...errors import ConfigError
-from ...world import Observation, PointsObservation, PoseWorld
+from ...world import Observation, PointsObservation, PoseWorld, WorldWrapper
 
 __all__ = ["OffsetCorrected", "measure_offset_shift", "offset_corrected"]
 
@@ -118,27 +118,18 @@ def measure_offset_shift(
     return np.where(ok[..., None], shift, 0.0), ok
 
 
-class OffsetCorrected:
+class OffsetCorrected(WorldWrapper):
     """A `PoseWorld` whose target points are shifted by `shift` (B, J, K, 2): the images
     the tool's points would have at the offset the shift was measured for. A target point
     whose shift was not measured (`measured` (B, J, K) False) is invalid; everything else
-    is the world's."""
+    is the world's (`WorldWrapper`)."""
+
+    world: PoseWorld
 
     def __init__(self, world: PoseWorld, shift: FloatArray, measured: BoolArray) -> None:
-        self.world = world
+        super().__init__(world)
         self._shift = np.asarray(shift, float)
         self._measured = np.asarray(measured, bool)
-
-    def __getattr__(self, name: str) -> object:
-        return getattr(self.world, name)
-
-    @property
-    def n_runs(self) -> int:
-        return self.world.n_runs
-
-    @property
-    def n_cameras(self) -> int:
-        return self.world.n_cameras
 
     @property
     def n_points(self) -> int:
@@ -157,12 +148,6 @@ class OffsetCorrected:
         return Observation(
             p.tool_px[:, :, 0], p.target_px[:, :, 0], p.tool_valid[:, :, 0], p.target_valid[:, :, 0]
         )
-
-    def move(self, delta_mm: FloatArray, active: BoolArray) -> None:
-        self.world.move(delta_mm, active)
-
-    def position_mm(self) -> FloatArray:
-        return self.world.position_mm()
 
     def rotate(self, rotvec_deg: FloatArray, active: BoolArray) -> None:
         self.world.rotate(rotvec_deg, active)
