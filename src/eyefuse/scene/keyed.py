@@ -32,9 +32,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .._optional import import_cv2
 from ..errors import ConfigError
-from ..vision.features import MarkColour
+from ..vision.features import HueMark
 from .frames import R_TASK
 from .mjcf import SHOULDER_HEIGHT_M
 
@@ -51,7 +50,6 @@ __all__ = [
     "TIP_MM",
     "TOOL_COLOURS",
     "BlockPose",
-    "HueMark",
     "block_xml",
     "goal_offset_mm",
     "keyed_assets",
@@ -103,60 +101,24 @@ def mark_layout_mm() -> FloatArray:
     return np.vstack([np.zeros(3), arms])
 
 
-@dataclass(frozen=True)
-class HueMark(MarkColour):
-    """A colour mark told apart by its hue: the feature is 255 at `hue_deg`, falling
-    linearly to 0 `width_deg` away, times a ramp in saturation (0 below `min_saturation`,
-    full 0.2 above it) and in value (0 at black, full from 0.25), so that wood, grey,
-    white and shadow map to 0 whatever their brightness."""
-
-    hue_deg: float = 0.0
-    width_deg: float = 18.0
-    min_saturation: float = 0.3
-
-    def feature(self, image: NDArray[np.uint8]) -> NDArray[np.uint8]:
-        cv2 = import_cv2()
-        hsv = cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2HSV_FULL).astype(np.float32)
-        hue = hsv[..., 0] * (360.0 / 256.0)
-        distance = np.abs((hue - self.hue_deg + 180.0) % 360.0 - 180.0)
-        weight = np.clip(1.0 - distance / self.width_deg, 0.0, 1.0)
-        weight *= np.clip((hsv[..., 1] / 255.0 - self.min_saturation) / 0.2, 0.0, 1.0)
-        weight *= np.clip(hsv[..., 2] / 255.0 / 0.25, 0.0, 1.0)
-        out: NDArray[np.uint8] = (255.0 * weight).astype(np.uint8)
-        return out
-
-
-def _hue(name: str, rgb: tuple[float, float, float]) -> tuple[HueMark, str]:
-    r, g, b = rgb
-    top, low = max(rgb), min(rgb)
-    if top == r:
-        h = 60.0 * ((g - b) / (top - low) % 6)
-    elif top == g:
-        h = 60.0 * ((b - r) / (top - low) + 2)
-    else:
-        h = 60.0 * ((r - g) / (top - low) + 4)
-    return HueMark(f"{name} mark", (0.0, 0.0, 0.0), 60, hue_deg=h), " ".join(map(str, rgb))
-
-
 _TOOL = (
     ("orange", (1.0, 0.35, 0.02)),
     ("yellow", (1.0, 0.95, 0.05)),
     ("magenta", (0.9, 0.05, 0.9)),
 )
 _TARGET = (("green", (0.1, 0.75, 0.2)), ("cyan", (0.05, 0.75, 0.85)), ("blue", (0.1, 0.2, 0.95)))
-_TOOL_HUES = [_hue(n, c) for n, c in _TOOL]
-_TARGET_HUES = [_hue(n, c) for n, c in _TARGET]
-TOOL_COLOURS: tuple[HueMark, ...] = tuple(m for m, _ in _TOOL_HUES)
+TOOL_COLOURS: tuple[HueMark, ...] = tuple(HueMark.of(f"{n} mark", c) for n, c in _TOOL)
 """Track points 0, 1, 2 of the tool: orange (the tool point), yellow, magenta."""
-TARGET_COLOURS: tuple[HueMark, ...] = tuple(m for m, _ in _TARGET_HUES)
+TARGET_COLOURS: tuple[HueMark, ...] = tuple(HueMark.of(f"{n} mark", c) for n, c in _TARGET)
 """Track points 0, 1, 2 of the block: green (around the hole), cyan, blue."""
 
 
 def keyed_assets() -> str:
     """The materials of the keyed tool and block (`build_mjcf(assets=...)`)."""
     rows = [
-        f'<material name="key_{name}" rgba="{rgb} 1" specular="0" shininess="0"/>'
-        for (name, _), (_, rgb) in zip(_TOOL + _TARGET, _TOOL_HUES + _TARGET_HUES, strict=True)
+        f'<material name="key_{name}" rgba="{" ".join(map(str, rgb))} 1" '
+        'specular="0" shininess="0"/>'
+        for name, rgb in _TOOL + _TARGET
     ]
     rows.append('<material name="key_grey" rgba="0.45 0.46 0.5 1" specular="0.2"/>')
     # the block is a neutral grey: wood's orange hue lies 12° from the tool point's

@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 
 from .._optional import import_mujoco
 from ..vision.detect import detect_mark
+from ..vision.features import HueMark
 from ..vision.marks import MAX_TARGET_HOLE_OFFSET, TARGET_SEARCH_PX
 from ..vision.template import TemplateTracker, TrackerConfig
 from ..world import Observation, PointsObservation
@@ -31,14 +32,13 @@ from .keyed import (
     TIP_MM,
     TOOL_COLOURS,
     BlockPose,
-    HueMark,
     block_xml,
     keyed_assets,
     mark_layout_mm,
     tool_xml,
 )
 from .mjcf import build_mjcf
-from .world import InsertionResult, MarkingError, StageTimes, _Frames, camera_generators
+from .world import Frames, InsertionResult, MarkingError, StageTimes, camera_generators
 
 if TYPE_CHECKING:
     from .config import SceneConfig
@@ -136,7 +136,7 @@ class KeyedWorld:
         self.arm.settle()
         self.times.control_s += time.perf_counter() - t0
         self.rig = CameraRig(mj, self.model, config.cameras)
-        self.frames = _Frames()
+        self.frames = Frames()
         self.observations: list[PointsObservation] = []
         tracking = tracking or TrackerConfig()
         self._points = [

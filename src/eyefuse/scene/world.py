@@ -29,7 +29,14 @@ from .mjcf import build_mjcf
 if TYPE_CHECKING:
     from .survey import MarkingReport
 
-__all__ = ["InsertionResult", "MarkingError", "SceneWorld", "StageTimes", "camera_generators"]
+__all__ = [
+    "Frames",
+    "InsertionResult",
+    "MarkingError",
+    "SceneWorld",
+    "StageTimes",
+    "camera_generators",
+]
 
 FloatArray = NDArray[np.float64]
 Image = NDArray[np.uint8]
@@ -86,7 +93,9 @@ class InsertionResult:
 
 
 @dataclass
-class _Frames:
+class Frames:
+    """The first and the last image of every camera (the demo's figures)."""
+
     first: list[Image] = field(default_factory=list)
     last: list[Image] = field(default_factory=list)
 
@@ -136,7 +145,7 @@ class SceneWorld:
         self.arm.settle()
         self.times.control_s += time.perf_counter() - t0
         self.rig = CameraRig(mj, self.model, config.cameras)
-        self.frames = _Frames()
+        self.frames = Frames()
         self.observations: list[Observation] = []
         self.scores: list[FloatArray] = []  # (J, 2) tool, target match scores (NaN: unmarked)
         tracking = tracking or TrackerConfig()
