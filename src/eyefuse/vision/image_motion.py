@@ -1,11 +1,11 @@
 """The image motion of what moves with the robot, from its frames (`vision.motion` step 1-2).
 
-One camera's frames at known robot positions: the per-pixel median is the static
-background, the pixels that differ from it by more than NOISE_SIGMAS noise sigmas the
-foreground; corners of the foreground followed from frame to frame by pyramidal
-Lucas-Kanade (forward and back) give flow vectors, whose densest clusters for one move per
-axis propose image motions A (2x3 px/mm), each scored by how many flow vectors of the
-moves agree with A m.
+One camera's frames at known robot positions: the static background is, per pixel, the
+colour most frames agree on (`static_background`), the pixels that differ from it by
+more than NOISE_SIGMAS noise sigmas the foreground; corners of the foreground followed
+from frame to frame by pyramidal Lucas-Kanade (forward and back) give flow vectors,
+whose densest clusters for one move per axis propose image motions A (2x3 px/mm), each
+scored by how many flow vectors of the moves agree with A m.
 """
 
 from __future__ import annotations
@@ -15,7 +15,13 @@ from numpy.typing import NDArray
 
 from .._optional import import_cv2
 
-__all__ = ["flow_vectors", "foreground_masks", "grey_image", "image_motions"]
+__all__ = [
+    "flow_vectors",
+    "foreground_masks",
+    "grey_image",
+    "image_motions",
+    "static_background",
+]
 
 FloatArray = NDArray[np.float64]
 Image = NDArray[np.uint8]
@@ -29,7 +35,8 @@ MODES = 6
 HYPOTHESES = 4
 """Image motions tried, each followed to a ball track; the most consistent track wins."""
 BACKGROUND_FRAMES = 11
-"""Frames whose median is the static background."""
+"""Frames whose median gives the first background, from which the sensor noise is
+estimated."""
 
 
 def grey_image(image: Image) -> NDArray[np.uint8]:
@@ -38,20 +45,67 @@ def grey_image(image: Image) -> NDArray[np.uint8]:
     return out
 
 
+def static_background(stack: NDArray[np.uint8], tolerance: float) -> NDArray[np.int16]:
+    """(H, W, 3) the static scene behind the moving tool: per pixel, the mean of the
+    largest set of frames that agree with one of them within `tolerance` in every
+    channel (the mode of the pixel's colours over the frames).
+
+    Not the median: where the survey's moves lead the arm over the same pixels again
+    and again (its z legs, the arm above the tool), the arm covers a pixel in more than
+    half the frames (measured: the tool's start pixel showed the table in 12 of 33
+    frames, the arm's shaft, cube and links in the other 21, in different colours; the
+    median was a mix of them, and the mix a ghost of the tool in every frame). The
+    static colour is the one that recurs: the arm's parts do not agree with each other.
+    Where at least half the frames agree with the median of `BACKGROUND_FRAMES` frames
+    spread over the survey (most of the image), that median is the mode.
+    """
+    cv2 = import_cv2()
+    K, H, W = stack.shape[:3]
+    pick = np.unique(np.linspace(0, K - 1, min(K, BACKGROUND_FRAMES)).round()).astype(int)
+    median = np.median(stack[pick], axis=0).astype(np.uint8)
+    tol = int(np.floor(tolerance))
+    agree = np.zeros((H, W), dtype=np.int16)
+    for f in stack:
+        agree += _channel_max(cv2.absdiff(f, median)) <= tol
+    background = median.astype(np.int16)
+    vv, uu = np.nonzero(agree < (K + 1) // 2)
+    if len(vv) == 0:
+        return background
+    colours = stack[:, vv, uu].astype(np.int16)  # (K, n, 3), the pixels the median misses
+    best = np.zeros(len(vv), dtype=np.int64)
+    most = np.zeros(len(vv), dtype=np.int64)
+    for k in range(K):  # the frame most others agree with, per pixel
+        votes = (_channel_max(np.abs(colours - colours[k])) <= tol).sum(axis=0)
+        better = votes > most
+        best[better], most[better] = k, votes[better]
+    mode = colours[best, np.arange(len(vv))]  # (n, 3)
+    same = _channel_max(np.abs(colours - mode)) <= tol  # (K, n)
+    mean = (colours * same[..., None]).sum(axis=0) / same.sum(axis=0)[:, None]
+    background[vv, uu] = np.rint(mean).astype(np.int16)
+    return background
+
+
+def _channel_max(diff: NDArray[np.integer]) -> NDArray[np.integer]:
+    """The largest of the last axis's three channels (numpy's max over a short last axis
+    is several times slower)."""
+    out: NDArray[np.integer] = np.maximum(np.maximum(diff[..., 0], diff[..., 1]), diff[..., 2])
+    return out
+
+
 def foreground_masks(
     stack: NDArray[np.uint8],
 ) -> tuple[NDArray[np.bool_], NDArray[np.int16], float]:
     """(K, H, W) foreground masks, (K, H, W) colour distance to the background, threshold."""
     cv2 = import_cv2()
-    # the median of up to BACKGROUND_FRAMES frames spread over the survey: the tool
-    # covers a pixel in one or two of them
+    # the sensor noise, robustly, from one channel's differences to the median of up to
+    # BACKGROUND_FRAMES frames spread over the survey (most pixels are static)
     pick = np.unique(np.linspace(0, len(stack) - 1, min(len(stack), BACKGROUND_FRAMES)).round())
-    background = np.median(stack[pick.astype(int)], axis=0).astype(np.int16)
-    diff = np.abs(stack.astype(np.int16) - background[None]).max(axis=-1).astype(np.int16)
-    # the sensor noise, robustly, from one channel's differences (most pixels are static)
-    one = stack[:, ::4, ::4, 1].astype(np.int16) - background[None, ::4, ::4, 1]
+    median = np.median(stack[pick.astype(int), ::4, ::4, 1], axis=0)
+    one = stack[:, ::4, ::4, 1].astype(np.float64) - median[None]
     sigma = 1.4826 * float(np.median(np.abs(one)))
     threshold = max(NOISE_SIGMAS * sigma, MIN_THRESHOLD)
+    background = static_background(stack, threshold)
+    diff = np.abs(stack.astype(np.int16) - background[None]).max(axis=-1).astype(np.int16)
     kernel = np.ones((3, 3), np.uint8)
     masks = np.stack(
         [

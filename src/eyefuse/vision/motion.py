@@ -6,9 +6,10 @@ flange on translates by the move, its image by A m (A, 2x3 px/mm, the camera's l
 affine image of a move), while the links turn and the background stays. One camera's
 frames I_0..I_{K-1} at known positions X_k (mm, relative to the first) give the tool:
 
-1. **Background and foreground**: the per-pixel median of the frames is the static scene;
-   a pixel differing from it by more than 6 sigma of the sensor noise (sigma estimated
-   from the frames, robustly) is foreground.
+1. **Background and foreground**: the per-pixel mode of the frames (the colour most of
+   them agree on, `image_motion.static_background`) is the static scene; a pixel
+   differing from it by more than 6 sigma of the sensor noise (sigma estimated from the
+   frames, robustly) is foreground.
 2. **Image motion A**: for each move m_k = X_{k+1} - X_k the foreground-gated images'
    phase correlation proposes shifts (its strongest peaks); the one under which most
    foreground pixels keep their colour is the rigid part's shift d_k. A is the least
