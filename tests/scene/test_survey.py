@@ -109,6 +109,21 @@ def test_transfer_refuses_a_hidden_target(world):
     assert result[2].found and not result[2].confirmed_by  # nobody left to confirm it
 
 
+def test_the_full_marking_is_taken_where_the_ring_is_whole(world):
+    from eyefuse.scene.survey import _full_target
+
+    image = world.frames.first[1]
+    whole = MarkTracker._target(image, True)
+    assert not isinstance(whole, str)
+    t1 = np.rint(whole[0]).astype(int)
+    hidden = image.copy()  # a corner of the ring hidden, as by the arm in a last frame
+    hidden[t1[1] - 30 : t1[1], t1[0] : t1[0] + 30] = (150, 110, 60)
+    assert isinstance(MarkTracker._target(hidden, True), str)
+    np.testing.assert_array_equal(_full_target([image, hidden], True), whole[0])
+    np.testing.assert_array_equal(_full_target([hidden, image], True), whole[0])
+    assert np.isnan(_full_target([hidden, hidden], True)).all()
+
+
 def test_transfer_refuses_two_targets_on_the_line(world):
     images = [im.copy() for im in world.frames.first]
     cams = _true_cameras(world)

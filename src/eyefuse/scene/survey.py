@@ -97,7 +97,9 @@ class MarkingReport:
         target_view: the camera the target was marked in (one-view; None otherwise).
         transfers: (J,) the epipolar transfers (one-view; empty otherwise).
         target_full_px: (J, 2) where the full marking (the colour detector in every view)
-            puts the target in the last frame (NaN: not whole).
+            puts the target (evaluation, `_full_target`): in the last frame, or where the
+            ring is not whole there, in the latest survey frame it is whole in (NaN: in
+            none).
         target_true_px: (J, 2) the true image of the point the target's marking aims at
             (evaluation): the hole's centre, the ring's with `marking.centres = "outline"`.
         tool_true_px: (K, J, 2) the ball centre's true image in every frame (evaluation).
@@ -199,7 +201,7 @@ def mark_by_survey(
         calibration_rms_px=np.full(J, np.nan),
         calibration_reason=[None] * J,
         target_view=None,
-        target_full_px=np.stack([_full_target(last[j], outline) for j in range(J)]),
+        target_full_px=np.stack([_full_target([f[j] for f in frames], outline) for j in range(J)]),
         target_true_px=np.stack([world.project_true(j, aim)[0] for j in range(J)]),
         tool_true_px=np.array(truth),
     )
@@ -289,9 +291,19 @@ def _one_view(
     return out
 
 
-def _full_target(image: Image, outline: bool) -> FloatArray:
-    found = MarkTracker._target(image, outline)
-    return np.full(2, np.nan) if isinstance(found, str) else np.asarray(found[0], float)
+def _full_target(images: list[Image], outline: bool) -> FloatArray:
+    """Where the full marking puts the target in one camera, the reference the one-view
+    transfer is measured against: the colour detector in the last frame, or, where the
+    arm hides part of the ring there (`vision.marks.MAX_TARGET_HOLE_OFFSET`), in the latest survey
+    frame that shows it whole. The target and the camera do not move, so any frame
+    shows it at the same place (measured, series 2 of `table4` seed 1: every whole
+    frame's point within 0.08 px of the last one's, 0.01-0.04 px mean, sensor noise); a
+    user marking every view would mark it where it is whole. NaN where whole in none."""
+    for image in reversed(images):
+        found = MarkTracker._target(image, outline)
+        if not isinstance(found, str):
+            return np.asarray(found[0], float)
+    return np.full(2, np.nan)
 
 
 def _true_tool(world: SceneWorld) -> FloatArray:
