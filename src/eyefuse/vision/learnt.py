@@ -2,7 +2,9 @@
 
 `vision.motion` finds the ball without colour; to track it like a colour mark
 (`vision.marks`) it learns Fisher's linear discriminant of the ball's pixels against the
-scene's (`learn_colour`), a `MarkColour` with an offset (`LearntColour`).
+scene's (`learn_colour`), a `MarkColour` with an offset (`LearntColour`), and a second
+projection for the ball's sub-pixel outline (`LearntColour.linear`, the coverage model of
+`vision.centres`), in which the ball's shading is suppressed.
 """
 
 from __future__ import annotations
@@ -21,26 +23,68 @@ FloatArray = NDArray[np.float64]
 Image = NDArray[np.uint8]
 
 
+OUTLINE_DISC = 0.75
+"""The ball's pixels the outline channel is learnt from: within this fraction of its
+radius (its shading is strongest towards the outline; nearer the outline, blur mixes the
+background in). Chosen on `table4`'s survey frames of seed 2, not the test seed 1 (6 runs,
+the ball clear of its start: coverage-model centre from the true image, mean per camera,
+px: tracking channel 0.23 / 0.33 / 0.30, this channel 0.15 / 0.18 / 0.13 with 0.75 and
+0.12 / 0.16 / 0.14 with 0.9, the orange mark's 0.09 / 0.12 / 0.17)."""
+
+
 class LearntColour(MarkColour):
     """A colour feature learnt from the images: ``clip(w . RGB + offset)``.
 
     Attributes:
         offset: added after the projection (the background maps to about 0).
+        outline_weights: the projection `linear` gives, for the coverage model of the
+            ball's outline (None: `weights`).
     """
 
     offset: float
+    outline_weights: tuple[float, float, float] | None
 
     def __init__(
-        self, name: str, weights: tuple[float, float, float], threshold: int, offset: float
+        self,
+        name: str,
+        weights: tuple[float, float, float],
+        threshold: int,
+        offset: float,
+        outline_weights: tuple[float, float, float] | None = None,
     ) -> None:
         super().__init__(name, weights, threshold)
         object.__setattr__(self, "offset", float(offset))
+        object.__setattr__(self, "outline_weights", outline_weights)
+
+    def linear(self, image: NDArray[np.uint8]) -> NDArray[np.float32]:
+        """(H, W) float32 ``outline_weights . RGB``, not clipped: the coverage model's
+        channel (`vision.centres.ball_centre`). Not the tracking channel: that one makes
+        the ball stand out from the whole scene, and the scene's colours outweigh the
+        ball's own variation in it, so the ball's shading showed (its lit top brighter
+        than its lower edge, and the half-coverage outline moved with it: 0.2-0.3 px,
+        mostly in v, where the orange mark's channel, its red saturated, gave 0.1)."""
+        if self.outline_weights is None:
+            return super().linear(image)
+        cv2 = import_cv2()
+        m = np.array([self.outline_weights], dtype=np.float32)
+        out: NDArray[np.float32] = cv2.transform(image.astype(np.float32), m)
+        return out.reshape(image.shape[:2])
 
     def feature(self, image: NDArray[np.uint8]) -> NDArray[np.uint8]:
         cv2 = import_cv2()
         m = np.array([[*self.weights, self.offset]], dtype=np.float32)
         out: NDArray[np.uint8] = cv2.transform(image, m)
         return out.reshape(image.shape[:2])
+
+
+def _fisher(ball: FloatArray, scene: FloatArray, cov: FloatArray) -> tuple[FloatArray, float]:
+    """Fisher's direction for the class covariance `cov`, scaled so that the ball's mean
+    lies 200 above the scene's 99.5th percentile; and the offset that puts that
+    percentile at 0."""
+    w = np.linalg.solve(cov, ball.mean(axis=0) - scene.mean(axis=0))
+    top = float(np.percentile(scene @ w, 99.5))
+    span = max(float(ball.mean(axis=0) @ w) - top, 1e-6)
+    return w * (200.0 / span), -top * 200.0 / span
 
 
 def learn_colour(
@@ -52,8 +96,13 @@ def learn_colour(
     table, the arm, the other mark: whatever the tool will pass over); the offset puts
     the scene's 99.5th percentile at 0 and the ball's mean at 200, so that the channel is
     dark nearly everywhere but on the tool.
+
+    The outline channel (`LearntColour.linear`) is Fisher's discriminant of the ball's
+    pixels within `OUTLINE_DISC` of its radius against the same scene, with each class's
+    covariance scaled to unit trace: the ball's own variation (its shading) then weighs
+    as much as the scene's, whatever their sizes, and is suppressed.
     """
-    inner, outer = [], []
+    inner, disc, outer = [], [], []
     for image, c, r in zip(images, centres, radii, strict=True):
         if not np.all(np.isfinite(c)):
             continue
@@ -61,14 +110,18 @@ def learn_colour(
         vv, uu = np.mgrid[0:h, 0:w]
         d = np.hypot(uu - c[0], vv - c[1])
         inner.append(image[(d < 0.6 * r)].astype(float))
+        disc.append(image[(d < OUTLINE_DISC * r)].astype(float))
         far = d > 2.5 * r
         outer.append(image[::4, ::4][far[::4, ::4]].astype(float))
-    a, b = np.vstack(inner), np.vstack(outer)
-    cov = np.cov(a.T) + np.cov(b.T) + np.eye(3)
-    w = np.linalg.solve(cov, a.mean(axis=0) - b.mean(axis=0))
-    top = float(np.percentile(b @ w, 99.5))
-    span = max(float(a.mean(axis=0) @ w) - top, 1e-6)
-    w *= 200.0 / span
-    offset = -top * 200.0 / span
-    weights = (float(w[0]), float(w[1]), float(w[2]))
-    return LearntColour("tool (learnt from its motion)", weights, 100, offset)
+    a, b, e = np.vstack(inner), np.vstack(outer), np.vstack(disc)
+    w, offset = _fisher(a, b, np.cov(a.T) + np.cov(b.T) + np.eye(3))
+    ce, cb = np.cov(e.T), np.cov(b.T)
+    unit = ce / max(float(np.trace(ce)), 1e-9) + cb / max(float(np.trace(cb)), 1e-9)
+    w_outline, _ = _fisher(e, b, unit + 1e-6 * np.eye(3))
+    return LearntColour(
+        "tool (learnt from its motion)",
+        (float(w[0]), float(w[1]), float(w[2])),
+        100,
+        offset,
+        (float(w_outline[0]), float(w_outline[1]), float(w_outline[2])),
+    )
