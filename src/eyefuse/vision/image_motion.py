@@ -52,10 +52,12 @@ def static_background(stack: NDArray[np.uint8], tolerance: float) -> NDArray[np.
 
     Not the median: where the survey's moves lead the arm over the same pixels again
     and again (its z legs, the arm above the tool), the arm covers a pixel in more than
-    half the frames (measured: the tool's start pixel showed the table in 12 of 33
-    frames, the arm's shaft, cube and links in the other 21, in different colours; the
-    median was a mix of them, and the mix a ghost of the tool in every frame). The
-    static colour is the one that recurs: the arm's parts do not agree with each other.
+    half the frames (measured, camera 0 of `table4` series 2, seed 1, its 3 refused
+    runs: the ball's start pixel showed the table, (198, 193, 183), in 11 of 33 frames,
+    the ball, shaft, cube and links in the others; the median, (197, 135, 108), mixed
+    the table's red with the ball's green and blue, and the pixel was foreground in all
+    33 frames, a ghost of the tool; with the mode, in the 22 it is covered). The static
+    colour is the one that recurs: the arm's parts do not agree with each other.
     Where at least half the frames agree with the median of `BACKGROUND_FRAMES` frames
     spread over the survey (most of the image), that median is the mode.
     """
