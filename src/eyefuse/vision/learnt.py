@@ -28,8 +28,9 @@ OUTLINE_DISC = 0.75
 radius (its shading is strongest towards the outline; nearer the outline, blur mixes the
 background in). Chosen on `table4`'s survey frames of seed 2, not the test seed 1 (6 runs,
 the ball clear of its start: coverage-model centre from the true image, mean per camera,
-px: tracking channel 0.23 / 0.33 / 0.30, this channel 0.15 / 0.18 / 0.13 with 0.75 and
-0.12 / 0.16 / 0.14 with 0.9, the orange mark's 0.09 / 0.12 / 0.17)."""
+px: tracking channel 0.24 / 0.34 / 0.30, this channel 0.20 / 0.20 / 0.14 with 0.6,
+0.15 / 0.18 / 0.13 with 0.75, 0.12 / 0.16 / 0.15 with 0.9, the orange mark's 0.09 /
+0.13 / 0.17; 0.75 for the blurred camera and the margin from the blurred outline)."""
 
 
 class LearntColour(MarkColour):
