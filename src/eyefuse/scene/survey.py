@@ -294,11 +294,12 @@ def _one_view(
 def _full_target(images: list[Image], outline: bool) -> FloatArray:
     """Where the full marking puts the target in one camera, the reference the one-view
     transfer is measured against: the colour detector in the last frame, or, where the
-    arm hides part of the ring there (`vision.marks.MAX_TARGET_HOLE_OFFSET`), in the latest survey
-    frame that shows it whole. The target and the camera do not move, so any frame
-    shows it at the same place (measured, series 2 of `table4` seed 1: every whole
-    frame's point within 0.08 px of the last one's, 0.01-0.04 px mean, sensor noise); a
-    user marking every view would mark it where it is whole. NaN where whole in none."""
+    arm hides part of the ring there (`vision.marks.MAX_TARGET_HOLE_OFFSET`), in the
+    latest survey frame that shows it whole. The target and the camera do not move, so
+    any frame shows it at the same place (measured, series 2 of `table4` seed 1: every
+    whole frame's point within 0.08 px of the last one's, 0.01-0.04 px mean, sensor
+    noise); a user marking every view would mark it where it is whole. NaN where it is
+    whole in none. Evaluation only: the servo's target is marked in the last frame."""
     for image in reversed(images):
         found = MarkTracker._target(image, outline)
         if not isinstance(found, str):
