@@ -23,14 +23,20 @@ FloatArray = NDArray[np.float64]
 Image = NDArray[np.uint8]
 
 
-OUTLINE_DISC = 0.75
+OUTLINE_DISC = 0.9
 """The ball's pixels the outline channel is learnt from: within this fraction of its
-radius (its shading is strongest towards the outline; nearer the outline, blur mixes the
-background in). Chosen on `table4`'s survey frames of seed 2, not the test seed 1 (6 runs,
-the ball clear of its start: coverage-model centre from the true image, mean per camera,
-px: tracking channel 0.24 / 0.34 / 0.30, this channel 0.20 / 0.20 / 0.14 with 0.6,
-0.15 / 0.18 / 0.13 with 0.75, 0.12 / 0.16 / 0.15 with 0.9, the orange mark's 0.09 /
-0.13 / 0.17; 0.75 for the blurred camera and the margin from the blurred outline)."""
+radius (its shading is strongest towards the outline)."""
+OUTLINE_SURROUND = (1.5, 3.0)
+"""The scene the outline channel contrasts the ball with: the pixels between these
+multiples of its radius, what its outline mixes with (the coverage model's B).
+
+Both chosen on `table4`'s survey frames of seed 2, not the test seed 1 (6 runs, 18
+cameras, the ball clear of its start; coverage-model centre from the true image, mean
+per camera, px): the tracking channel 0.24 / 0.34 / 0.30; against the whole scene, with
+the ball within 0.6 / 0.75 / 0.9 of its radius, 0.20 / 0.20 / 0.14, 0.15 / 0.18 / 0.13,
+0.12 / 0.16 / 0.15; against the surroundings, within 0.75 or 0.9, 0.10 / 0.12 / 0.19 and
+0.08 / 0.13 / 0.18 (v bias -0.03, +0.03, +0.06); the orange mark's channel 0.09 /
+0.13 / 0.17."""
 
 
 class LearntColour(MarkColour):
@@ -99,11 +105,12 @@ def learn_colour(
     dark nearly everywhere but on the tool.
 
     The outline channel (`LearntColour.linear`) is Fisher's discriminant of the ball's
-    pixels within `OUTLINE_DISC` of its radius against the same scene, with each class's
-    covariance scaled to unit trace: the ball's own variation (its shading) then weighs
-    as much as the scene's, whatever their sizes, and is suppressed.
+    pixels within `OUTLINE_DISC` of its radius against its surroundings
+    (`OUTLINE_SURROUND`), with each class's covariance scaled to unit trace: the ball's
+    own variation (its shading) then weighs as much as its surroundings', whatever their
+    sizes, and is suppressed.
     """
-    inner, disc, outer = [], [], []
+    inner, disc, outer, near = [], [], [], []
     for image, c, r in zip(images, centres, radii, strict=True):
         if not np.all(np.isfinite(c)):
             continue
@@ -112,13 +119,15 @@ def learn_colour(
         d = np.hypot(uu - c[0], vv - c[1])
         inner.append(image[(d < 0.6 * r)].astype(float))
         disc.append(image[(d < OUTLINE_DISC * r)].astype(float))
+        near.append(image[(d > OUTLINE_SURROUND[0] * r) & (d < OUTLINE_SURROUND[1] * r)])
         far = d > 2.5 * r
         outer.append(image[::4, ::4][far[::4, ::4]].astype(float))
-    a, b, e = np.vstack(inner), np.vstack(outer), np.vstack(disc)
+    a, b = np.vstack(inner), np.vstack(outer)
     w, offset = _fisher(a, b, np.cov(a.T) + np.cov(b.T) + np.eye(3))
-    ce, cb = np.cov(e.T), np.cov(b.T)
-    unit = ce / max(float(np.trace(ce)), 1e-9) + cb / max(float(np.trace(cb)), 1e-9)
-    w_outline, _ = _fisher(e, b, unit + 1e-6 * np.eye(3))
+    e, s = np.vstack(disc), np.vstack(near).astype(float)
+    ce, cs = np.cov(e.T), np.cov(s.T)
+    unit = ce / max(float(np.trace(ce)), 1e-9) + cs / max(float(np.trace(cs)), 1e-9)
+    w_outline, _ = _fisher(e, s, unit + 1e-6 * np.eye(3))
     return LearntColour(
         "tool (learnt from its motion)",
         (float(w[0]), float(w[1]), float(w[2])),
