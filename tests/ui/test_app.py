@@ -180,13 +180,11 @@ def test_the_websocket_pushes_the_snapshot_as_the_rig_publishes() -> None:
     with client.websocket_connect("/ws", headers={"origin": "http://testserver"}) as ws:
         first = ws.receive_json()
         assert [c["name"] for c in first["cameras"]] == ["cam0", "cam1"]
-        bus.deliver(
-            "servo/status",
-            ServoStatus(servo="s", seq=1, stamp_ns=1, phase="coarse", iteration=3,
-                        error_mm=(3.0, 4.0, 0.0), sigma_mm=0.5, cameras=("cam0", "cam1"),
-                        weights=(1.0, 0.0), states=("in_use", "unseen"),
-                        goal_px=((10.0, 20.0), (math.nan, math.nan))),
-        )  # fmt: skip
+        status = ServoStatus(servo="s", seq=1, stamp_ns=1, phase="coarse", iteration=3,
+                             error_mm=(3.0, 4.0, 0.0), sigma_mm=0.5, cameras=("cam0", "cam1"),
+                             weights=(1.0, 0.0), states=("in_use", "unseen"),
+                             goal_px=((10.0, 20.0), (math.nan, math.nan)))  # fmt: skip
+        bus.deliver("servo/status", sign(status, b"k" * 32))  # the page holds the rig key
         snap = ws.receive_json()
         while snap["servo"] is None:
             snap = ws.receive_json()
@@ -237,6 +235,19 @@ def test_a_page_with_the_key_takes_only_a_signed_survey() -> None:
     bus, view, _client = page(key=None)  # a view-only page shows what the network carries
     bus.deliver("servo/survey", done)
     assert view.survey is not None
+
+
+def test_a_page_with_the_key_shows_only_a_signed_status() -> None:
+    bus, view, _client = page()
+    done = ServoStatus(servo="s", seq=1, stamp_ns=1, phase="done", message="inserted")
+    bus.deliver("servo/status", done)  # unsigned: a forged "done" is not shown
+    bus.deliver("servo/status", sign(done, new_key()))  # another rig's key
+    assert view.snapshot()["servo"] is None
+    bus.deliver("servo/status", sign(done, b"k" * 32))
+    assert view.snapshot()["servo"]["phase"] == "done"
+    bus, view, _client = page(key=None)  # a view-only page shows what the network carries
+    bus.deliver("servo/status", done)
+    assert view.snapshot()["servo"]["phase"] == "done"
 
 
 def test_a_silent_camera_is_lost_while_another_speaks() -> None:

@@ -68,6 +68,21 @@ def test_the_status_wrappers_change_no_command(estimator: str) -> None:
     np.testing.assert_allclose(first.command_mm, log.move_mm[0, 0])
 
 
+def test_the_status_is_signed_in_the_sending_thread() -> None:
+    key = new_key()
+    bus = FakeBus()
+    live = LiveStatus(bus, "s", CAMERAS, sign=lambda m: sign(m, key)).start()
+    live.publish("waiting")
+    queued = live._outbox[0] if live._outbox else None  # not yet sent: queued unsigned
+    live.close()
+    sent = [m for _, m in bus.sent if isinstance(m, ServoStatus)]
+    assert len(sent) == 1 and verify(sent[0], key) and not verify(sent[0], new_key())
+    assert queued is None or queued.signature == b""
+    unsigned = LiveStatus(bus, "s", CAMERAS)  # no key: sent as it is
+    unsigned.publish("waiting")
+    assert bus.sent[-1][1].signature == b""
+
+
 def test_operator_actions_are_checked_before_they_count() -> None:
     key = new_key()
     bus = FakeBus()

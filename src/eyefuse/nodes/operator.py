@@ -32,7 +32,7 @@ import math
 import threading
 import time
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, Literal
 
 import numpy as np
@@ -86,6 +86,9 @@ class LiveStatus:
         goal_mm: (3,) the configured goal (hole + dc), mm.
         enabled: publish (False: the wrappers only hand on, for the benchmark).
         interval_s: how often the thread sends what is queued, s.
+        sign: signs each status before it is sent (`NetworkWorld.sign`: a page holding
+            the rig key shows only verified ones), in the sending thread, not the servo's;
+            None: sent unsigned.
     """
 
     def __init__(
@@ -96,6 +99,7 @@ class LiveStatus:
         goal_mm: Any = _NAN3,
         enabled: bool = True,
         interval_s: float = 0.05,
+        sign: Callable[[ServoStatus], ServoStatus] | None = None,
     ) -> None:
         self.bus, self.servo_id, self.cameras = bus, servo_id, tuple(cameras)
         self.goal_mm, self.enabled = _triple(goal_mm), enabled
@@ -108,6 +112,7 @@ class LiveStatus:
         self.publish_ns = 0  # the servo thread's time in `publish` (the benchmark reads it)
         self._last: dict[str, Any] = {}  # the last estimate's fields, until the next
         self.interval_s = interval_s
+        self._sign = sign
         self._outbox: deque[ServoStatus] = deque()
         self._stop = threading.Event()
         self._sender: threading.Thread | None = None
@@ -135,10 +140,13 @@ class LiveStatus:
         while self._outbox:
             message = self._outbox.popleft()
             try:
-                self.bus.publish("servo/status", message)
+                self._send_one(message)
             except Exception:  # the session closing: the page misses the last status
                 log.debug("status not sent", exc_info=True)
                 return
+
+    def _send_one(self, message: ServoStatus) -> None:
+        self.bus.publish("servo/status", message if self._sign is None else self._sign(message))
 
     def publish(
         self, phase: Phase, world: Any = None, command_mm: Any = None, **extra: Any
@@ -168,7 +176,7 @@ class LiveStatus:
         if self._sender is not None:
             self._outbox.append(message)
         else:
-            self.bus.publish("servo/status", message)
+            self._send_one(message)
         self.publish_ns += time.perf_counter_ns() - t0
 
     def _estimate_fields(self, frame: Frame, est: Estimate) -> dict[str, Any]:

@@ -7,13 +7,14 @@ never raises anything else, so a node that receives garbage logs it, counts it a
 
 Every message a node acts on is signed (`Signed`): commands, heartbeats and halts, the
 operator's actions, the robot's state, the servo's triggers and target marks, the
-cameras' points, and the survey's calibrations (the page suggests targets from them).
+cameras' points, the survey's calibrations (the page suggests targets from them) and the
+servo's status (the operator decides on what it shows).
 `sign(message, key)` puts an HMAC-SHA256 of the message's encoding (with an empty
 `signature`) into `signature`; a node acts only on what `verify(message, key)`
 accepts, so a process that does not hold the rig's key can neither move the arm nor feed
 the servo pixels or positions. The key is 32 random bytes per rig (`new_key`), given to
 every node in a file or in the environment, never on a command line. Not signed: what is
-only shown or recorded (`Image` previews, `Frame`, `ServoStatus`).
+only shown or recorded (`Image` previews, `Frame`).
 
 Times are `time.time_ns()` of the machine that stamped them (nanoseconds since the epoch);
 between machines they are comparable only as well as the clocks are synchronised (NTP or
@@ -324,6 +325,8 @@ class ServoStatus(_Message, frozen=True, tag="servo_status"):
         command_mm: (3,) the last commanded move, mm (NaN: none yet).
         goal_mm: (3,) the configured goal (hole + dc), task frame, mm (NaN: not known).
         message: a line for the operator ("" none), e.g. why the servo stopped.
+        signature: as in `Command` (a page that holds the rig key shows only a status
+            that verifies: a forged "done" or error must not reach the operator).
     """
 
     servo: str
@@ -343,6 +346,7 @@ class ServoStatus(_Message, frozen=True, tag="servo_status"):
     command_mm: tuple[float, float, float] = (math.nan, math.nan, math.nan)
     goal_mm: tuple[float, float, float] = (math.nan, math.nan, math.nan)
     message: str = ""
+    signature: bytes = b""
 
 
 class OperatorMark(msgspec.Struct, frozen=True):
@@ -519,6 +523,7 @@ Signed = (
     | TargetMark
     | Points
     | SurveyStatus
+    | ServoStatus
 )
 """The messages a node acts on only if they verify under the rig key."""
 S = TypeVar(
@@ -532,6 +537,7 @@ S = TypeVar(
     TargetMark,
     Points,
     SurveyStatus,
+    ServoStatus,
 )
 
 

@@ -417,7 +417,9 @@ def _live(
     if args.no_status and not args.operator:
         return None, world
     goal = np.asarray(config.scene.hole_mm) + np.asarray(config.procedure.goal_offset_mm)
-    live = LiveStatus(bus, world.servo_id, cameras, goal, enabled=not args.no_status).start()
+    live = LiveStatus(
+        bus, world.servo_id, cameras, goal, enabled=not args.no_status, sign=world.sign
+    ).start()
     channel = None
     if args.operator:
         channel = OperatorChannel(bus, load_key(args.key_file), cameras)

@@ -96,8 +96,9 @@ class RigView:
         cameras: camera names to show from the start (others appear when they send).
         image_hz: images announced per camera per second at most.
         lost_s: a camera silent this long while another is not is "lost", s.
-        key: the rig key, if this page holds it: then only robot states, points and
-            survey calibrations that verify under it are shown (and suggested from), and
+        key: the rig key, if this page holds it: then only robot states, points, the
+            servo's status and survey calibrations that verify under it are shown (and
+            suggested from), and
             only a verified "halted" state confirms a STOP
             (None: a view-only page shows what the rig's network carries).
     """
@@ -200,7 +201,7 @@ class RigView:
             self._changed()
 
     def _on_status(self, key: str, message: Message) -> None:
-        if not isinstance(message, ServoStatus):
+        if not isinstance(message, ServoStatus) or not self._verified(message):
             return
         with self._lock:
             if self._status is not None and message.servo == self._status.servo:
@@ -224,7 +225,7 @@ class RigView:
                 )
             self._changed()
 
-    def _verified(self, message: RobotState | Points | SurveyStatus) -> bool:
+    def _verified(self, message: RobotState | Points | SurveyStatus | ServoStatus) -> bool:
         """Whether to take `message`: it verifies under the key, or this page has none."""
         return self._key is None or verify(message, self._key)
 
