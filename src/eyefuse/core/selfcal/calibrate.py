@@ -165,6 +165,7 @@ def calibrate(
     valid: NDArray[np.bool_] | None = None,
     noise_px: float | None = None,
     settings: CalibrationSettings | None = None,
+    centre_px: FloatArray | None = None,
 ) -> Calibration:
     """Self-calibrate one camera from the tool's images at known positions.
 
@@ -174,17 +175,24 @@ def calibrate(
         valid: (N,) which points to use (None: all finite ones).
         noise_px: the pixel noise σ, px (None: estimated from the residuals).
         settings: the determinacy tests (None: `CalibrationSettings()`).
+        centre_px: (2,) the distortion centre, px, where it is known (the image's centre:
+            the lens's axis); None: the DLT's principal point (step 2 of the module
+            docstring). Either way it is not refined.
 
     Returns:
         The `Calibration`; `determined` says whether to use it, `reason` why not.
 
     Raises:
         MeasurementError: arrays of the wrong shape.
-        ConfigError: a `noise_px` that is not finite and > 0.
+        ConfigError: a `noise_px` that is not finite and > 0, a `centre_px` not 2 finite px.
     """
     cfg = settings or CalibrationSettings()
     if noise_px is not None and not (np.isfinite(noise_px) and noise_px > 0):
         raise ConfigError("noise_px", noise_px, "None or a finite value > 0 px")
+    if centre_px is not None and not (
+        np.shape(centre_px) == (2,) and np.all(np.isfinite(np.asarray(centre_px, float)))
+    ):
+        raise ConfigError("centre_px", np.asarray(centre_px).tolist(), "None or 2 finite px")
     X_all, x_all, ok = check_points(positions_mm, image_px, valid)
     X, x = X_all[ok], x_all[ok]
     n = len(X)
@@ -214,8 +222,10 @@ def calibrate(
     first = batch.BatchCameras.start(
         X[None], x[None], ones, np.array([sigma0]), 10, cfg.huber, cfg.k_prior
     )
-    c, focal = first.c[0], float(first.s[0])
-    start = CameraModel(first.P[0], first.k[0], c, focal)
+    c, focal, k = first.c[0], float(first.s[0]), first.k[0]
+    if centre_px is not None:  # k was found about the DLT's centre: start it again at 0
+        c, k = np.asarray(centre_px, dtype=float), np.zeros(2)
+    start = CameraModel(first.P[0], k, c, focal)
     basis = batch.tangent_basis(start.P[None])[0]
     theta0 = np.concatenate([start.P.ravel(), start.k, start.c])
 
