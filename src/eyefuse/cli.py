@@ -39,6 +39,20 @@ def _seed(text: str) -> int:
     return _int_at_least(0, text)
 
 
+def _perspective_argument(parser: argparse.ArgumentParser, which: str) -> None:
+    from .scene.keyed_run import DEFAULT_PERSPECTIVE, Perspective
+
+    parser.add_argument(
+        "--perspective",
+        choices=[p.value for p in Perspective],
+        default=None,
+        help=f"{which}: the goal images of the refined stages, for the perspective of the "
+        "95 mm goal offset: calibrated (the cameras self-calibrated from the frames so far, "
+        "the block's pose triangulated), secant (a measured move, a pinhole's extrapolation), "
+        f"none (default {DEFAULT_PERSPECTIVE.value}; docs/orientation.md)",
+    )
+
+
 def _parser() -> argparse.ArgumentParser:
     from .experiments import EXPERIMENTS, load_all
     from .scene.procedure import PROCEDURES
@@ -113,6 +127,7 @@ def _parser() -> argparse.ArgumentParser:
         help="table4 only: the procedure run beside the paper's (default km-rls; selfcal: "
         "the self-calibrating perspective estimator, docs/selfcal.md)",
     )
+    _perspective_argument(rep, "keyed only")
     rep.add_argument(
         "--no-paper",
         action="store_true",
@@ -162,6 +177,7 @@ def _parser() -> argparse.ArgumentParser:
         "with --sim: the paper's at its reproduced settings; docs/scene.md)",
     )
     _marking_arguments(demo, "")
+    _perspective_argument(demo, "--task keyed only")
     demo.add_argument(
         "--task",
         choices=("peg", "keyed"),
@@ -251,6 +267,12 @@ def _reproduce(args: argparse.Namespace) -> int:
 
         key = scene[0][0]
         raise ConfigError(f"--{key}", scene[0][1], "only with table4 (the scene's experiment)")
+    if args.perspective is not None:
+        if experiment.name != "keyed":
+            from .errors import ConfigError
+
+            raise ConfigError("--perspective", args.perspective, "only with keyed")
+        scene += (("perspective", args.perspective),)
     options = Options(
         runs=args.runs,
         seed=args.seed,
@@ -287,6 +309,10 @@ def _demo(args: argparse.Namespace) -> int:
         )
     if args.task == "keyed":
         return _keyed_demo(args)
+    if args.perspective is not None:
+        from .errors import ConfigError
+
+        raise ConfigError("--perspective", args.perspective, "only with --task keyed")
     if args.sim:
         from .errors import ConfigError
         from .experiments.demos import run_sim_demo
@@ -351,7 +377,7 @@ def _keyed_demo(args: argparse.Namespace) -> int:
         config = load_demo_config(args.config) if args.config is not None else base_config()
         if args.method is not None:
             config = replace(config, procedure=with_method(config.procedure, args.method))
-    print(run_keyed_demo(config, args.out, args.seed).text())
+    print(run_keyed_demo(config, args.out, args.seed, args.perspective).text())
     return 0
 
 

@@ -3,7 +3,12 @@
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from eyefuse.core.orientation.offset import OffsetCorrected, measure_offset_shift, offset_corrected
+from eyefuse.core.orientation.offset import (
+    FixedGoal,
+    OffsetCorrected,
+    measure_offset_shift,
+    offset_corrected,
+)
 from eyefuse.core.orientation.views import OrientationView
 from eyefuse.sim import paper_cameras
 from eyefuse.sim.pose import PoseScenario, PoseSimWorld, axis_marks
@@ -89,3 +94,20 @@ def test_a_hidden_point_drops_out_of_the_corrected_view_with_weight_zero():
     assert not obs.tool_valid[0, 1] and obs.tool_valid[0, 0]
     assert obs.tool_valid[1:].all()
     assert np.isfinite(obs.tool_px[obs.tool_valid]).all()
+
+
+def test_fixed_goal_images_replace_the_tracked_target():
+    world = _at_goal(3, 5)
+    goal = world.observe_points().tool_px  # the tool's own images: it is at its goal
+    known = np.ones(goal.shape[:3], dtype=bool)
+    known[1, 2, 0] = False  # run 1, camera 2: the goal image of point 0 not known
+    fixed = FixedGoal(world, goal, known)
+    p = fixed.observe_points()
+    np.testing.assert_array_equal(p.target_px, goal)
+    np.testing.assert_array_equal(p.target_valid, known)
+    obs = OrientationView(fixed).observe()
+    ok = obs.tool_valid & obs.target_valid
+    assert not ok[1, 4] and ok.sum() == ok.size - 2  # both of camera 2's contrasts use point 0
+    np.testing.assert_allclose((obs.tool_px - obs.target_px)[ok], 0.0, atol=1e-9)
+    world.move(np.full((3, 3), 10.0), np.ones(3, dtype=bool))
+    np.testing.assert_array_equal(fixed.observe_points().target_px, goal)  # fixed

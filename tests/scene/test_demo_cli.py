@@ -72,3 +72,15 @@ def test_the_keyed_task_refuses_the_modes_it_has_not(tmp_path, capsys):
         assert main(["demo", "--task", "keyed", "--out", str(tmp_path), *flags]) == 2
         err = capsys.readouterr().err
         assert flags[0] in err and "--task keyed" in err
+
+
+def test_the_perspective_option_is_the_keyed_tasks_only(tmp_path, capsys):
+    for argv in (
+        ["demo", "--perspective", "secant", "--out", str(tmp_path)],
+        ["reproduce", "table4", "--perspective", "secant", "--out", str(tmp_path)],
+    ):
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert "--perspective" in err and "keyed" in err and "Traceback" not in err
+    with pytest.raises(SystemExit):  # not a choice: argparse says so
+        main(["reproduce", "keyed", "--perspective", "oracle", "--out", str(tmp_path)])

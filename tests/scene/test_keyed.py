@@ -146,7 +146,8 @@ def test_the_insertion_goes_along_the_given_axis(keyed_world):
     assert not down.inserted and down.depth_mm < 0
 
 
-def test_one_keyed_run_at_small_resolution():
+@pytest.mark.parametrize("perspective", ["calibrated", "secant"])
+def test_one_keyed_run_at_small_resolution(perspective):
     """The whole procedure at 320x240 (a quarter of the pixels): every stage converges,
     the frame ends within 4° of the block's (from 26° off; 2.8° measured), the tool point
     within 8 mm of its goal (5.0 mm measured), and the guarded move along the tool's axis
@@ -159,7 +160,9 @@ def test_one_keyed_run_at_small_resolution():
     cfg = base_config()
     cams = tuple(replace(c, width=320, height=240) for c in cfg.scene.cameras)
     cfg = replace(cfg, scene=replace(cfg.scene, cameras=cams))
-    res = run_keyed(cfg, BlockPose(-20.0, 10.0, 200.0), np.random.default_rng(4))
+    res = run_keyed(
+        cfg, BlockPose(-20.0, 10.0, 200.0), np.random.default_rng(4), perspective=perspective
+    )
     assert len(res.stages) == 6  # position, orientation and its two refinements, position x2
     assert res.orientation_status.converged and res.status.converged, res.stages
     assert res.orientation_error_deg < 4.0
@@ -167,3 +170,14 @@ def test_one_keyed_run_at_small_resolution():
     assert np.isfinite(res.depth_mm)  # the insertion was made
     assert res.inserted or res.contact_force_n > cfg.scene.contact_force_n
     assert res.valid_fraction.shape == (3, 6) and res.valid_fraction[:, 0].min() > 0.5
+    if perspective == "calibrated":  # each refined stage's goal from the calibrated cameras
+        assert len(res.targets) == 3 and not res.refused, res.refused
+        assert all(t.rigid_rms_mm < 2.0 for t in res.targets)
+
+
+def test_an_unknown_perspective_is_refused_by_name():
+    from eyefuse.scene.keyed_run import Perspective
+
+    assert Perspective.of("secant") is Perspective.SECANT
+    with pytest.raises(ConfigError, match="perspective"):
+        Perspective.of("oracle")

@@ -42,7 +42,10 @@ class KeyedSummary(DemoSummary):
 
 
 def run_keyed_demo(
-    config: DemoConfig | None = None, out_dir: str | Path = "out/demo", seed: int = 1
+    config: DemoConfig | None = None,
+    out_dir: str | Path = "out/demo",
+    seed: int = 1,
+    perspective: str | None = None,
 ) -> KeyedSummary:
     """One keyed run: the block's pose and the image noise from `seed`; images, figure 6
     and summary.json in `out_dir`.
@@ -52,9 +55,11 @@ def run_keyed_demo(
             `reproduce keyed` runs, `experiments.beyond.keyed.base_config`).
         out_dir: output directory (created).
         seed: seed of the block's pose and the image noise.
+        perspective: the refined stages' goal images (`scene.keyed_run.Perspective`;
+            None: `DEFAULT_PERSPECTIVE`).
     """
     from ..scene.keyed import sample_block_pose
-    from ..scene.keyed_run import run_keyed
+    from ..scene.keyed_run import DEFAULT_PERSPECTIVE, run_keyed
     from .beyond.keyed import base_config
 
     t0 = time.perf_counter()
@@ -63,7 +68,9 @@ def run_keyed_demo(
     out.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
     block = sample_block_pose(rng)
-    res = run_keyed(cfg, block, rng, keep_images=True)
+    res = run_keyed(
+        cfg, block, rng, keep_images=True, perspective=perspective or DEFAULT_PERSPECTIVE
+    )
     files = _write_images(res, out)  # type: ignore[arg-type]
     seconds = {k: v for k, v in res.seconds.items() if k != "frames"}
     seconds["total"] = time.perf_counter() - t0

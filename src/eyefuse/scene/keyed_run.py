@@ -5,12 +5,22 @@ insertion along the estimated hole axis (docs/orientation.md, "The scene").
 2. `servo.pose.pose_servo`: the tool point to Δc in the tool's start frame (the peg's tip
    50 mm above the hole along the tool's axis), the tool's frame turned onto the
    target's (the orientation stage on the track points' contrasts), twice more on goal
-   images corrected for the perspective of the offset (`core.orientation.offset`: the
-   tool's marks are Δc from the target's, so a camera sees them from another direction,
-   which contrasts cannot tell from a turn), the tool point to Δc again, now in the frame
-   the orientation reached, and once more with Δc = 0 on the corrected goal image. The
-   position stages are the configuration's procedure; the workspace box applies to where
-   the arm reports the tool point, in the frame of the stage's moves (`inner_box`).
+   images corrected for the perspective of the offset (the tool's marks are Δc from the
+   target's, so a camera sees them from another direction, which contrasts cannot tell
+   from a turn), the tool point to Δc again, now in the frame the orientation reached,
+   and once more with Δc = 0 on the corrected goal image. The position stages are the
+   configuration's procedure; the workspace box applies to where the arm reports the
+   tool point, in the frame of the stage's moves (`inner_box`).
+
+   The corrected goal images (`Perspective`): CALIBRATED, the default, self-calibrates
+   every camera from the tool's marks at the poses the encoders reported in the frames so
+   far and triangulates the block's pose (`core.selfcal.pose`); an orientation stage's
+   goal images are the tool's marks turned to the block's frame where the tool point is
+   (the turns are about it, so no offset's perspective is left to contrast), the last
+   position stage's the tool point on the tool's own axis through the hole (the line the
+   insertion travels: with the goal on the block's axis instead, the axis error moved
+   the peg's tip onto the rim in the first paired runs). SECANT measures the image
+   change of a move towards the target and extrapolates it (`core.orientation.offset`).
 3. The force-guarded insertion along the tool's z axis as the robot reports it: the
    hole's axis as the orientation stages estimated it (`procedure.insert`).
 """
@@ -20,15 +30,25 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, replace
+from enum import StrEnum
 from typing import TYPE_CHECKING
 
 import msgspec
 import numpy as np
 from numpy.typing import NDArray
 
+from ..core.orientation.offset import FixedGoal
 from ..core.orientation.termination import RotationStep
+from ..core.selfcal.pose import (
+    TargetPose,
+    calibrate_from_poses,
+    goal_images,
+    mark_points_mm,
+    target_pose,
+)
 from ..core.status import Status
 from ..core.termination import Termination
+from ..errors import ConfigError, MeasurementError
 from ..methods import make_estimator
 from ..servo import ServoConfig
 from ..servo.pose import PoseResult, orientation_config, pose_servo
@@ -37,8 +57,18 @@ from .keyed import GOAL_ABOVE_MM, BlockPose, goal_offset_mm
 if TYPE_CHECKING:
     from .config import DemoConfig
     from .evaluation import ErrorBudget
+    from .keyed_world import KeyedWorld
 
-__all__ = ["KeyedResult", "inner_box", "keyed_settings", "run_keyed"]
+__all__ = [
+    "DEFAULT_PERSPECTIVE",
+    "KeyedResult",
+    "Perspective",
+    "calibrated_target",
+    "inner_box",
+    "keyed_settings",
+    "run_keyed",
+    "target_pixels",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -53,6 +83,40 @@ from 50 to 15 mm above the hole), mm."""
 ORIENTATION_REFINEMENTS = 2
 """Orientation stages on the corrected goal images after the first (each measured where
 the stage before left the tool)."""
+TARGET_FRAMES = 8
+"""The target's points for `calibrated_target`: the median of their first 8 frames (the
+start and its test moves). Later frames are taken with the tool over the target, whose
+arms and balls hide parts of the discs: in three saved runs a disc was tracked up to 4 px
+off there (0.05-0.3 px in the first frames)."""
+
+
+class Perspective(StrEnum):
+    """Where the refined stages' goal images come from (the perspective of Δc).
+
+    CALIBRATED: `calibrated_goal` (the cameras self-calibrated from the frames so far, the
+    target's pose triangulated, Δc applied in its frame in 3-D, the lens in the models);
+    where it is refused, SECANT. SECANT: `core.orientation.offset` (a measured move towards
+    the target, extrapolated with a pinhole's homothety). NONE: pose_servo's three plain
+    stages (the orientation ends about 5° off).
+    """
+
+    CALIBRATED = "calibrated"
+    SECANT = "secant"
+    NONE = "none"
+
+    @classmethod
+    def of(cls, value: Perspective | str) -> Perspective:
+        """The member named `value`; ConfigError for anything else."""
+        try:
+            return cls(value)
+        except ValueError:
+            allowed = ", ".join(repr(m.value) for m in cls)
+            raise ConfigError("perspective", value, f"one of {allowed}") from None
+
+
+DEFAULT_PERSPECTIVE = Perspective.CALIBRATED
+"""What `run_keyed`, `reproduce keyed` and `demo --task keyed` use (docs/orientation.md
+compares the three on the same runs)."""
 
 
 def inner_box(
@@ -73,6 +137,43 @@ def inner_box(
     s = float(np.clip(np.min(margin / (np.abs(R) @ half)), 0.0, 1.0))
     c = R.T @ at
     return tuple(map(float, c - s * half)), tuple(map(float, c + s * half))  # type: ignore[return-value]
+
+
+def calibrated_target(world: KeyedWorld) -> TargetPose:
+    """The target's pose from every frame the world has taken (`core.selfcal.pose`): each
+    camera self-calibrated from the tool's points at the poses the encoders reported
+    (distortion about the image's centre), the target's points (`target_pixels`)
+    triangulated, its layout fitted to them.
+
+    Raises:
+        MeasurementError: fewer than two cameras calibrate, a target point is not
+            triangulated, or the fit is poor (`target_pose` says which).
+    """
+    obs = world.observations
+    tool_px = np.stack([o.tool_px[0] for o in obs])
+    tool_ok = np.stack([o.tool_valid[0] for o in obs])
+    positions = np.stack([p for p, _ in world.poses])
+    rotations = np.stack([R for _, R in world.poses])
+    points = mark_points_mm(positions, rotations, world.layout_mm)
+    centres = np.array([((c.width - 1) / 2, (c.height - 1) / 2) for c in world.config.cameras])
+    calibrations = calibrate_from_poses(points, tool_px, tool_ok, centres_px=centres)
+    px, seen = target_pixels(world)
+    return target_pose(calibrations, px, seen, world.layout_mm)
+
+
+def target_pixels(world: KeyedWorld) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """(J, K, 2) each camera's target points, the median of the first `TARGET_FRAMES`
+    frames that saw them (NaN where none did), and (J, K) where some did."""
+    seen = np.stack([o.target_valid[0] for o in world.observations])
+    px = np.stack([o.target_px[0] for o in world.observations])
+    J, K = seen.shape[1:]
+    out = np.full((J, K, 2), np.nan)
+    for j in range(J):
+        for k in range(K):
+            first = np.flatnonzero(seen[:, j, k])[:TARGET_FRAMES]
+            if first.size:
+                out[j, k] = np.median(px[first, j, k], axis=0)
+    return out, np.asarray(seen.any(axis=0), dtype=bool)
 
 
 def keyed_settings(config: DemoConfig) -> tuple[ServoConfig, ServoConfig]:
@@ -108,6 +209,9 @@ class KeyedResult:
         budget: where the tool point's residual comes from (`scene.evaluation`: stop,
             goal image, tool mark; the goal image's share split into the target mark and
             the measured offset D), None where the last stage made no iteration.
+        targets: the target's pose as each refined stage's goal images came from it
+            (`calibrated_target`; empty with another `perspective`).
+        refused: why a refined stage fell back on the secant (`Perspective.CALIBRATED`).
     """
 
     status: Status
@@ -130,6 +234,8 @@ class KeyedResult:
     first_images: list[NDArray[np.uint8]]
     last_images: list[NDArray[np.uint8]]
     budget: ErrorBudget | None = None
+    targets: tuple[TargetPose, ...] = ()
+    refused: tuple[str, ...] = ()
 
 
 def run_keyed(
@@ -137,7 +243,7 @@ def run_keyed(
     block: BlockPose,
     rng: np.random.Generator,
     keep_images: bool = False,
-    correct_perspective: bool = True,
+    perspective: Perspective | str = DEFAULT_PERSPECTIVE,
 ) -> KeyedResult:
     """Run the keyed-peg procedure once in the physics scene (the module docstring).
 
@@ -148,12 +254,12 @@ def run_keyed(
         block: the block's pose.
         rng: the image noise.
         keep_images: keep the first and last images.
-        correct_perspective: the refined orientation stages and the last position stage
-            on goal images corrected for the perspective of Δc (False: pose_servo's three
-            plain stages).
+        perspective: where the goal images of the refined orientation stages and the
+            last position stage come from (`Perspective`, or its value).
 
     Raises:
-        ConfigError: the procedure's estimator needs true cameras.
+        ConfigError: the procedure's estimator needs true cameras; an unknown
+            `perspective`.
         MarkingError, IKError, MeasurementError: as the scene and the servo raise them.
     """
     from ..core.orientation.offset import offset_corrected
@@ -162,6 +268,7 @@ def run_keyed(
     from .procedure import insert
 
     t0 = time.perf_counter()
+    mode = Perspective.of(perspective)
     position, orientation = keyed_settings(config)
     proc = config.procedure
     lo, hi = proc.workspace_min_mm, proc.workspace_max_mm
@@ -177,10 +284,36 @@ def run_keyed(
         box = replace(position.safety, workspace_min_mm=low, workspace_max_mm=high)
         return replace(position, safety=box)
 
-    def corrected(world: KeyedWorld) -> KeyedWorld:
+    targets: list[TargetPose] = []
+    refused: list[str] = []
+
+    def secant(world: KeyedWorld) -> KeyedWorld:
         # the tool point sits R Δc from the target, R the last position stage's frame
         offset = frames[-1] @ np.asarray(goal_offset_mm())
         return offset_corrected(world, offset, test_mm=CORRECTION_MOVE_MM, frames=4)  # type: ignore[return-value]
+
+    def calibrated(world: KeyedWorld, for_position: bool) -> KeyedWorld:
+        try:
+            pose = calibrated_target(world)
+        except MeasurementError as error:  # the secant still measures it
+            refused.append(str(error))
+            return secant(world)
+        targets.append(pose)
+        if for_position:  # on the tool's axis through the hole: the insertion's line
+            at = pose.origin_mm + world.orientation()[0] @ np.asarray(goal_offset_mm())
+        else:  # where the tool is: the contrasts see no perspective of an offset
+            at = world.position_mm()[0]
+        px, ok = goal_images(pose.models, at, pose.rotation, world.layout_mm)
+        return FixedGoal(world, px[None], ok[None])  # type: ignore[return-value]
+
+    refine_orientation, refine_position = {
+        Perspective.CALIBRATED: (
+            lambda w: calibrated(w, False),
+            lambda w: calibrated(w, True),
+        ),
+        Perspective.SECANT: (secant, secant),
+        Perspective.NONE: (None, None),
+    }[mode]
 
     with KeyedWorld(config.scene, block, rng, config.tracking) as world:
         t_setup = time.perf_counter()
@@ -191,9 +324,9 @@ def run_keyed(
             position,
             orientation,
             position_in_frame=in_frame,
-            refine_orientation=corrected if correct_perspective else None,  # type: ignore[arg-type]
+            refine_orientation=refine_orientation,
             refinements=ORIENTATION_REFINEMENTS,
-            refine_position=corrected if correct_perspective else None,  # type: ignore[arg-type]
+            refine_position=refine_position,
         )
         t_servo = time.perf_counter()
         hole = np.asarray(config.scene.hole_mm, dtype=float)
@@ -260,6 +393,8 @@ def run_keyed(
             goal_px=goal_px,
             first_images=list(world.frames.first) if keep_images else [],
             last_images=last if keep_images else [],
+            targets=tuple(targets),
+            refused=tuple(refused),
         )
 
 

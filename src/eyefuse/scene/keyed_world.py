@@ -138,6 +138,8 @@ class KeyedWorld:
         self.rig = CameraRig(mj, self.model, config.cameras)
         self.frames = _Frames()
         self.observations: list[PointsObservation] = []
+        self.poses: list[tuple[FloatArray, FloatArray]] = []
+        """The tool point (3,) and orientation (3, 3) the encoders gave at each observation."""
         tracking = tracking or TrackerConfig()
         self._points = [
             [_PointTracker(c, tracking, False, False) for c in TOOL_COLOURS]
@@ -214,6 +216,7 @@ class KeyedWorld:
         K = self.n_points
         obs = PointsObservation(px[None, :, :K], px[None, :, K:], ok[None, :, :K], ok[None, :, K:])
         self.observations.append(obs)
+        self.poses.append((self.position_mm()[0], self.orientation()[0]))
         return obs
 
     def observe(self) -> Observation:

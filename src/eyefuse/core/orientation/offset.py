@@ -40,7 +40,7 @@ from numpy.typing import NDArray
 from ...errors import ConfigError
 from ...world import Observation, PointsObservation, PoseWorld
 
-__all__ = ["OffsetCorrected", "measure_offset_shift", "offset_corrected"]
+__all__ = ["FixedGoal", "OffsetCorrected", "measure_offset_shift", "offset_corrected"]
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -169,6 +169,21 @@ class OffsetCorrected:
 
     def orientation(self) -> FloatArray:
         return self.world.orientation()
+
+
+class FixedGoal(OffsetCorrected):
+    """A `PoseWorld` whose target points are fixed goal images `goal_px` (B, J, K, 2),
+    valid where `known` (B, J, K) (`core.selfcal.pose.goal_images`): not the tracked
+    target plus a shift, since with the tool over the target its arms and balls hide
+    parts of the target's discs (up to 4 px of tracking error in the keyed scene)."""
+
+    def __init__(self, world: PoseWorld, goal_px: FloatArray, known: BoolArray) -> None:
+        super().__init__(world, np.zeros_like(goal_px, dtype=float), known)
+        self._goal = np.asarray(goal_px, float)
+
+    def observe_points(self) -> PointsObservation:
+        p = self.world.observe_points()
+        return PointsObservation(p.tool_px, self._goal.copy(), p.tool_valid, self._measured.copy())
 
 
 def offset_corrected(

@@ -50,6 +50,7 @@ class Run:
     series: int
     run: int
     seed: np.random.SeedSequence
+    perspective: str
 
 
 def base_config() -> DemoConfig:
@@ -84,7 +85,7 @@ def _one_run(task: Run) -> dict[str, Any]:
         "tilt_towards_deg": round(block.tilt_towards_deg, 3),
     }
     try:
-        res = run_keyed(cfg, block, rng)
+        res = run_keyed(cfg, block, rng, perspective=task.perspective)
     except EyefuseError as error:  # reported as a failed run, never silently dropped
         return {**row, "status": "FAILED", "error": str(error), "inserted": False}
     except Exception as error:  # a defect: the run fails with its type, the sweep goes on
@@ -136,23 +137,27 @@ def run_keyed_sweep(
     show_progress: bool = True,
     pool: Pool | None = None,
     resume: bool = False,
+    perspective: str | None = None,
 ) -> Report:
-    """Run the four series; write keyed.json, keyed.csv and keyed.png into `out_dir`."""
+    """Run the four series; write keyed.json, keyed.csv and keyed.png into `out_dir`
+    (`perspective`: the refined stages' goal images, `scene.keyed_run.Perspective`; None:
+    `DEFAULT_PERSPECTIVE`)."""
     from msgspec import to_builtins
     from msgspec.structs import asdict
 
+    from ...scene.keyed_run import DEFAULT_PERSPECTIVE, Perspective
     from ..paper.table4 import series_config
 
+    mode = Perspective.of(perspective or DEFAULT_PERSPECTIVE).value
     base = base_config()
     out = Path(out_dir)
     cells: dict[str, list[Run]] = {}
     for k, ss in enumerate(np.random.SeedSequence(seed).spawn(SERIES)):
         cam_seed, *run_seeds = ss.spawn(1 + runs_per_series)
         cfg = series_config(base, k, np.random.default_rng(cam_seed))
-        cells[f"keyed-series{k + 1}"] = [Run(cfg, k, r, s) for r, s in enumerate(run_seeds)]
-    checkpoint = Checkpoint.of(
-        out, "keyed", {"runs_per_series": runs_per_series, "seed": seed, "base": to_builtins(base)}
-    )
+        cells[f"keyed-series{k + 1}"] = [Run(cfg, k, r, s, mode) for r, s in enumerate(run_seeds)]
+    key = {"runs_per_series": runs_per_series, "seed": seed, "base": to_builtins(base)}
+    checkpoint = Checkpoint.of(out, "keyed", {**key, "perspective": mode})
     done = run_cells(
         _one_run,
         cells,
@@ -192,6 +197,7 @@ def run_keyed_sweep(
             "runs_per_series": runs_per_series,
             "seed": seed,
             "start_jitter_mm": START_JITTER_MM,
+            "perspective": mode,
             "procedure": asdict(base.procedure),
         },
     }
@@ -267,4 +273,5 @@ def keyed(options: Options) -> Report:
         options.progress,
         pool=Pool(options.workers, options.ray, env=RENDERING),
         resume=options.resume,
+        perspective=dict(options.scene).get("perspective"),
     )
