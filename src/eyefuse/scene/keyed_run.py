@@ -68,6 +68,7 @@ __all__ = [
     "keyed_settings",
     "run_keyed",
     "target_pixels",
+    "turn_towards",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -83,6 +84,9 @@ from 50 to 15 mm above the hole), mm."""
 ORIENTATION_REFINEMENTS = 2
 """Orientation stages on the corrected goal images after the first (each measured where
 the stage before left the tool)."""
+FEED_FORWARD_MAX_DEG = 30.0
+"""The largest turn `turn_towards` makes, deg (the orientation stage's largest correction
+turn, `orientation_config`)."""
 TARGET_FRAMES = 8
 """The target's points for `calibrated_target`: the median of their first 8 frames (the
 start and its test moves). Later frames are taken with the tool over the target, whose
@@ -159,6 +163,23 @@ def calibrated_target(world: KeyedWorld) -> TargetPose:
     calibrations = calibrate_from_poses(points, tool_px, tool_ok, centres_px=centres)
     px, seen = target_pixels(world)
     return target_pose(calibrations, px, seen, world.layout_mm)
+
+
+def turn_towards(world: KeyedWorld, rotation: FloatArray) -> FloatArray:
+    """Turn the tool about the tool point towards the frame `rotation` (3, 3) (the block's,
+    as the calibrated cameras see it), by at most `FEED_FORWARD_MAX_DEG`; the turn made,
+    a rotation vector in the tool's frame, degrees. A refined orientation stage then starts
+    from there: from 34° off (one run in 64, the first stage at I_max) the image servo
+    alone did not come back within its 30 turns."""
+    from scipy.spatial.transform import Rotation
+
+    relative = world.orientation()[0].T @ np.asarray(rotation, float)
+    turn = np.asarray(Rotation.from_matrix(relative).as_rotvec(degrees=True), float)
+    size = float(np.linalg.norm(turn))
+    if size > FEED_FORWARD_MAX_DEG:
+        turn *= FEED_FORWARD_MAX_DEG / size
+    world.rotate(turn[None], np.ones(1, dtype=bool))
+    return turn
 
 
 def target_pixels(world: KeyedWorld) -> tuple[FloatArray, NDArray[np.bool_]]:
@@ -302,6 +323,7 @@ def run_keyed(
         if for_position:  # on the tool's axis through the hole: the insertion's line
             at = pose.origin_mm + world.orientation()[0] @ np.asarray(goal_offset_mm())
         else:  # where the tool is: the contrasts see no perspective of an offset
+            turn_towards(world, pose.rotation)
             at = world.position_mm()[0]
         px, ok = goal_images(pose.models, at, pose.rotation, world.layout_mm)
         return FixedGoal(world, px[None], ok[None])  # type: ignore[return-value]
