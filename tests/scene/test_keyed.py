@@ -149,8 +149,8 @@ def test_the_insertion_goes_along_the_given_axis(keyed_world):
 @pytest.mark.parametrize("perspective", ["calibrated", "secant"])
 def test_one_keyed_run_at_small_resolution(perspective):
     """The whole procedure at 320x240 (a quarter of the pixels): every stage converges,
-    the frame ends within 4° of the block's (from 26° off; 2.8° measured), the tool point
-    within 8 mm of its goal (5.0 mm measured), and the guarded move along the tool's axis
+    the frame ends within 4° of the block's (from 26° off; 2.8° measured with the secant),
+    the tool point within 8 mm of its goal (5.0 mm), and the guarded move along the tool's axis
     is made. (At this resolution
     the lateral error can exceed the 1.5 mm clearance: whether the peg goes in is the
     sweep's measure, `reproduce keyed`, not this test's.)"""

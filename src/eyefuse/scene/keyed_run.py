@@ -14,8 +14,9 @@ insertion along the estimated hole axis (docs/orientation.md, "The scene").
 
    The corrected goal images (`Perspective`): CALIBRATED, the default, self-calibrates
    every camera from the tool's marks at the poses the encoders reported in the frames so
-   far and triangulates the block's pose (`core.selfcal.pose`); an orientation stage's
-   goal images are the tool's marks turned to the block's frame where the tool point is
+   far and triangulates the block's pose (`core.selfcal.pose`); a refined orientation
+   stage starts with a turn towards the block's frame so estimated (`turn_towards`), and
+   its goal images are the tool's marks turned to the block's frame where the tool point is
    (the turns are about it, so no offset's perspective is left to contrast), the last
    position stage's the tool point on the tool's own axis through the hole (the line the
    insertion travels: with the goal on the block's axis instead, the axis error moved
@@ -97,11 +98,13 @@ off there (0.05-0.3 px in the first frames)."""
 class Perspective(StrEnum):
     """Where the refined stages' goal images come from (the perspective of Δc).
 
-    CALIBRATED: `calibrated_goal` (the cameras self-calibrated from the frames so far, the
-    target's pose triangulated, Δc applied in its frame in 3-D, the lens in the models);
-    where it is refused, SECANT. SECANT: `core.orientation.offset` (a measured move towards
-    the target, extrapolated with a pinhole's homothety). NONE: pose_servo's three plain
-    stages (the orientation ends about 5° off).
+    CALIBRATED: `calibrated_target` (the cameras self-calibrated from the frames so far,
+    the target's pose triangulated, the lens in the models; the module docstring says
+    where the goal images are put), a refined orientation stage started with
+    `turn_towards`; where the target's pose is refused, SECANT. SECANT:
+    `core.orientation.offset` (a measured move towards the target, extrapolated with a
+    pinhole's homothety). NONE: pose_servo's three plain stages (the orientation ends
+    about 5° off).
     """
 
     CALIBRATED = "calibrated"
