@@ -40,7 +40,7 @@ def _seed(text: str) -> int:
 
 
 def _perspective_argument(parser: argparse.ArgumentParser, which: str) -> None:
-    from .scene.keyed_run import DEFAULT_PERSPECTIVE, Perspective
+    from .scene.keyed_goal import DEFAULT_PERSPECTIVE, Perspective
 
     parser.add_argument(
         "--perspective",

@@ -176,7 +176,7 @@ def test_one_keyed_run_at_small_resolution(perspective):
 
 
 def test_an_unknown_perspective_is_refused_by_name():
-    from eyefuse.scene.keyed_run import Perspective
+    from eyefuse.scene.keyed_goal import Perspective
 
     assert Perspective.of("secant") is Perspective.SECANT
     with pytest.raises(ConfigError, match="perspective"):

@@ -55,11 +55,12 @@ def run_keyed_demo(
             `reproduce keyed` runs, `experiments.beyond.keyed.base_config`).
         out_dir: output directory (created).
         seed: seed of the block's pose and the image noise.
-        perspective: the refined stages' goal images (`scene.keyed_run.Perspective`;
+        perspective: the refined stages' goal images (`scene.keyed_goal.Perspective`;
             None: `DEFAULT_PERSPECTIVE`).
     """
     from ..scene.keyed import sample_block_pose
-    from ..scene.keyed_run import DEFAULT_PERSPECTIVE, run_keyed
+    from ..scene.keyed_goal import DEFAULT_PERSPECTIVE
+    from ..scene.keyed_run import run_keyed
     from .beyond.keyed import base_config
 
     t0 = time.perf_counter()

@@ -12,10 +12,10 @@ insertion along the estimated hole axis (docs/orientation.md, "The scene").
    configuration's procedure; the workspace box applies to where the arm reports the
    tool point, in the frame of the stage's moves (`inner_box`).
 
-   The corrected goal images (`Perspective`): CALIBRATED, the default, self-calibrates
+   The corrected goal images (`keyed_goal.Perspective`): CALIBRATED, the default, self-calibrates
    every camera from the tool's marks at the poses the encoders reported in the frames so
-   far and triangulates the block's pose (`core.selfcal.pose`); a refined orientation
-   stage starts with a turn towards the block's frame so estimated (`turn_towards`), and
+   far and triangulates the block's pose (`core.selfcal.pose`, `keyed_goal`); a refined
+   orientation stage starts with a turn towards the block's frame so estimated, and
    its goal images are the tool's marks turned to the block's frame where the tool point is
    (the turns are about it, so no offset's perspective is left to contrast), the last
    position stage's the tool point on the tool's own axis through the hole (the line the
@@ -31,46 +31,29 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, replace
-from enum import StrEnum
 from typing import TYPE_CHECKING
 
 import msgspec
 import numpy as np
 from numpy.typing import NDArray
 
-from ..core.orientation.offset import FixedGoal
 from ..core.orientation.termination import RotationStep
-from ..core.selfcal.pose import (
-    TargetPose,
-    calibrate_from_poses,
-    goal_images,
-    mark_points_mm,
-    target_pose,
-)
+from ..core.selfcal.pose import TargetPose
 from ..core.status import Status
 from ..core.termination import Termination
-from ..errors import ConfigError, MeasurementError
+from ..errors import MeasurementError
 from ..methods import make_estimator
 from ..servo import ServoConfig
 from ..servo.pose import PoseResult, orientation_config, pose_servo
 from .keyed import GOAL_ABOVE_MM, BlockPose, goal_offset_mm
+from .keyed_goal import DEFAULT_PERSPECTIVE, Perspective, calibrated_goal
 
 if TYPE_CHECKING:
     from .config import DemoConfig
     from .evaluation import ErrorBudget
     from .keyed_world import KeyedWorld
 
-__all__ = [
-    "DEFAULT_PERSPECTIVE",
-    "KeyedResult",
-    "Perspective",
-    "calibrated_target",
-    "inner_box",
-    "keyed_settings",
-    "run_keyed",
-    "target_pixels",
-    "turn_towards",
-]
+__all__ = ["KeyedResult", "inner_box", "keyed_settings", "run_keyed"]
 
 FloatArray = NDArray[np.float64]
 
@@ -85,45 +68,6 @@ from 50 to 15 mm above the hole), mm."""
 ORIENTATION_REFINEMENTS = 2
 """Orientation stages on the corrected goal images after the first (each measured where
 the stage before left the tool)."""
-FEED_FORWARD_MAX_DEG = 30.0
-"""The largest turn `turn_towards` makes, deg (the orientation stage's largest correction
-turn, `orientation_config`)."""
-TARGET_FRAMES = 8
-"""The target's points for `calibrated_target`: the median of their first 8 frames (the
-start and its test moves). Later frames are taken with the tool over the target, whose
-arms and balls hide parts of the discs: in three saved runs a disc was tracked up to 4 px
-off there (0.05-0.3 px in the first frames)."""
-
-
-class Perspective(StrEnum):
-    """Where the refined stages' goal images come from (the perspective of Δc).
-
-    CALIBRATED: `calibrated_target` (the cameras self-calibrated from the frames so far,
-    the target's pose triangulated, the lens in the models; the module docstring says
-    where the goal images are put), a refined orientation stage started with
-    `turn_towards`; where the target's pose is refused, SECANT. SECANT:
-    `core.orientation.offset` (a measured move towards the target, extrapolated with a
-    pinhole's homothety). NONE: pose_servo's three plain stages (the orientation ends
-    about 5° off).
-    """
-
-    CALIBRATED = "calibrated"
-    SECANT = "secant"
-    NONE = "none"
-
-    @classmethod
-    def of(cls, value: Perspective | str) -> Perspective:
-        """The member named `value`; ConfigError for anything else."""
-        try:
-            return cls(value)
-        except ValueError:
-            allowed = ", ".join(repr(m.value) for m in cls)
-            raise ConfigError("perspective", value, f"one of {allowed}") from None
-
-
-DEFAULT_PERSPECTIVE = Perspective.CALIBRATED
-"""What `run_keyed`, `reproduce keyed` and `demo --task keyed` use (docs/orientation.md
-compares the three on the same runs)."""
 
 
 def inner_box(
@@ -144,60 +88,6 @@ def inner_box(
     s = float(np.clip(np.min(margin / (np.abs(R) @ half)), 0.0, 1.0))
     c = R.T @ at
     return tuple(map(float, c - s * half)), tuple(map(float, c + s * half))  # type: ignore[return-value]
-
-
-def calibrated_target(world: KeyedWorld) -> TargetPose:
-    """The target's pose from every frame the world has taken (`core.selfcal.pose`): each
-    camera self-calibrated from the tool's points at the poses the encoders reported
-    (distortion about the image's centre), the target's points (`target_pixels`)
-    triangulated, its layout fitted to them.
-
-    Raises:
-        MeasurementError: fewer than two cameras calibrate, a target point is not
-            triangulated, or the fit is poor (`target_pose` says which).
-    """
-    obs = world.observations
-    tool_px = np.stack([o.tool_px[0] for o in obs])
-    tool_ok = np.stack([o.tool_valid[0] for o in obs])
-    positions = np.stack([p for p, _ in world.poses])
-    rotations = np.stack([R for _, R in world.poses])
-    points = mark_points_mm(positions, rotations, world.layout_mm)
-    centres = np.array([((c.width - 1) / 2, (c.height - 1) / 2) for c in world.config.cameras])
-    calibrations = calibrate_from_poses(points, tool_px, tool_ok, centres_px=centres)
-    px, seen = target_pixels(world)
-    return target_pose(calibrations, px, seen, world.layout_mm)
-
-
-def turn_towards(world: KeyedWorld, rotation: FloatArray) -> FloatArray:
-    """Turn the tool about the tool point towards the frame `rotation` (3, 3) (the block's,
-    as the calibrated cameras see it), by at most `FEED_FORWARD_MAX_DEG`; the turn made,
-    a rotation vector in the tool's frame, degrees. A refined orientation stage then starts
-    from there: from 34° off (one run in 64, the first stage at I_max) the image servo
-    alone did not come back within its 30 turns."""
-    from scipy.spatial.transform import Rotation
-
-    relative = world.orientation()[0].T @ np.asarray(rotation, float)
-    turn = np.asarray(Rotation.from_matrix(relative).as_rotvec(degrees=True), float)
-    size = float(np.linalg.norm(turn))
-    if size > FEED_FORWARD_MAX_DEG:
-        turn *= FEED_FORWARD_MAX_DEG / size
-    world.rotate(turn[None], np.ones(1, dtype=bool))
-    return turn
-
-
-def target_pixels(world: KeyedWorld) -> tuple[FloatArray, NDArray[np.bool_]]:
-    """(J, K, 2) each camera's target points, the median of the first `TARGET_FRAMES`
-    frames that saw them (NaN where none did), and (J, K) where some did."""
-    seen = np.stack([o.target_valid[0] for o in world.observations])
-    px = np.stack([o.target_px[0] for o in world.observations])
-    J, K = seen.shape[1:]
-    out = np.full((J, K, 2), np.nan)
-    for j in range(J):
-        for k in range(K):
-            first = np.flatnonzero(seen[:, j, k])[:TARGET_FRAMES]
-            if first.size:
-                out[j, k] = np.median(px[first, j, k], axis=0)
-    return out, np.asarray(seen.any(axis=0), dtype=bool)
 
 
 def keyed_settings(config: DemoConfig) -> tuple[ServoConfig, ServoConfig]:
@@ -318,18 +208,12 @@ def run_keyed(
 
     def calibrated(world: KeyedWorld, for_position: bool) -> KeyedWorld:
         try:
-            pose = calibrated_target(world)
+            pose, goal = calibrated_goal(world, for_position)
         except MeasurementError as error:  # the secant still measures it
             refused.append(str(error))
             return secant(world)
         targets.append(pose)
-        if for_position:  # on the tool's axis through the hole: the insertion's line
-            at = pose.origin_mm + world.orientation()[0] @ np.asarray(goal_offset_mm())
-        else:  # where the tool is: the contrasts see no perspective of an offset
-            turn_towards(world, pose.rotation)
-            at = world.position_mm()[0]
-        px, ok = goal_images(pose.models, at, pose.rotation, world.layout_mm)
-        return FixedGoal(world, px[None], ok[None])  # type: ignore[return-value]
+        return goal  # type: ignore[return-value]
 
     refine_orientation, refine_position = {
         Perspective.CALIBRATED: (

@@ -140,12 +140,12 @@ def run_keyed_sweep(
     perspective: str | None = None,
 ) -> Report:
     """Run the four series; write keyed.json, keyed.csv and keyed.png into `out_dir`
-    (`perspective`: the refined stages' goal images, `scene.keyed_run.Perspective`; None:
+    (`perspective`: the refined stages' goal images, `scene.keyed_goal.Perspective`; None:
     `DEFAULT_PERSPECTIVE`)."""
     from msgspec import to_builtins
     from msgspec.structs import asdict
 
-    from ...scene.keyed_run import DEFAULT_PERSPECTIVE, Perspective
+    from ...scene.keyed_goal import DEFAULT_PERSPECTIVE, Perspective
     from ..paper.table4 import series_config
 
     mode = Perspective.of(perspective or DEFAULT_PERSPECTIVE).value

@@ -1,0 +1,157 @@
+"""The keyed scene's corrected goal images from self-calibrated cameras (issue 11,
+docs/orientation.md, "The calibrated correction"): which correction a run uses
+(`Perspective`), the block's pose from every frame so far (`calibrated_target`), and the
+goal images of a refined stage (`calibrated_goal`)."""
+
+from __future__ import annotations
+
+from enum import StrEnum
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..core.orientation.offset import FixedGoal
+from ..core.selfcal.pose import (
+    TargetPose,
+    calibrate_from_poses,
+    goal_images,
+    mark_points_mm,
+    target_pose,
+)
+from ..errors import ConfigError
+from .keyed import goal_offset_mm
+
+if TYPE_CHECKING:
+    from .keyed_world import KeyedWorld
+
+__all__ = [
+    "DEFAULT_PERSPECTIVE",
+    "FEED_FORWARD_MAX_DEG",
+    "TARGET_FRAMES",
+    "Perspective",
+    "calibrated_goal",
+    "calibrated_target",
+    "target_pixels",
+    "turn_towards",
+]
+
+FloatArray = NDArray[np.float64]
+
+FEED_FORWARD_MAX_DEG = 30.0
+"""The largest turn `turn_towards` makes, deg (the orientation stage's largest correction
+turn, `orientation_config`)."""
+TARGET_FRAMES = 8
+"""The target's points for `calibrated_target`: the median of their first 8 frames (the
+start and its test moves). Later frames are taken with the tool over the target, whose
+arms and balls hide parts of the discs: in three saved runs a disc was tracked up to 4 px
+off there (0.05-0.3 px in the first frames)."""
+
+
+class Perspective(StrEnum):
+    """Where the refined stages' goal images come from (the perspective of Δc).
+
+    CALIBRATED: `calibrated_goal` (the cameras self-calibrated from the frames so far,
+    the target's pose triangulated, the lens in the models), a refined orientation stage
+    started with `turn_towards`; where the target's pose is refused, SECANT. SECANT:
+    `core.orientation.offset` (a measured move towards the target, extrapolated with a
+    pinhole's homothety). NONE: pose_servo's three plain stages (the orientation ends
+    about 5° off).
+    """
+
+    CALIBRATED = "calibrated"
+    SECANT = "secant"
+    NONE = "none"
+
+    @classmethod
+    def of(cls, value: Perspective | str) -> Perspective:
+        """The member named `value`; ConfigError for anything else."""
+        try:
+            return cls(value)
+        except ValueError:
+            allowed = ", ".join(repr(m.value) for m in cls)
+            raise ConfigError("perspective", value, f"one of {allowed}") from None
+
+
+DEFAULT_PERSPECTIVE = Perspective.CALIBRATED
+"""What `scene.keyed_run.run_keyed`, `reproduce keyed` and `demo --task keyed` use
+(docs/orientation.md compares the three on the same runs)."""
+
+
+def calibrated_target(world: KeyedWorld) -> TargetPose:
+    """The target's pose from every frame the world has taken (`core.selfcal.pose`): each
+    camera self-calibrated from the tool's points at the poses the encoders reported
+    (distortion about the image's centre), the target's points (`target_pixels`)
+    triangulated, its layout fitted to them.
+
+    Raises:
+        MeasurementError: fewer than two cameras calibrate, a target point is not
+            triangulated, or the fit is poor (`target_pose` says which).
+    """
+    obs = world.observations
+    tool_px = np.stack([o.tool_px[0] for o in obs])
+    tool_ok = np.stack([o.tool_valid[0] for o in obs])
+    positions = np.stack([p for p, _ in world.poses])
+    rotations = np.stack([R for _, R in world.poses])
+    points = mark_points_mm(positions, rotations, world.layout_mm)
+    centres = np.array([((c.width - 1) / 2, (c.height - 1) / 2) for c in world.config.cameras])
+    calibrations = calibrate_from_poses(points, tool_px, tool_ok, centres_px=centres)
+    px, seen = target_pixels(world)
+    return target_pose(calibrations, px, seen, world.layout_mm)
+
+
+def turn_towards(world: KeyedWorld, rotation: FloatArray) -> FloatArray:
+    """Turn the tool about the tool point towards the frame `rotation` (3, 3) (the block's,
+    as the calibrated cameras see it), by at most `FEED_FORWARD_MAX_DEG`; the turn made,
+    a rotation vector in the tool's frame, degrees. A refined orientation stage then starts
+    from there: from 34° off (one run in 64, the first stage at I_max) the image servo
+    alone did not come back within its 30 turns."""
+    from scipy.spatial.transform import Rotation
+
+    relative = world.orientation()[0].T @ np.asarray(rotation, float)
+    turn = np.asarray(Rotation.from_matrix(relative).as_rotvec(degrees=True), float)
+    size = float(np.linalg.norm(turn))
+    if size > FEED_FORWARD_MAX_DEG:
+        turn *= FEED_FORWARD_MAX_DEG / size
+    world.rotate(turn[None], np.ones(1, dtype=bool))
+    return turn
+
+
+def target_pixels(world: KeyedWorld) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """(J, K, 2) each camera's target points, the median of the first `TARGET_FRAMES`
+    frames that saw them (NaN where none did), and (J, K) where some did."""
+    seen = np.stack([o.target_valid[0] for o in world.observations])
+    px = np.stack([o.target_px[0] for o in world.observations])
+    J, K = seen.shape[1:]
+    out = np.full((J, K, 2), np.nan)
+    for j in range(J):
+        for k in range(K):
+            first = np.flatnonzero(seen[:, j, k])[:TARGET_FRAMES]
+            if first.size:
+                out[j, k] = np.median(px[first, j, k], axis=0)
+    return out, np.asarray(seen.any(axis=0), dtype=bool)
+
+
+def calibrated_goal(world: KeyedWorld, for_position: bool) -> tuple[TargetPose, FixedGoal]:
+    """The block's pose (`calibrated_target`) and `world` with the goal images of the
+    next refined stage as its target points (`FixedGoal`).
+
+    For an orientation stage (`for_position` False) the tool is first turned towards the
+    block's frame (`turn_towards`); the goal images are the tool's marks turned to that
+    frame where the tool point is (the stage turns about it, so no offset's perspective is
+    left to contrast). For the last position stage the tool point's goal is on the tool's
+    own axis through the triangulated hole, ĝ + R_t Δc: the line the insertion travels
+    (on the block's estimated axis instead, the tool's residual axis error moved the tip
+    onto the rim in the first paired runs).
+
+    Raises:
+        MeasurementError: as `calibrated_target`.
+    """
+    pose = calibrated_target(world)
+    if for_position:
+        at = pose.origin_mm + world.orientation()[0] @ np.asarray(goal_offset_mm())
+    else:
+        turn_towards(world, pose.rotation)
+        at = world.position_mm()[0]
+    px, ok = goal_images(pose.models, at, pose.rotation, world.layout_mm)
+    return pose, FixedGoal(world, px[None], ok[None])
