@@ -5,12 +5,23 @@ insertion along the estimated hole axis (docs/orientation.md, "The scene").
 2. `servo.pose.pose_servo`: the tool point to Δc in the tool's start frame (the peg's tip
    50 mm above the hole along the tool's axis), the tool's frame turned onto the
    target's (the orientation stage on the track points' contrasts), twice more on goal
-   images corrected for the perspective of the offset (`core.orientation.offset`: the
-   tool's marks are Δc from the target's, so a camera sees them from another direction,
-   which contrasts cannot tell from a turn), the tool point to Δc again, now in the frame
-   the orientation reached, and once more with Δc = 0 on the corrected goal image. The
-   position stages are the configuration's procedure; the workspace box applies to where
-   the arm reports the tool point, in the frame of the stage's moves (`inner_box`).
+   images corrected for the perspective of the offset (the tool's marks are Δc from the
+   target's, so a camera sees them from another direction, which contrasts cannot tell
+   from a turn), the tool point to Δc again, now in the frame the orientation reached,
+   and once more with Δc = 0 on the corrected goal image. The position stages are the
+   configuration's procedure; the workspace box applies to where the arm reports the
+   tool point, in the frame of the stage's moves (`inner_box`).
+
+   The corrected goal images (`keyed_goal.Perspective`): CALIBRATED, the default, self-calibrates
+   every camera from the tool's marks at the poses the encoders reported in the frames so
+   far and triangulates the block's pose (`core.selfcal.pose`, `keyed_goal`); a refined
+   orientation stage starts with a turn towards the block's frame so estimated, and
+   its goal images are the tool's marks turned to the block's frame where the tool point is
+   (the turns are about it, so no offset's perspective is left to contrast), the last
+   position stage's the tool point on the tool's own axis through the hole (the line the
+   insertion travels: with the goal on the block's axis instead, the axis error moved
+   the peg's tip onto the rim in the first paired runs). SECANT measures the image
+   change of a move towards the target and extrapolates it (`core.orientation.offset`).
 3. The force-guarded insertion along the tool's z axis as the robot reports it: the
    hole's axis as the orientation stages estimated it (`procedure.insert`).
 """
@@ -27,16 +38,20 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core.orientation.termination import RotationStep
+from ..core.selfcal.pose import TargetPose
 from ..core.status import Status
 from ..core.termination import Termination
+from ..errors import MeasurementError
 from ..methods import make_estimator
 from ..servo import ServoConfig
 from ..servo.pose import PoseResult, orientation_config, pose_servo
 from .keyed import GOAL_ABOVE_MM, BlockPose, goal_offset_mm
+from .keyed_goal import DEFAULT_PERSPECTIVE, Perspective, calibrated_goal
 
 if TYPE_CHECKING:
     from .config import DemoConfig
     from .evaluation import ErrorBudget
+    from .keyed_world import KeyedWorld
 
 __all__ = ["KeyedResult", "inner_box", "keyed_settings", "run_keyed"]
 
@@ -108,6 +123,9 @@ class KeyedResult:
         budget: where the tool point's residual comes from (`scene.evaluation`: stop,
             goal image, tool mark; the goal image's share split into the target mark and
             the measured offset D), None where the last stage made no iteration.
+        targets: the target's pose as each refined stage's goal images came from it
+            (`calibrated_target`; empty with another `perspective`).
+        refused: why a refined stage fell back on the secant (`Perspective.CALIBRATED`).
     """
 
     status: Status
@@ -130,6 +148,8 @@ class KeyedResult:
     first_images: list[NDArray[np.uint8]]
     last_images: list[NDArray[np.uint8]]
     budget: ErrorBudget | None = None
+    targets: tuple[TargetPose, ...] = ()
+    refused: tuple[str, ...] = ()
 
 
 def run_keyed(
@@ -137,7 +157,7 @@ def run_keyed(
     block: BlockPose,
     rng: np.random.Generator,
     keep_images: bool = False,
-    correct_perspective: bool = True,
+    perspective: Perspective | str = DEFAULT_PERSPECTIVE,
 ) -> KeyedResult:
     """Run the keyed-peg procedure once in the physics scene (the module docstring).
 
@@ -148,12 +168,12 @@ def run_keyed(
         block: the block's pose.
         rng: the image noise.
         keep_images: keep the first and last images.
-        correct_perspective: the refined orientation stages and the last position stage
-            on goal images corrected for the perspective of Δc (False: pose_servo's three
-            plain stages).
+        perspective: where the goal images of the refined orientation stages and the
+            last position stage come from (`Perspective`, or its value).
 
     Raises:
-        ConfigError: the procedure's estimator needs true cameras.
+        ConfigError: the procedure's estimator needs true cameras; an unknown
+            `perspective`.
         MarkingError, IKError, MeasurementError: as the scene and the servo raise them.
     """
     from ..core.orientation.offset import offset_corrected
@@ -162,6 +182,7 @@ def run_keyed(
     from .procedure import insert
 
     t0 = time.perf_counter()
+    mode = Perspective.of(perspective)
     position, orientation = keyed_settings(config)
     proc = config.procedure
     lo, hi = proc.workspace_min_mm, proc.workspace_max_mm
@@ -177,10 +198,31 @@ def run_keyed(
         box = replace(position.safety, workspace_min_mm=low, workspace_max_mm=high)
         return replace(position, safety=box)
 
-    def corrected(world: KeyedWorld) -> KeyedWorld:
+    targets: list[TargetPose] = []
+    refused: list[str] = []
+
+    def secant(world: KeyedWorld) -> KeyedWorld:
         # the tool point sits R Δc from the target, R the last position stage's frame
         offset = frames[-1] @ np.asarray(goal_offset_mm())
         return offset_corrected(world, offset, test_mm=CORRECTION_MOVE_MM, frames=4)  # type: ignore[return-value]
+
+    def calibrated(world: KeyedWorld, for_position: bool) -> KeyedWorld:
+        try:
+            pose, goal = calibrated_goal(world, for_position)
+        except MeasurementError as error:  # the secant still measures it
+            refused.append(str(error))
+            return secant(world)
+        targets.append(pose)
+        return goal  # type: ignore[return-value]
+
+    refine_orientation, refine_position = {
+        Perspective.CALIBRATED: (
+            lambda w: calibrated(w, False),
+            lambda w: calibrated(w, True),
+        ),
+        Perspective.SECANT: (secant, secant),
+        Perspective.NONE: (None, None),
+    }[mode]
 
     with KeyedWorld(config.scene, block, rng, config.tracking) as world:
         t_setup = time.perf_counter()
@@ -191,9 +233,9 @@ def run_keyed(
             position,
             orientation,
             position_in_frame=in_frame,
-            refine_orientation=corrected if correct_perspective else None,  # type: ignore[arg-type]
+            refine_orientation=refine_orientation,
             refinements=ORIENTATION_REFINEMENTS,
-            refine_position=corrected if correct_perspective else None,  # type: ignore[arg-type]
+            refine_position=refine_position,
         )
         t_servo = time.perf_counter()
         hole = np.asarray(config.scene.hole_mm, dtype=float)
@@ -260,6 +302,8 @@ def run_keyed(
             goal_px=goal_px,
             first_images=list(world.frames.first) if keep_images else [],
             last_images=last if keep_images else [],
+            targets=tuple(targets),
+            refused=tuple(refused),
         )
 
 
