@@ -173,6 +173,23 @@ def test_one_keyed_run_at_small_resolution(perspective):
     if perspective == "calibrated":  # each refined stage's goal from the calibrated cameras
         assert len(res.targets) == 3 and not res.refused, res.refused
         assert all(t.rigid_rms_mm < 2.0 for t in res.targets)
+        # each stage used the best fit so far: its own calibration's or the stage before's
+        used = [t.rigid_rms_mm for t in res.targets]
+        assert len(res.target_fits_mm) == 3
+        assert used == [min(res.target_fits_mm[: i + 1]) for i in range(3)]
+
+
+def test_a_refinement_keeps_the_earlier_pose_where_that_fits_better():
+    from eyefuse.core.selfcal.pose import TargetPose
+    from eyefuse.scene.keyed_goal import fitting_best
+
+    def pose(rms):
+        return TargetPose(np.zeros((3, 3)), np.zeros(3), np.eye(3), rms, (None, None, None))
+
+    good, worse = pose(0.11), pose(0.52)
+    assert fitting_best(worse, good) is good  # the fit got worse: the earlier pose stays
+    assert fitting_best(good, worse) is good  # it got better: the new one
+    assert fitting_best(worse, None) is worse  # the first refinement has nothing to keep
 
 
 def test_an_unknown_perspective_is_refused_by_name():

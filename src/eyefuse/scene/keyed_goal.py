@@ -32,6 +32,7 @@ __all__ = [
     "Perspective",
     "calibrated_goal",
     "calibrated_target",
+    "fitting_best",
     "target_pixels",
     "turn_towards",
 ]
@@ -132,9 +133,27 @@ def target_pixels(world: KeyedWorld) -> tuple[FloatArray, NDArray[np.bool_]]:
     return out, np.asarray(seen.any(axis=0), dtype=bool)
 
 
-def calibrated_goal(world: KeyedWorld, for_position: bool) -> tuple[TargetPose, FixedGoal]:
-    """The block's pose (`calibrated_target`) and `world` with the goal images of the
-    next refined stage as its target points (`FixedGoal`).
+def fitting_best(pose: TargetPose, earlier: TargetPose | None) -> TargetPose:
+    """Of a refinement's pose and the one the stage before used, the one whose
+    triangulated points fit the block's layout better (the smaller rigid rms).
+
+    Every calibration triangulates the same pixels (`target_pixels`: the first frames'
+    median), so a change of the fit is the camera models' alone: a worse fit says the
+    models placed the block's points less consistently with its known shape. More frames
+    usually calibrate better, but not always: in one run of 64 (series 2 run 6) the fit
+    went 0.11 -> 0.52 -> 0.99 mm rms as frames were added (the hole triangulated 0.6 ->
+    2.1 -> 3.4 mm off) and the peg stopped on the rim."""
+    if earlier is not None and earlier.rigid_rms_mm < pose.rigid_rms_mm:
+        return earlier
+    return pose
+
+
+def calibrated_goal(
+    world: KeyedWorld, for_position: bool, earlier: TargetPose | None = None
+) -> tuple[TargetPose, FixedGoal, TargetPose]:
+    """The block's pose (`calibrated_target`, or `earlier` where that fits the layout
+    better: `fitting_best`), `world` with the goal images of the next refined stage as
+    its target points (`FixedGoal`), and the pose calibrated now (for the record).
 
     For an orientation stage (`for_position` False) the tool is first turned towards the
     block's frame (`turn_towards`); the goal images are the tool's marks turned to that
@@ -147,11 +166,12 @@ def calibrated_goal(world: KeyedWorld, for_position: bool) -> tuple[TargetPose, 
     Raises:
         MeasurementError: as `calibrated_target`.
     """
-    pose = calibrated_target(world)
+    fresh = calibrated_target(world)
+    pose = fitting_best(fresh, earlier)
     if for_position:
         at = pose.origin_mm + world.orientation()[0] @ np.asarray(goal_offset_mm())
     else:
         turn_towards(world, pose.rotation)
         at = world.position_mm()[0]
     px, ok = goal_images(pose.models, at, pose.rotation, world.layout_mm)
-    return pose, FixedGoal(world, px[None], ok[None])
+    return pose, FixedGoal(world, px[None], ok[None]), fresh

@@ -124,7 +124,9 @@ class KeyedResult:
             goal image, tool mark; the goal image's share split into the target mark and
             the measured offset D), None where the last stage made no iteration.
         targets: the target's pose as each refined stage's goal images came from it
-            (`calibrated_target`; empty with another `perspective`).
+            (`calibrated_target`, or the stage before's where that fitted better:
+            `keyed_goal.fitting_best`; empty with another `perspective`).
+        target_fits_mm: the rigid rms of each refined stage's own calibration, mm.
         refused: why a refined stage fell back on the secant (`Perspective.CALIBRATED`).
     """
 
@@ -149,6 +151,7 @@ class KeyedResult:
     last_images: list[NDArray[np.uint8]]
     budget: ErrorBudget | None = None
     targets: tuple[TargetPose, ...] = ()
+    target_fits_mm: tuple[float, ...] = ()
     refused: tuple[str, ...] = ()
 
 
@@ -199,6 +202,7 @@ def run_keyed(
         return replace(position, safety=box)
 
     targets: list[TargetPose] = []
+    fits: list[float] = []  # each refinement's own calibration's rigid rms
     refused: list[str] = []
 
     def secant(world: KeyedWorld) -> KeyedWorld:
@@ -208,11 +212,14 @@ def run_keyed(
 
     def calibrated(world: KeyedWorld, for_position: bool) -> KeyedWorld:
         try:
-            pose, goal = calibrated_goal(world, for_position)
+            pose, goal, fresh = calibrated_goal(
+                world, for_position, targets[-1] if targets else None
+            )
         except MeasurementError as error:  # the secant still measures it
             refused.append(str(error))
             return secant(world)
         targets.append(pose)
+        fits.append(fresh.rigid_rms_mm)
         return goal  # type: ignore[return-value]
 
     refine_orientation, refine_position = {
@@ -303,6 +310,7 @@ def run_keyed(
             first_images=list(world.frames.first) if keep_images else [],
             last_images=last if keep_images else [],
             targets=tuple(targets),
+            target_fits_mm=tuple(fits),
             refused=tuple(refused),
         )
 
