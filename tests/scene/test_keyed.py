@@ -173,23 +173,30 @@ def test_one_keyed_run_at_small_resolution(perspective):
     if perspective == "calibrated":  # each refined stage's goal from the calibrated cameras
         assert len(res.targets) == 3 and not res.refused, res.refused
         assert all(t.rigid_rms_mm < 2.0 for t in res.targets)
-        # each stage used the best fit so far: its own calibration's or the stage before's
-        used = [t.rigid_rms_mm for t in res.targets]
-        assert len(res.target_fits_mm) == 3
-        assert used == [min(res.target_fits_mm[: i + 1]) for i in range(3)]
+        # each stage used its own calibration's pose or the stage before's
+        assert len(res.calibrated) == 3
+        assert res.targets[0] is res.calibrated[0]
+        for i in (1, 2):
+            assert any(res.targets[i] is t for t in (res.calibrated[i], res.targets[i - 1]))
+            assert np.isfinite(res.calibrated[i].noise_rms_mm)
 
 
-def test_a_refinement_keeps_the_earlier_pose_where_that_fits_better():
+def test_a_refinement_keeps_the_earlier_pose_only_where_its_fit_is_beyond_its_noise():
     from eyefuse.core.selfcal.pose import TargetPose
     from eyefuse.scene.keyed_goal import fitting_best
 
-    def pose(rms):
-        return TargetPose(np.zeros((3, 3)), np.zeros(3), np.eye(3), rms, (None, None, None))
+    def pose(rms, noise):
+        return TargetPose(np.zeros((3, 3)), np.zeros(3), np.eye(3), rms, (None,) * 3, noise)
 
-    good, worse = pose(0.11), pose(0.52)
-    assert fitting_best(worse, good) is good  # the fit got worse: the earlier pose stays
-    assert fitting_best(good, worse) is good  # it got better: the new one
-    assert fitting_best(worse, None) is worse  # the first refinement has nothing to keep
+    earlier = pose(0.11, 0.2)
+    # worse than before and than its noise explains (chi2 = 3 (0.9/0.2)^2 = 61 > 11.3)
+    assert fitting_best(pose(0.9, 0.2), earlier) is earlier
+    # worse than before, but within its noise (chi2 = 3 (0.3/0.2)^2 = 6.75 < 11.3)
+    within = pose(0.3, 0.2)
+    assert fitting_best(within, earlier) is within
+    better = pose(0.05, 0.01)  # better than before: the new one, whatever its noise
+    assert fitting_best(better, earlier) is better
+    assert fitting_best(pose(0.9, 0.2), None).rigid_rms_mm == 0.9  # nothing to keep
 
 
 def test_an_unknown_perspective_is_refused_by_name():

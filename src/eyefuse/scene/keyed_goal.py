@@ -28,6 +28,7 @@ if TYPE_CHECKING:
 __all__ = [
     "DEFAULT_PERSPECTIVE",
     "FEED_FORWARD_MAX_DEG",
+    "FIT_LEVEL",
     "TARGET_FRAMES",
     "Perspective",
     "calibrated_goal",
@@ -42,6 +43,9 @@ FloatArray = NDArray[np.float64]
 FEED_FORWARD_MAX_DEG = 30.0
 """The largest turn `turn_towards` makes, deg (the orientation stage's largest correction
 turn, `orientation_config`)."""
+FIT_LEVEL = 0.99
+"""The χ² test of a refinement's rigid fit (`fitting_best`): a fit beyond this quantile
+of its noise's distribution is one the pixel noise does not explain."""
 TARGET_FRAMES = 8
 """The target's points for `calibrated_target`: the median of their first 8 frames (the
 start and its test moves). Later frames are taken with the tool over the target, whose
@@ -134,18 +138,26 @@ def target_pixels(world: KeyedWorld) -> tuple[FloatArray, NDArray[np.bool_]]:
 
 
 def fitting_best(pose: TargetPose, earlier: TargetPose | None) -> TargetPose:
-    """Of a refinement's pose and the one the stage before used, the one whose
-    triangulated points fit the block's layout better (the smaller rigid rms).
+    """A refinement's pose, or the one the stage before used where the new one fits the
+    block's layout worse than the pixel noise explains and worse than the earlier one.
 
     Every calibration triangulates the same pixels (`target_pixels`: the first frames'
-    median), so a change of the fit is the camera models' alone: a worse fit says the
-    models placed the block's points less consistently with its known shape. More frames
-    usually calibrate better, but not always: in one run of 64 (series 2 run 6) the fit
-    went 0.11 -> 0.52 -> 0.99 mm rms as frames were added (the hole triangulated 0.6 ->
-    2.1 -> 3.4 mm off) and the peg stopped on the rim."""
-    if earlier is not None and earlier.rigid_rms_mm < pose.rigid_rms_mm:
-        return earlier
-    return pose
+    median), so a change of the fit is the camera models' alone. The test is the fit's
+    χ² against its own noise: K rms² / σ_X² (σ_X from each camera's estimated pixel
+    noise, `core.selfcal.pose.noise_rms_mm`) against χ²(3K − 6)'s `FIT_LEVEL` quantile.
+    More frames usually calibrate better, and a fit that the noise explains is kept even
+    where the earlier one was smaller (choosing the smaller fit always made 41 of 63
+    runs change, by +0.12 ± 0.08 mm and +0.04 ± 0.02° on average); but in one run of 64
+    (series 2 run 6) the fit went 0.11 -> 0.52 -> 0.99 mm rms as frames were added (the
+    hole triangulated 0.6 -> 2.1 -> 3.4 mm off) and the peg stopped on the rim."""
+    from scipy.stats import chi2
+
+    if earlier is None or not earlier.rigid_rms_mm < pose.rigid_rms_mm:
+        return pose
+    K = len(pose.points_mm)
+    dof = 3 * K - 6
+    statistic = dof * (pose.rigid_rms_mm / pose.noise_rms_mm) ** 2  # = K rms² / σ_X²
+    return earlier if statistic > chi2.ppf(FIT_LEVEL, dof) else pose
 
 
 def calibrated_goal(

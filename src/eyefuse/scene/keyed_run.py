@@ -126,7 +126,8 @@ class KeyedResult:
         targets: the target's pose as each refined stage's goal images came from it
             (`calibrated_target`, or the stage before's where that fitted better:
             `keyed_goal.fitting_best`; empty with another `perspective`).
-        target_fits_mm: the rigid rms of each refined stage's own calibration, mm.
+        calibrated: the target's pose from each refined stage's own calibration (where
+            `targets` kept the earlier one, they differ).
         refused: why a refined stage fell back on the secant (`Perspective.CALIBRATED`).
     """
 
@@ -151,7 +152,7 @@ class KeyedResult:
     last_images: list[NDArray[np.uint8]]
     budget: ErrorBudget | None = None
     targets: tuple[TargetPose, ...] = ()
-    target_fits_mm: tuple[float, ...] = ()
+    calibrated: tuple[TargetPose, ...] = ()
     refused: tuple[str, ...] = ()
 
 
@@ -202,7 +203,7 @@ def run_keyed(
         return replace(position, safety=box)
 
     targets: list[TargetPose] = []
-    fits: list[float] = []  # each refinement's own calibration's rigid rms
+    fresh_poses: list[TargetPose] = []  # each refinement's own calibration's
     refused: list[str] = []
 
     def secant(world: KeyedWorld) -> KeyedWorld:
@@ -219,7 +220,7 @@ def run_keyed(
             refused.append(str(error))
             return secant(world)
         targets.append(pose)
-        fits.append(fresh.rigid_rms_mm)
+        fresh_poses.append(fresh)
         return goal  # type: ignore[return-value]
 
     refine_orientation, refine_position = {
@@ -310,7 +311,7 @@ def run_keyed(
             first_images=list(world.frames.first) if keep_images else [],
             last_images=last if keep_images else [],
             targets=tuple(targets),
-            target_fits_mm=tuple(fits),
+            calibrated=tuple(fresh_poses),
             refused=tuple(refused),
         )
 

@@ -14,6 +14,7 @@ from eyefuse.core.selfcal.pose import (
     fit_frame,
     goal_images,
     mark_points_mm,
+    noise_rms_mm,
     target_pose,
     triangulate,
 )
@@ -90,6 +91,32 @@ def test_goal_images_are_the_true_projections(seed: int, noise_px: float) -> Non
     assert known.all()
     truth = np.stack([c.project(at + LAYOUT @ R_g.T)[0] for c in cams])
     assert np.abs(px - truth).max() < tol["px"]
+
+
+def test_the_fit_rms_expected_from_the_noise_is_what_noisy_pixels_give() -> None:
+    """`noise_rms_mm` against a Monte Carlo: the target's pixels with Gaussian noise σ,
+    triangulated and fitted 300 times; the rms fit's root mean square is the predicted
+    one (within 10 %; the predicted is a linearisation, the sample's own error ~4 %)."""
+    _, points, tool_px, target_px, _, _ = scene(6)
+    ok = np.ones(tool_px.shape[:3], dtype=bool)
+    calibrations = calibrate_from_poses(points, tool_px, ok, centres_px=np.array([PRINCIPAL] * 3))
+    seen = np.ones((3, 3), dtype=bool)
+    pose = target_pose(calibrations, target_px, seen, LAYOUT)
+    sigma = 0.5
+    predicted = noise_rms_mm(pose.models, [sigma] * 3, pose.points_mm, seen)
+    rng = np.random.default_rng(7)
+    rms = []
+    for _ in range(300):
+        px = target_px + rng.normal(0.0, sigma, target_px.shape)
+        X = np.stack([triangulate(pose.models, px[:, k], seen[:, k]) for k in range(3)])
+        rms.append(fit_frame(X, LAYOUT)[2])
+    assert predicted > 0
+    assert abs(float(np.sqrt(np.mean(np.square(rms)))) / predicted - 1) < 0.1
+    # the pose reports it from the calibrations' own noise estimates
+    noise = [c.noise_px for c in calibrations]
+    assert pose.noise_rms_mm == pytest.approx(
+        noise_rms_mm(pose.models, noise, pose.points_mm, seen)
+    )
 
 
 def test_the_distortion_left_out_costs_the_lens_camera_its_goal() -> None:

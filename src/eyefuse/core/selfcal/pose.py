@@ -41,6 +41,7 @@ __all__ = [
     "fit_frame",
     "goal_images",
     "mark_points_mm",
+    "noise_rms_mm",
     "target_pose",
     "triangulate",
 ]
@@ -203,6 +204,42 @@ def fit_frame(points_mm: FloatArray, layout_mm: FloatArray) -> tuple[FloatArray,
     return origin, R, rms
 
 
+def noise_rms_mm(
+    models: Sequence[CameraModel | None],
+    noise_px: Sequence[float],
+    points_mm: FloatArray,
+    seen: BoolArray,
+) -> float:
+    """The rigid fit's rms the pixel noise alone would leave, mm: σ_X, the triangulated
+    points' per-coordinate standard deviation (each point's covariance (Σ_j J_jᵀ J_j /
+    σ_j²)⁻¹, J_j the model's projection Jacobian there, σ_j the camera's `noise_px`;
+    trace / 3, averaged over the points), times √((3K − 6) / K), the share of the
+    3K coordinates a rigid fit of K points leaves in its residual.
+
+    Args:
+        models: J cameras' models (None: not calibrated, not used).
+        noise_px: J cameras' pixel noise σ_j, px (the calibrations' residual scale).
+        points_mm: (K, 3) the triangulated points, mm.
+        seen: (J, K) where each camera saw each point.
+    """
+    X = np.asarray(points_mm, float)
+    K = len(X)
+    variances = []
+    h = 1e-3  # mm: the Jacobian by central differences
+    for k in range(K):
+        info = np.zeros((3, 3))
+        for j, m in enumerate(models):
+            if m is None or not bool(seen[j, k]):
+                continue
+            jac = np.stack(
+                [(m.project(X[k] + h * e) - m.project(X[k] - h * e)) / (2 * h) for e in np.eye(3)],
+                axis=1,
+            )
+            info += jac.T @ jac / float(noise_px[j]) ** 2
+        variances.append(float(np.trace(np.linalg.pinv(info))) / 3)
+    return float(np.sqrt(np.mean(variances) * max(3 * K - 6, 0) / K))
+
+
 @dataclass(frozen=True)
 class TargetPose:
     """The target's pose as the self-calibrated cameras see it (`target_pose`).
@@ -213,6 +250,8 @@ class TargetPose:
         rotation: (3, 3) its frame (target to base).
         rigid_rms_mm: the rigid fit's rms, mm.
         models: each camera's model, None where the camera did not calibrate.
+        noise_rms_mm: the rms the fit would have from the calibrations' pixel noise
+            alone (`noise_rms_mm`), mm.
     """
 
     points_mm: FloatArray
@@ -220,6 +259,7 @@ class TargetPose:
     rotation: FloatArray
     rigid_rms_mm: float
     models: tuple[CameraModel | None, ...]
+    noise_rms_mm: float = float("nan")
 
 
 def target_pose(
@@ -269,7 +309,8 @@ def target_pose(
             f"the target's triangulated points fit its layout to {rms:.3g} mm rms "
             f"(> {MAX_RIGID_RMS_MM} mm): a point is mistracked"
         )
-    return TargetPose(points, origin, R, rms, models)
+    noise = [c.noise_px for c in calibrations]
+    return TargetPose(points, origin, R, rms, models, noise_rms_mm(models, noise, points, seen))
 
 
 def goal_images(
