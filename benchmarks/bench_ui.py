@@ -1,6 +1,7 @@
 """What the operator page's live view costs the servo loop.
 
     python benchmarks/bench_ui.py [--runs 3] [--json FILE] [--no-browser] [--browser-nice N]
+                                  [--image-rate HZ]
 
 The simulated rig of `eyefuse demo --nodes` (servo, the MuJoCo robot unpaced, three
 rendering camera nodes; OS processes on loopback) runs the same seed `--runs` times in
@@ -9,8 +10,9 @@ each of two configurations, alternating:
   without   the servo publishes no status (--no-status); the cameras send a JPEG a
             second (`demo --nodes`' default); no page.
   with      the servo publishes its status at every event; the cameras send 5 JPEG a
-            second; the page's server runs in this process (RigView, uvicorn) and, unless
-            --no-browser, headless Chromium shows the page over the WebSocket.
+            second (`--image-rate`); the page's server runs in this process (RigView,
+            uvicorn) and, unless --no-browser, headless Chromium shows the page over the
+            WebSocket.
 
 Both start with `--operator` and are started by a signed START from this process once
 ready (the browser has loaded the page), so both run the same procedure on the same
@@ -102,7 +104,12 @@ def _browser_pids(profile: str) -> list[int]:
 
 
 def _run(
-    with_page: bool, browser: bool, seed: int, work: Path, browser_nice: int = 0
+    with_page: bool,
+    browser: bool,
+    seed: int,
+    work: Path,
+    browser_nice: int = 0,
+    image_rate_hz: float = 5.0,
 ) -> dict[str, Any]:
     """One run of the rig; the servo's figures from its summary.json."""
     out = work / f"{'with' if with_page else 'without'}-{time.monotonic_ns()}"
@@ -113,7 +120,7 @@ def _run(
         seed=seed,
         endpoint=free_endpoint(),
         servo_args=servo_args,
-        camera_args=("--image-rate", "5" if with_page else "1"),
+        camera_args=("--image-rate", f"{image_rate_hz:g}" if with_page else "1"),
     )
     key = new_key()
     with ExitStack() as stack:
@@ -204,15 +211,31 @@ def main() -> int:
         metavar="N",
         help="the browser's nice value, 0-19 (0: as the rig)",
     )
+    parser.add_argument(
+        "--image-rate",
+        type=float,
+        default=5.0,
+        metavar="HZ",
+        help="JPEG previews a camera sends a second with the page (5; without it: 1)",
+    )
     parser.add_argument("--json", type=Path, help="write every run here")
     args = parser.parse_args()
+    if not 0 < args.image_rate <= 30:
+        parser.error(f"--image-rate {args.image_rate:g}: expected a rate in (0, 30] Hz")
     os.environ.setdefault("MUJOCO_GL", "egl")
     load0 = os.getloadavg()
     runs: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(args.runs):
             for with_page in (False, True):
-                run = _run(with_page, not args.no_browser, args.seed, Path(tmp), args.browser_nice)
+                run = _run(
+                    with_page,
+                    not args.no_browser,
+                    args.seed,
+                    Path(tmp),
+                    args.browser_nice,
+                    args.image_rate,
+                )
                 runs.append(run)
                 print(
                     f"run {i + 1} {'with   ' if with_page else 'without'}: {run['status']} "
@@ -275,6 +298,7 @@ def main() -> int:
                 "same_run": same,
                 "browser": not args.no_browser,
                 "browser_nice": args.browser_nice,
+                "image_rate_hz": args.image_rate,
                 "load_average": [load0, load1],
                 "machine": {
                     "cpus": os.cpu_count(),
