@@ -17,14 +17,11 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from .._optional import import_mujoco
 from ..vision.detect import detect_mark
 from ..vision.features import HueMark
 from ..vision.marks import MAX_TARGET_HOLE_OFFSET, TARGET_SEARCH_PX
 from ..vision.template import TemplateTracker, TrackerConfig
 from ..world import Observation, PointsObservation
-from .arm import Q_SEED, Arm
-from .cameras import CameraRig
 from .frames import R_TASK, task_to_world, world_to_task
 from .keyed import (
     HOLE_DEPTH_MM,
@@ -38,7 +35,7 @@ from .keyed import (
     tool_xml,
 )
 from .mjcf import build_mjcf
-from .world import Frames, InsertionResult, MarkingError, StageTimes, camera_generators
+from .world import ArmScene, InsertionResult, MarkingError
 
 if TYPE_CHECKING:
     from .config import SceneConfig
@@ -94,7 +91,7 @@ class _PointTracker:
         return (result.position_px if result.valid else np.full(2, np.nan)), result.valid
 
 
-class KeyedWorld:
+class KeyedWorld(ArmScene):
     """The keyed-peg scene as a `PoseWorld` with one run (see the module docstring).
 
     Args:
@@ -117,26 +114,14 @@ class KeyedWorld:
         rng: np.random.Generator,
         tracking: TrackerConfig | None = None,
     ) -> None:
-        mj = self._mj = import_mujoco()
-        self.config, self.block = config, block
-        self._noise = camera_generators(rng, config.n_cameras)
         hole_w = task_to_world(config.hole_mm, config.task_origin_mm)
         xml = build_mjcf(
             config, tool=tool_xml(), block=block_xml(hole_w, block), assets=keyed_assets()
         )
-        self.model = mj.MjModel.from_xml_string(xml)
-        self.data = mj.MjData(self.model)
-        self.arm = Arm(mj, self.model, self.data)
-        self.arm.orientation = R_TASK.copy()  # the peg down, tool axes along the task's
-        self.times = StageTimes()
+        super().__init__(config, rng, xml)
+        self.block = block
         self.target_rotation = block.rotation()
         self.layout_mm = mark_layout_mm()
-        t0 = time.perf_counter()
-        self.arm.reset(self.arm.ik(task_to_world(config.start_mm, config.task_origin_mm), Q_SEED))
-        self.arm.settle()
-        self.times.control_s += time.perf_counter() - t0
-        self.rig = CameraRig(mj, self.model, config.cameras)
-        self.frames = Frames()
         self.observations: list[PointsObservation] = []
         self.poses: list[tuple[FloatArray, FloatArray]] = []
         """The tool point (3,) and orientation (3, 3) the encoders gave at each observation."""
@@ -163,40 +148,11 @@ class KeyedWorld:
             self.rig.close()
             raise
 
-    # --- context --------------------------------------------------------------------
-
-    def __enter__(self) -> KeyedWorld:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-    def close(self) -> None:
-        """Release the renderers."""
-        self.rig.close()
-
-    # --- the PoseWorld protocol -----------------------------------------------------
-
-    @property
-    def n_runs(self) -> int:
-        return 1
-
-    @property
-    def n_cameras(self) -> int:
-        return self.config.n_cameras
+    # --- the PoseWorld protocol (the World part: `ArmScene`) -------------------------
 
     @property
     def n_points(self) -> int:
         return len(TOOL_COLOURS)
-
-    def render_all(self) -> list[Image]:
-        """One image from every camera at the current state."""
-        t0 = time.perf_counter()
-        q = self.data.qpos
-        images = [self.rig.render_at(q, j, self._noise[j]) for j in range(self.n_cameras)]
-        self.times.render_s += time.perf_counter() - t0
-        self.times.frames += 1
-        return images
 
     def _track(self, images: list[Image]) -> tuple[FloatArray, NDArray[np.bool_], list[Image]]:
         t0 = time.perf_counter()
@@ -226,15 +182,6 @@ class KeyedWorld:
             p.tool_px[:, :, 0], p.target_px[:, :, 0], p.tool_valid[:, :, 0], p.target_valid[:, :, 0]
         )
 
-    def move(self, delta_mm: FloatArray, active: NDArray[np.bool_]) -> None:
-        """Move the tool point by `delta_mm` (1, 3), task frame, mm, and settle."""
-        if not bool(np.asarray(active).reshape(-1)[0]):
-            return
-        t0 = time.perf_counter()
-        self.arm.move_by(R_TASK @ np.asarray(delta_mm, dtype=float).reshape(3) / 1000.0)
-        self.times.control_s += time.perf_counter() - t0
-        self.times.moves += 1
-
     def rotate(self, rotvec_deg: FloatArray, active: NDArray[np.bool_]) -> None:
         """Turn the tool about the tool point by `rotvec_deg` (1, 3), a rotation vector in
         the tool's frame, degrees, and settle."""
@@ -248,10 +195,6 @@ class KeyedWorld:
         self.arm.move_by(np.zeros(3), orientation=commanded)
         self.times.control_s += time.perf_counter() - t0
         self.times.moves += 1
-
-    def position_mm(self) -> FloatArray:
-        """(1, 3) the tool point from the joint encoders, task frame, mm."""
-        return world_to_task(self.arm.tool_point_m(), self.config.task_origin_mm)[None, :]
 
     def orientation(self) -> FloatArray:
         """(1, 3, 3) the tool's orientation from the joint encoders (tool to task frame)."""

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Self
 
 import numpy as np
 from numpy.typing import NDArray
@@ -30,6 +30,7 @@ if TYPE_CHECKING:
     from .survey import MarkingReport
 
 __all__ = [
+    "ArmScene",
     "Frames",
     "InsertionResult",
     "MarkingError",
@@ -100,7 +101,82 @@ class Frames:
     last: list[Image] = field(default_factory=list)
 
 
-class SceneWorld:
+class ArmScene:
+    """What both physics worlds share (`SceneWorld`, `scene.keyed_world.KeyedWorld`): one
+    run, the PUMA at `config.start_mm`, J rendered cameras with their own noise, the
+    encoders' tool point, translations, the stage timings, a context manager for the
+    renderers. A subclass adds its marks, tracking and insertion.
+
+    Args:
+        config: the scene.
+        rng: the image noise (`camera_generators`).
+        xml: the scene's MJCF (`build_mjcf`).
+    """
+
+    def __init__(self, config: SceneConfig, rng: np.random.Generator, xml: str) -> None:
+        mj = self._mj = import_mujoco()
+        self.config = config
+        self._noise = camera_generators(rng, config.n_cameras)
+        self.model = mj.MjModel.from_xml_string(xml)
+        self.data = mj.MjData(self.model)
+        self.arm = Arm(mj, self.model, self.data)
+        self.arm.orientation = R_TASK.copy()  # peg down, tool axes along the task axes
+        self.times = StageTimes()
+        t0 = time.perf_counter()
+        start_w = task_to_world(config.start_mm, config.task_origin_mm)
+        self.arm.reset(self.arm.ik(start_w, Q_SEED))
+        self.arm.settle()
+        self.times.control_s += time.perf_counter() - t0
+        self.rig = CameraRig(mj, self.model, config.cameras)
+        self.frames = Frames()
+
+    # --- context --------------------------------------------------------------------
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Release the renderers."""
+        self.rig.close()
+
+    # --- World protocol -------------------------------------------------------------
+
+    @property
+    def n_runs(self) -> int:
+        return 1
+
+    @property
+    def n_cameras(self) -> int:
+        return self.config.n_cameras
+
+    def render_all(self) -> list[Image]:
+        """One image from every camera at the current state."""
+        t0 = time.perf_counter()
+        q, noise = self.data.qpos, self._noise
+        images = [self.rig.render_at(q, j, noise[j]) for j in range(self.n_cameras)]
+        self.times.render_s += time.perf_counter() - t0
+        self.times.frames += 1
+        return images
+
+    def move(self, delta_mm: FloatArray, active: NDArray[np.bool_]) -> None:
+        """Move the tool point by `delta_mm` (1, 3), task frame, mm, and settle."""
+        if not bool(np.asarray(active).reshape(-1)[0]):
+            return
+        t0 = time.perf_counter()
+        delta = np.asarray(delta_mm, dtype=float).reshape(3)
+        self.arm.move_by(R_TASK @ delta / 1000.0)
+        self.times.control_s += time.perf_counter() - t0
+        self.times.moves += 1
+
+    def position_mm(self) -> FloatArray:
+        """(1, 3) tool point from the joint encoders (forward kinematics), task frame, mm."""
+        return world_to_task(self.arm.tool_point_m(), self.config.task_origin_mm)[None, :]
+
+
+class SceneWorld(ArmScene):
     """The physics scene as a `World` with one run and J rendered cameras.
 
     Use as a context manager (it owns OpenGL renderers). On construction the arm goes to
@@ -131,21 +207,7 @@ class SceneWorld:
         marking: MarkingConfig | None = None,
         workspace: SafetyLimits | None = None,
     ) -> None:
-        mj = self._mj = import_mujoco()
-        self.config = config
-        self._noise = camera_generators(rng, config.n_cameras)
-        self.model = mj.MjModel.from_xml_string(build_mjcf(config))
-        self.data = mj.MjData(self.model)
-        self.arm = Arm(mj, self.model, self.data)
-        self.arm.orientation = R_TASK.copy()  # peg down, tool axes along the task axes
-        self.times = StageTimes()
-        t0 = time.perf_counter()
-        start_w = task_to_world(config.start_mm, config.task_origin_mm)
-        self.arm.reset(self.arm.ik(start_w, Q_SEED))
-        self.arm.settle()
-        self.times.control_s += time.perf_counter() - t0
-        self.rig = CameraRig(mj, self.model, config.cameras)
-        self.frames = Frames()
+        super().__init__(config, rng, build_mjcf(config))
         self.observations: list[Observation] = []
         self.scores: list[FloatArray] = []  # (J, 2) tool, target match scores (NaN: unmarked)
         tracking = tracking or TrackerConfig()
@@ -163,36 +225,7 @@ class SceneWorld:
             self.rig.close()  # nobody will call close() on a half-built world
             raise
 
-    # --- context --------------------------------------------------------------------
-
-    def __enter__(self) -> SceneWorld:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-    def close(self) -> None:
-        """Release the renderers."""
-        self.rig.close()
-
     # --- World protocol -------------------------------------------------------------
-
-    @property
-    def n_runs(self) -> int:
-        return 1
-
-    @property
-    def n_cameras(self) -> int:
-        return self.config.n_cameras
-
-    def render_all(self) -> list[Image]:
-        """One image from every camera at the current state."""
-        t0 = time.perf_counter()
-        q, noise = self.data.qpos, self._noise
-        images = [self.rig.render_at(q, j, noise[j]) for j in range(self.n_cameras)]
-        self.times.render_s += time.perf_counter() - t0
-        self.times.frames += 1
-        return images
 
     def observe(self) -> Observation:
         """Render every camera and track both marks in each image."""
@@ -217,20 +250,6 @@ class SceneWorld:
         self.observations.append(obs)
         self.scores.append(scores)
         return obs
-
-    def move(self, delta_mm: FloatArray, active: NDArray[np.bool_]) -> None:
-        """Move the tool point by `delta_mm` (1, 3), task frame, mm, and settle."""
-        if not bool(np.asarray(active).reshape(-1)[0]):
-            return
-        t0 = time.perf_counter()
-        delta = np.asarray(delta_mm, dtype=float).reshape(3)
-        self.arm.move_by(R_TASK @ delta / 1000.0)
-        self.times.control_s += time.perf_counter() - t0
-        self.times.moves += 1
-
-    def position_mm(self) -> FloatArray:
-        """(1, 3) tool point from the joint encoders (forward kinematics), task frame, mm."""
-        return world_to_task(self.arm.tool_point_m(), self.config.task_origin_mm)[None, :]
 
     @property
     def trackers(self) -> tuple[tuple[TemplateTracker | None, TemplateTracker | None], ...]:
