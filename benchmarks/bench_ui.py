@@ -113,7 +113,7 @@ def _run(
 ) -> dict[str, Any]:
     """One run of the rig; the servo's figures from its summary.json."""
     out = work / f"{'with' if with_page else 'without'}-{time.monotonic_ns()}"
-    servo_args = ("--operator", "--operator-wait-s", "120", "--frame-deadline-ms", "2000")
+    servo_args = ("--operator", "--operator-wait-s", "120")
     if not with_page:
         servo_args += ("--no-status",)
     rig = SimulatedRig(

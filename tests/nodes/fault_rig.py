@@ -51,7 +51,12 @@ workspace_max_mm = [300.0, 300.0, 300.0]
 """
 
 
-def fault_rig(tmp_path: Path, n_cameras: int = 4, servo_args: Sequence[str] = ()) -> SimulatedRig:
+def fault_rig(
+    tmp_path: Path,
+    n_cameras: int = 4,
+    servo_args: Sequence[str] = (),
+    frame_deadline_ms: float = SimulatedRig.frame_deadline_ms,
+) -> SimulatedRig:
     """The rig of the fault tests (the approach alone, `--task servo`), its config in tmp_path."""
     config = tmp_path / "rig.toml"
     config.write_text(GEOMETRY, encoding="utf-8")
@@ -62,6 +67,7 @@ def fault_rig(tmp_path: Path, n_cameras: int = 4, servo_args: Sequence[str] = ()
         config=config,
         rig=f"faults-{uuid.uuid4().hex[:8]}",
         endpoint=free_endpoint(),
+        frame_deadline_ms=frame_deadline_ms,
         servo_args=("--task", "servo", *servo_args),
         robot_args=(
             *("--start-mm", START_MM, "--kinematic-speed-mm-s", "200"),
@@ -127,7 +133,10 @@ class Watcher:
         launcher: the rig's; a wait ends early when its servo node has exited.
     """
 
-    KEYS = ("robot/state", "robot/command", "servo/frame", "camera/*/points")
+    KEYS = ("robot/command", "servo/frame", "camera/*/points", "robot/state")
+    """robot/state last: its declaration reaches the hub after the others' (in order, on
+    one link), so a state received means the hub routes the others to the watcher too
+    (`running_rig` waits for one before it starts the cameras)."""
 
     def __init__(self, rig: SimulatedRig, launcher: Launcher) -> None:
         self.bus = Bus(Network(rig.rig, (), (rig.endpoint,)))
@@ -217,15 +226,28 @@ def running_rig(
     rig: SimulatedRig, out: Path, key: bytes, specs: Sequence[NodeSpec] | None = None
 ) -> Iterator[tuple[Launcher, Watcher]]:
     """The rig's nodes (or `specs`) started by a launcher, and a watcher on the rig; on exit
-    (also on failure) everything is stopped and every node's process has ended."""
+    (also on failure) everything is stopped and every node's process has ended.
+
+    The watcher sees every command: the hub (the servo) starts first, then the watcher and
+    the robot; the cameras start only once the watcher has received a robot state (its
+    subscriptions are routed), and the servo sends no command before it has every
+    camera's points. (Started all at once, a watcher whose connection to the hub came late
+    under load missed the first two commands.)
+    """
     launcher = Launcher(out / "logs", key=key)
     watcher = None
     try:
         nodes = list(specs) if specs is not None else rig.nodes(out)
         launcher.start(nodes[0])  # the hub first
         watcher = Watcher(rig, launcher)
-        for spec in nodes[1:]:
+        robots = [spec for spec in nodes[1:] if spec.name == "robot"]
+        for spec in robots:
             launcher.start(spec)
+        if robots:
+            watcher.first("a robot state", lambda s: isinstance(s.message, RobotState))
+        for spec in nodes[1:]:
+            if spec.name != "robot":
+                launcher.start(spec)
         yield launcher, watcher
     finally:
         pids = list(launcher.pids())

@@ -64,7 +64,7 @@ def test_a_killed_camera_is_left_out_and_the_servo_finishes_with_the_others(
     tmp_path: Path,
 ) -> None:
     # every frame without cam1 waits out the deadline: 300 ms, not 500, for a quicker test
-    rig = fault_rig(tmp_path, servo_args=("--frame-deadline-ms", "300"))
+    rig = fault_rig(tmp_path, frame_deadline_ms=300)
     out = tmp_path / "out"
     with running_rig(rig, out, new_key()) as (launcher, watcher):
         watcher.command_sent(FIRST_CORRECTION)  # the test moves are done, the arm moves
@@ -102,7 +102,7 @@ def test_a_delayed_camera_s_frames_are_not_used(tmp_path: Path) -> None:
     after = 6  # frames before the delay starts (the test moves' among them)
     # a 400 ms deadline, not 200: four rendering cameras on two loaded cores missed 200 ms
     # now and then (2026-12-23); the delayed camera's 600 ms stay well beyond it
-    rig = fault_rig(tmp_path, servo_args=("--frame-deadline-ms", "400"))
+    rig = fault_rig(tmp_path, frame_deadline_ms=400)
     out = tmp_path / "out"
     specs = rig.nodes(out)
     specs[3] = fr.with_args(specs[3], "--delay-ms", "600", "--delay-after", str(after))
@@ -231,7 +231,7 @@ def test_a_killed_servo_is_halted_by_the_robot_watchdog_within_its_deadline(
 
 
 def test_a_restarted_camera_is_used_again(tmp_path: Path) -> None:
-    rig = fault_rig(tmp_path, servo_args=("--frame-deadline-ms", "1000"))
+    rig = fault_rig(tmp_path, frame_deadline_ms=1000)
     out = tmp_path / "out"
     with running_rig(rig, out, new_key()) as (launcher, watcher):
         watcher.command_sent(FIRST_CORRECTION)

@@ -48,6 +48,12 @@ class SimulatedRig:
         config: the scene TOML every node reads (None: the defaults).
         rig: the rig's name (its key prefix).
         endpoint: the hub's endpoint (the servo listens; the others connect).
+        frame_deadline_ms: the servo's `--frame-deadline-ms`. The simulated rig renders
+            every camera on the servo's own cores, so under load a frame comes later than
+            the servo node's default 500 ms (meant for cameras with computers of their own)
+            allows; a frame missed in two cameras at a test move leaves H undetermined and
+            the servo refuses to move. 2000 ms keeps the simulated rig deterministic on a
+            loaded two-core machine; the fault tests set shorter ones.
         servo_args: more arguments of the servo node (e.g. --record FILE, --method).
         robot_args: more arguments of the robot node.
         camera_args: more arguments of every camera node.
@@ -60,6 +66,7 @@ class SimulatedRig:
     config: Path | None = None
     rig: str = "demo"
     endpoint: str = "tcp/127.0.0.1:7447"
+    frame_deadline_ms: float = 2000.0
     servo_args: tuple[str, ...] = ()
     robot_args: tuple[str, ...] = ()
     camera_args: tuple[str, ...] = ()
@@ -77,7 +84,8 @@ class SimulatedRig:
     def servo(self, out: Path) -> NodeSpec:
         """The servo node, writing summary.json into `out`."""
         args = ["node", "servo", *self._common(hub=True), "--out", str(out)]
-        args += ["--cameras", ",".join(self.camera_names), *self.servo_args]
+        args += ["--cameras", ",".join(self.camera_names)]
+        args += ["--frame-deadline-ms", f"{self.frame_deadline_ms:g}", *self.servo_args]
         return NodeSpec("servo", tuple(args))
 
     def robot(self) -> NodeSpec:

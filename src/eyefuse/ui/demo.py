@@ -52,10 +52,6 @@ class UiDemo:
         image_hz: images per camera per second.
         operator_wait_s: how long the servo waits for START.
         linger_s: how long the page stays up after the servo ended (None: until Ctrl-C).
-        frame_deadline_ms: the servo's --frame-deadline-ms: longer than `demo --nodes`'
-            500 ms, since the page and the browser share the machine with the rig (a
-            camera whose frame misses it is invalid for that frame; the first test move's
-            frame missed in two cameras leaves H undetermined).
         robot_pace: the simulated arm's moves take this many times their simulated time
             (1: real time, as the operator would see a real arm move; `--scene-pace`).
         survey_mm: the servo's --survey-mm: the survey the operator may ask for before the
@@ -68,7 +64,6 @@ class UiDemo:
     image_hz: float = 5.0
     operator_wait_s: float = 3600.0
     linger_s: float | None = None
-    frame_deadline_ms: float = 2000.0
     robot_pace: float = 1.0
     survey_mm: float | None = 100.0
 
@@ -129,7 +124,6 @@ def ui_rig(
     n_cameras = load_demo_config(config).scene.n_cameras
     key = new_key()
     servo_args: tuple[str, ...] = ("--operator", "--operator-wait-s", str(page.operator_wait_s))
-    servo_args += ("--frame-deadline-ms", str(page.frame_deadline_ms))
     servo_args += ("--record", str(out / "rig.mcap"), *(("--method", method) if method else ()))
     if page.survey_mm is not None:
         servo_args += ("--survey-mm", str(page.survey_mm))
