@@ -1,7 +1,7 @@
 """What the operator page's live view costs the servo loop.
 
     python benchmarks/bench_ui.py [--runs 3] [--json FILE] [--no-browser] [--browser-nice N]
-                                  [--image-rate HZ]
+                                  [--image-rate HZ] [--servo-cpu N]
 
 The simulated rig of `eyefuse demo --nodes` (servo, the MuJoCo robot unpaced, three
 rendering camera nodes; OS processes on loopback) runs the same seed `--runs` times in
@@ -28,6 +28,19 @@ are other machines. A loaded machine (other jobs) widens the spread: the load av
 printed with the figures. `--browser-nice N` runs the browser's processes at that nice
 value, as an operator would start a browser that shares its machine with the rig
 (`nice -n 19 chromium ...`): it then takes what the rig leaves.
+
+`--servo-cpu N` stands for a rig whose cameras and operator are other machines, as far as
+one machine can: the servo node and the page's server (this process) run on CPU N alone,
+the robot, the camera nodes and the browser on the other CPUs (Linux affinity, set for
+every thread of each process; the same in both configurations). What the live view then
+adds to the servo's iteration is what it costs the servo's computer; the cameras' JPEG
+encoding and the browser's rendering land on the cores that stand for the cameras'
+machines and the operator's (with `--browser-nice 19` the browser takes only what the
+cameras leave there, so what remains of its cost is an upper bound).
+
+Besides the medians it prints the paired cost: each round runs *without* and *with* back
+to back, and the mean of with/without − 1 over the rounds, with its standard error, says
+whether the difference stands out of the run-to-run spread.
 """
 
 from __future__ import annotations
@@ -82,6 +95,19 @@ def _cpu_s(pids: list[int]) -> float:
     return total / tick
 
 
+def _pin(pids: list[int], cpus: set[int] | None) -> None:
+    """Every thread of the processes `pids` on `cpus` (None: leave them); threads they
+    start later inherit it from the thread that starts them."""
+    if cpus is None:
+        return
+    for pid in pids:
+        for task in Path(f"/proc/{pid}/task").glob("[0-9]*"):
+            try:
+                os.sched_setaffinity(int(task.name), cpus)
+            except OSError:  # the thread has ended
+                continue
+
+
 def _browser_pids(profile: str) -> list[int]:
     """The Chromium processes of the profile `profile` (its command lines name it; the
     renderers are the browser process's children)."""
@@ -110,8 +136,11 @@ def _run(
     work: Path,
     browser_nice: int = 0,
     image_rate_hz: float = 5.0,
+    servo_cpu: int | None = None,
 ) -> dict[str, Any]:
     """One run of the rig; the servo's figures from its summary.json."""
+    servo_cpus = None if servo_cpu is None else {servo_cpu}
+    rig_cpus = None if servo_cpu is None else set(range(os.cpu_count() or 1)) - {servo_cpu}
     out = work / f"{'with' if with_page else 'without'}-{time.monotonic_ns()}"
     servo_args = ("--operator", "--operator-wait-s", "120")
     if not with_page:
@@ -125,7 +154,8 @@ def _run(
     key = new_key()
     with ExitStack() as stack:
         launcher = stack.enter_context(Launcher(out / "logs", key=key))
-        launcher.start(rig.servo(out))
+        _pin([os.getpid()], servo_cpus)  # the page's server, the view and their threads
+        _pin([launcher.start(rig.servo(out)).pid], servo_cpus)
         _wait_listening(rig.endpoint, 60)
         bus = stack.enter_context(Bus(Network(rig.rig, connect=(rig.endpoint,))))
         view = RigView(bus, rig.camera_names)
@@ -134,9 +164,9 @@ def _run(
             app = make_app(view, control, PageSettings(endpoints=(rig.endpoint,)))
             server = PageServer(app, port=0).start()
             stack.callback(server.stop)
-        launcher.start(rig.robot())
-        for j in range(rig.n_cameras):
-            launcher.start(rig.camera(j))
+        rig_pids = [launcher.start(rig.robot()).pid]
+        rig_pids += [launcher.start(rig.camera(j)).pid for j in range(rig.n_cameras)]
+        _pin(rig_pids, rig_cpus)
         end = time.monotonic() + 60
         while (view.snapshot()["servo"] or {}).get("phase") != "waiting" and with_page:
             if time.monotonic() > end:
@@ -150,12 +180,16 @@ def _run(
             browser_pids = _browser_pids(profile)
             for pid in browser_pids if browser_nice else ():
                 os.setpriority(os.PRIO_PROCESS, pid, browser_nice)
+            _pin(browser_pids, rig_cpus)
         if not with_page:  # no status: wait for the servo's log line instead
             log = out / "logs" / "servo.log"
             while "waiting for the operator" not in log.read_text(errors="replace"):
                 if time.monotonic() > end:
                     raise RuntimeError("the servo did not come up")
                 time.sleep(0.1)
+        # again, now that every node is up: threads started before the first pinning
+        _pin([launcher.nodes["servo"].process.pid], servo_cpus)
+        _pin(rig_pids, rig_cpus)
         page_cpu0, browser_cpu0, wall0 = time.process_time(), _cpu_s(browser_pids), time.monotonic()
         control.act("start")
         code = launcher.wait("servo", 300)
@@ -218,8 +252,21 @@ def main() -> int:
         metavar="HZ",
         help="JPEG previews a camera sends a second with the page (5; without it: 1)",
     )
+    parser.add_argument(
+        "--servo-cpu",
+        type=int,
+        metavar="N",
+        help="run the servo and the page's server on CPU N alone, the rest of the rig and the "
+        "browser on the other CPUs (a rig whose cameras and operator are other machines)",
+    )
     parser.add_argument("--json", type=Path, help="write every run here")
     args = parser.parse_args()
+    cpus = os.cpu_count() or 1
+    if args.servo_cpu is not None and not (0 <= args.servo_cpu < cpus and cpus >= 2):
+        parser.error(
+            f"--servo-cpu {args.servo_cpu}: expected a CPU 0..{cpus - 1} of a machine with "
+            f"at least 2 (this one has {cpus})"
+        )
     if not 0 < args.image_rate <= 30:
         parser.error(f"--image-rate {args.image_rate:g}: expected a rate in (0, 30] Hz")
     os.environ.setdefault("MUJOCO_GL", "egl")
@@ -235,6 +282,7 @@ def main() -> int:
                     Path(tmp),
                     args.browser_nice,
                     args.image_rate,
+                    args.servo_cpu,
                 )
                 runs.append(run)
                 print(
@@ -279,7 +327,17 @@ def main() -> int:
         f"{100 * table['with']['page_cpu_share']:.0f} % of a core, the browser "
         f"{100 * table['with']['browser_cpu_share']:.0f} %"
     )
-    print(f"  the live view's cost: {100 * rel:+.1f} % of the iteration time in all")
+    print(f"  the live view's cost: {100 * rel:+.1f} % of the iteration time in all (medians)")
+    paired = [
+        w["per_frame_ms"] / wo["per_frame_ms"] - 1
+        for wo, w in zip(runs[::2], runs[1::2], strict=True)
+    ]
+    paired_mean = float(np.mean(paired))
+    paired_se = float(np.std(paired, ddof=1) / np.sqrt(len(paired))) if len(paired) > 1 else 0.0
+    print(
+        f"  paired over the {len(paired)} rounds: {100 * paired_mean:+.1f} % ± "
+        f"{100 * paired_se:.1f} % (mean ± standard error of with/without - 1)"
+    )
     publish = table["with"]["status_publish_us_per_frame"]
     print(
         f"  the status's publication in the servo: {publish:.0f} µs a frame, "
@@ -293,12 +351,14 @@ def main() -> int:
                 "runs": runs,
                 "medians": table,
                 "relative_cost": rel,
+                "paired_cost": {"mean": paired_mean, "se": paired_se, "rounds": paired},
                 "servo_cpu_relative": cpu,
                 "direct_cost": direct,
                 "same_run": same,
                 "browser": not args.no_browser,
                 "browser_nice": args.browser_nice,
                 "image_rate_hz": args.image_rate,
+                "servo_cpu": args.servo_cpu,
                 "load_average": [load0, load1],
                 "machine": {
                     "cpus": os.cpu_count(),
