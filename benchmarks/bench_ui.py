@@ -1,7 +1,7 @@
 """What the operator page's live view costs the servo loop.
 
     python benchmarks/bench_ui.py [--runs 3] [--json FILE] [--no-browser] [--browser-nice N]
-                                  [--image-rate HZ] [--servo-cpu N]
+                                  [--image-rate HZ] [--servo-cpu N] [--robot-pace K]
 
 The simulated rig of `eyefuse demo --nodes` (servo, the MuJoCo robot unpaced, three
 rendering camera nodes; OS processes on loopback) runs the same seed `--runs` times in
@@ -37,6 +37,11 @@ adds to the servo's iteration is what it costs the servo's computer; the cameras
 encoding and the browser's rendering land on the cores that stand for the cameras'
 machines and the operator's (with `--browser-nice 19` the browser takes only what the
 cameras leave there, so what remains of its cost is an upper bound).
+
+`--robot-pace K` paces the simulated arm (the robot node's `--scene-pace`: a move takes K
+times its simulated time, 1: real time, as `eyefuse demo --ui` runs it for the operator to
+watch; default 0, unpaced: a move takes only the physics' wall time, so the iteration is
+as short as this machine allows and the page's share of it as large as it gets).
 
 Besides the medians it prints the paired cost: each round runs *without* and *with* back
 to back, and the mean of with/without − 1 over the rounds, with its standard error, says
@@ -108,25 +113,23 @@ def _pin(pids: list[int], cpus: set[int] | None) -> None:
                 continue
 
 
-def _browser_pids(profile: str) -> list[int]:
-    """The Chromium processes of the profile `profile` (its command lines name it; the
-    renderers are the browser process's children)."""
-    browsers = []
-    for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
-        try:
-            if profile in cmdline.read_bytes().decode(errors="replace"):
-                browsers.append(int(cmdline.parent.name))
-        except OSError:
-            continue
-    children = []
+def _browser_pids(nodes: list[int]) -> list[int]:
+    """The browser's processes: every descendant of this process but the rig's nodes and
+    theirs (Playwright's driver, Chromium and the zygote's renderers, which are its
+    grandchildren), from the parent links in /proc."""
+    children: dict[int, list[int]] = {}
     for stat in Path("/proc").glob("[0-9]*/stat"):
         try:
             ppid = int(stat.read_text().rsplit(")", 1)[1].split()[1])
         except (OSError, ValueError, IndexError):
             continue
-        if ppid in browsers:
-            children.append(int(stat.parent.name))
-    return sorted(set(browsers + children))
+        children.setdefault(ppid, []).append(int(stat.parent.name))
+    found, todo = [], [c for c in children.get(os.getpid(), []) if c not in nodes]
+    while todo:
+        pid = todo.pop()
+        found.append(pid)
+        todo += children.get(pid, [])
+    return sorted(found)
 
 
 def _run(
@@ -137,6 +140,7 @@ def _run(
     browser_nice: int = 0,
     image_rate_hz: float = 5.0,
     servo_cpu: int | None = None,
+    robot_pace: float = 0.0,
 ) -> dict[str, Any]:
     """One run of the rig; the servo's figures from its summary.json."""
     servo_cpus = None if servo_cpu is None else {servo_cpu}
@@ -150,6 +154,7 @@ def _run(
         endpoint=free_endpoint(),
         servo_args=servo_args,
         camera_args=("--image-rate", f"{image_rate_hz:g}" if with_page else "1"),
+        robot_args=("--scene-pace", f"{robot_pace:g}"),
     )
     key = new_key()
     with ExitStack() as stack:
@@ -174,10 +179,10 @@ def _run(
             time.sleep(0.1)
         browser_pids: list[int] = []
         if with_page and browser:
-            page, profile = _browser(stack, work)
+            page = _browser(stack, work)
             page.goto(server.url)
             page.wait_for_selector(".tile")
-            browser_pids = _browser_pids(profile)
+            browser_pids = _browser_pids([launcher.nodes["servo"].process.pid, *rig_pids])
             for pid in browser_pids if browser_nice else ():
                 os.setpriority(os.PRIO_PROCESS, pid, browser_nice)
             _pin(browser_pids, rig_cpus)
@@ -229,7 +234,7 @@ def _browser(stack: ExitStack, work: Path) -> Any:
         profile, executable_path=CHROMIUM, headless=True, args=ARGS
     )
     stack.callback(context.close)
-    return context.new_page(), profile
+    return context.new_page()
 
 
 def main() -> int:
@@ -259,8 +264,18 @@ def main() -> int:
         help="run the servo and the page's server on CPU N alone, the rest of the rig and the "
         "browser on the other CPUs (a rig whose cameras and operator are other machines)",
     )
+    parser.add_argument(
+        "--robot-pace",
+        type=float,
+        default=0.0,
+        metavar="K",
+        help="the simulated arm's moves take K times their simulated time (1: real time, as "
+        "demo --ui; default 0: unpaced)",
+    )
     parser.add_argument("--json", type=Path, help="write every run here")
     args = parser.parse_args()
+    if not 0 <= args.robot_pace <= 100:
+        parser.error(f"--robot-pace {args.robot_pace:g}: expected a factor in [0, 100]")
     cpus = os.cpu_count() or 1
     if args.servo_cpu is not None and not (0 <= args.servo_cpu < cpus and cpus >= 2):
         parser.error(
@@ -283,6 +298,7 @@ def main() -> int:
                     args.browser_nice,
                     args.image_rate,
                     args.servo_cpu,
+                    args.robot_pace,
                 )
                 runs.append(run)
                 print(
@@ -359,6 +375,7 @@ def main() -> int:
                 "browser_nice": args.browser_nice,
                 "image_rate_hz": args.image_rate,
                 "servo_cpu": args.servo_cpu,
+                "robot_pace": args.robot_pace,
                 "load_average": [load0, load1],
                 "machine": {
                     "cpus": os.cpu_count(),

@@ -22,9 +22,17 @@ from eyefuse.scene.procedure import run_peg_in_hole
 pytestmark = pytest.mark.scene
 
 
+def _logs(logs: Path, tail: int = 4000) -> str:
+    """The end of every node's log."""
+    return "\n".join(
+        f"--- {p.name}\n{p.read_text(errors='replace')[-tail:]}" for p in sorted(logs.glob("*.log"))
+    )
+
+
 def test_the_rig_as_processes_ends_where_the_in_process_demo_ends(tmp_path: Path) -> None:
     seed = 3
-    assert main(["demo", "--nodes", "--seed", str(seed), "--out", str(tmp_path)]) == 0
+    code = main(["demo", "--nodes", "--seed", str(seed), "--out", str(tmp_path)])
+    assert code == 0, _logs(tmp_path / "logs")  # CI keeps no tmp dir: the logs in the report
     summary = json.loads((tmp_path / "summary.json").read_text())
     local = run_peg_in_hole(load_demo_config(None), np.random.default_rng(seed))
     assert summary["status"] == local.status.name
