@@ -2,6 +2,7 @@
 
     python benchmarks/bench_ui.py [--runs 3] [--json FILE] [--no-browser] [--browser-nice N]
                                   [--image-rate HZ] [--servo-cpu N] [--robot-pace K]
+                                  [--browser-idle] [--light-client]
 
 The simulated rig of `eyefuse demo --nodes` (servo, the MuJoCo robot unpaced, three
 rendering camera nodes; OS processes on loopback) runs the same seed `--runs` times in
@@ -35,8 +36,18 @@ the robot, the camera nodes and the browser on the other CPUs (Linux affinity, s
 every thread of each process; the same in both configurations). What the live view then
 adds to the servo's iteration is what it costs the servo's computer; the cameras' JPEG
 encoding and the browser's rendering land on the cores that stand for the cameras'
-machines and the operator's (with `--browser-nice 19` the browser takes only what the
-cameras leave there, so what remains of its cost is an upper bound).
+machines and the operator's. `--browser-idle` runs the browser's threads under SCHED_IDLE,
+so that there it takes only what the cameras and the robot leave: with `--servo-cpu` the
+closest this machine comes to a browser on another computer (what remains of its cost,
+the caches and wake-ups it shares with the rig, is an upper bound of the real one).
+
+`--light-client` replaces the browser by a client that asks the page's server for what
+the page asks (every snapshot on the WebSocket, every image it announces, over HTTP) and
+draws nothing: the server does all its work for an operator, while the operator's
+computer's own work (decoding and drawing) is left out, as it is for a browser on another
+computer. With `--servo-cpu` it runs on the other CPUs under SCHED_IDLE.
+`--browser-with-servo` puts the browser on the servo's CPU instead: the operator at the
+servo's computer, the cameras elsewhere.
 
 `--robot-pace K` paces the simulated arm (the robot node's `--scene-pace`: a move takes K
 times its simulated time, 1: real time, as `eyefuse demo --ui` runs it for the operator to
@@ -54,6 +65,7 @@ import argparse
 import json
 import os
 import platform
+import subprocess
 import sys
 import tempfile
 import time
@@ -100,15 +112,17 @@ def _cpu_s(pids: list[int]) -> float:
     return total / tick
 
 
-def _pin(pids: list[int], cpus: set[int] | None) -> None:
-    """Every thread of the processes `pids` on `cpus` (None: leave them); threads they
-    start later inherit it from the thread that starts them."""
-    if cpus is None:
-        return
+def _pin(pids: list[int], cpus: set[int] | None, idle: bool = False) -> None:
+    """Every thread of the processes `pids` on `cpus` (None: leave them) and, if `idle`,
+    under SCHED_IDLE (it runs only when its CPU has nothing else to run); threads they
+    start later inherit both from the thread that starts them."""
     for pid in pids:
         for task in Path(f"/proc/{pid}/task").glob("[0-9]*"):
             try:
-                os.sched_setaffinity(int(task.name), cpus)
+                if cpus is not None:
+                    os.sched_setaffinity(int(task.name), cpus)
+                if idle:
+                    os.sched_setscheduler(int(task.name), os.SCHED_IDLE, os.sched_param(0))
             except OSError:  # the thread has ended
                 continue
 
@@ -132,6 +146,44 @@ def _browser_pids(nodes: list[int]) -> list[int]:
     return sorted(found)
 
 
+def _light_client(url: str, seconds: float) -> int:
+    """What the page asks of the server, drawing nothing (a process of its own:
+    bench_ui.py --light-client-of URL): every snapshot from /ws and every image a snapshot
+    announces from /api/image/NAME, for at most `seconds`. Prints what it received."""
+    import asyncio
+
+    import httpx
+    import websockets
+
+    async def main() -> tuple[int, int]:
+        snapshots = images = 0
+        shown: dict[str, int] = {}
+        ws_url = url.replace("http://", "ws://", 1).rstrip("/") + "/ws"
+        end = time.monotonic() + seconds
+        async with httpx.AsyncClient(base_url=url) as http, websockets.connect(ws_url) as ws:
+            while time.monotonic() < end:
+                try:
+                    text = await asyncio.wait_for(ws.recv(), timeout=1.0)
+                except TimeoutError:
+                    continue
+                snapshot = json.loads(text)
+                snapshots += 1
+                for cam in snapshot.get("cameras", []):
+                    seq = cam.get("image_seq", -1)
+                    if seq >= 0 and shown.get(cam["name"]) != seq:
+                        shown[cam["name"]] = seq
+                        got = await http.get(f"/api/image/{cam['name']}", params={"seq": seq})
+                        images += got.status_code == 200
+        return snapshots, images
+
+    try:
+        snapshots, images = asyncio.run(main())
+    except (OSError, websockets.ConnectionClosed):  # the page has stopped: the run is over
+        return 0
+    print(f"light client: {snapshots} snapshots, {images} images", flush=True)
+    return 0
+
+
 def _run(
     with_page: bool,
     browser: bool,
@@ -141,6 +193,9 @@ def _run(
     image_rate_hz: float = 5.0,
     servo_cpu: int | None = None,
     robot_pace: float = 0.0,
+    browser_idle: bool = False,
+    light_client: bool = False,
+    browser_with_servo: bool = False,
 ) -> dict[str, Any]:
     """One run of the rig; the servo's figures from its summary.json."""
     servo_cpus = None if servo_cpu is None else {servo_cpu}
@@ -178,14 +233,22 @@ def _run(
                 raise RuntimeError("the servo did not come up")
             time.sleep(0.1)
         browser_pids: list[int] = []
-        if with_page and browser:
+        if with_page and light_client:
+            client = subprocess.Popen(
+                [sys.executable, __file__, "--light-client-of", server.url],
+                stdin=subprocess.DEVNULL,
+            )
+            stack.callback(_end, client)
+            browser_pids = [client.pid]
+            _pin(browser_pids, rig_cpus, servo_cpu is not None)
+        elif with_page and browser:
             page = _browser(stack, work)
             page.goto(server.url)
             page.wait_for_selector(".tile")
             browser_pids = _browser_pids([launcher.nodes["servo"].process.pid, *rig_pids])
             for pid in browser_pids if browser_nice else ():
                 os.setpriority(os.PRIO_PROCESS, pid, browser_nice)
-            _pin(browser_pids, rig_cpus)
+            _pin(browser_pids, servo_cpus if browser_with_servo else rig_cpus, browser_idle)
         if not with_page:  # no status: wait for the servo's log line instead
             log = out / "logs" / "servo.log"
             while "waiting for the operator" not in log.read_text(errors="replace"):
@@ -223,6 +286,15 @@ def _run(
         "trigger_to_frame_us": latency["trigger_to_frame"].get("median"),
         "command_to_answer_us": latency["command_to_answer"].get("median"),
     }
+
+
+def _end(process: subprocess.Popen[bytes]) -> None:
+    process.terminate()
+    try:
+        process.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        process.wait()
 
 
 def _browser(stack: ExitStack, work: Path) -> Any:
@@ -265,6 +337,24 @@ def main() -> int:
         "browser on the other CPUs (a rig whose cameras and operator are other machines)",
     )
     parser.add_argument(
+        "--browser-idle",
+        action="store_true",
+        help="the browser's threads under SCHED_IDLE: they run only when their CPU is idle",
+    )
+    parser.add_argument(
+        "--light-client",
+        action="store_true",
+        help="instead of the browser, a client that asks the server for what the page asks "
+        "and draws nothing (an operator on another computer)",
+    )
+    parser.add_argument(
+        "--browser-with-servo",
+        action="store_true",
+        help="with --servo-cpu: the browser on the servo's CPU (the operator at the servo's "
+        "computer), not on the rig's",
+    )
+    parser.add_argument("--light-client-of", metavar="URL", help=argparse.SUPPRESS)
+    parser.add_argument(
         "--robot-pace",
         type=float,
         default=0.0,
@@ -274,6 +364,8 @@ def main() -> int:
     )
     parser.add_argument("--json", type=Path, help="write every run here")
     args = parser.parse_args()
+    if args.light_client_of:
+        return _light_client(args.light_client_of, 600.0)
     if not 0 <= args.robot_pace <= 100:
         parser.error(f"--robot-pace {args.robot_pace:g}: expected a factor in [0, 100]")
     cpus = os.cpu_count() or 1
@@ -299,6 +391,9 @@ def main() -> int:
                     args.image_rate,
                     args.servo_cpu,
                     args.robot_pace,
+                    args.browser_idle,
+                    args.light_client,
+                    args.browser_with_servo,
                 )
                 runs.append(run)
                 print(
@@ -371,11 +466,14 @@ def main() -> int:
                 "servo_cpu_relative": cpu,
                 "direct_cost": direct,
                 "same_run": same,
-                "browser": not args.no_browser,
+                "browser": not (args.no_browser or args.light_client),
                 "browser_nice": args.browser_nice,
                 "image_rate_hz": args.image_rate,
                 "servo_cpu": args.servo_cpu,
                 "robot_pace": args.robot_pace,
+                "browser_idle": args.browser_idle,
+                "light_client": args.light_client,
+                "browser_with_servo": args.browser_with_servo,
                 "load_average": [load0, load1],
                 "machine": {
                     "cpus": os.cpu_count(),
