@@ -238,6 +238,7 @@ def test_a_free_running_folder_camera_publishes_every_frame_and_survives_bad_ima
     np.testing.assert_allclose(got[5].points[0].u - got[1].points[0].u, 4.0, atol=0.2)
     jpeg = cv2.imdecode(np.frombuffer(image.jpeg, np.uint8), cv2.IMREAD_COLOR)
     assert image.camera == "cam0" and jpeg.shape == (240, 320, 3)
+    assert verify(image, KEY) and not verify(image, new_key())  # signed like its points
 
 
 def test_a_video_camera_with_given_marks_stops_at_max_frames(tmp_path):

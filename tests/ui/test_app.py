@@ -200,9 +200,11 @@ def test_the_websocket_pushes_the_snapshot_as_the_rig_publishes() -> None:
 def test_images_and_points_reach_the_tile() -> None:
     bus, _view, client = page()
     assert client.get("/api/image/cam0").status_code == 404
-    bus.deliver(
-        "camera/cam0/image", Image(camera="cam0", seq=7, capture_ns=1, jpeg=b"\xff\xd8jpeg")
-    )
+    image = Image(camera="cam0", seq=7, capture_ns=1, jpeg=b"\xff\xd8jpeg")
+    bus.deliver("camera/cam0/image", image)  # unsigned: not where the operator marks
+    bus.deliver("camera/cam0/image", sign(image, new_key()))  # another rig's key
+    assert client.get("/api/image/cam0").status_code == 404
+    bus.deliver("camera/cam0/image", sign(image, b"k" * 32))
     points = (
         TrackedPoint("tool", 1.0, 2.0, True),
         TrackedPoint("target", math.nan, math.nan, False),
@@ -220,8 +222,12 @@ def test_images_and_points_reach_the_tile() -> None:
     assert cam0["points"]["tool"] == {"u": 1.0, "v": 2.0, "valid": True}
     assert cam0["points"]["target"]["valid"] is False and cam0["presence"] == "live"
     # a camera named in the key but not in the message is not believed
-    bus.deliver("camera/cam1/image", Image(camera="cam0", seq=9, capture_ns=1, jpeg=b"x"))
+    misnamed = Image(camera="cam0", seq=9, capture_ns=1, jpeg=b"x")
+    bus.deliver("camera/cam1/image", sign(misnamed, b"k" * 32))
     assert client.get("/api/image/cam1").status_code == 404
+    _bus, _view, view_only = page(key=None)  # a view-only page shows what the network carries
+    _bus.deliver("camera/cam0/image", image)
+    assert view_only.get("/api/image/cam0").content == b"\xff\xd8jpeg"
 
 
 def test_a_page_with_the_key_takes_only_a_signed_survey() -> None:

@@ -338,12 +338,8 @@ class CameraNode:
             return
         self._previewed = ((state.seq, state.stamp_ns), now)
         capture = self.source.capture(state)
-        jpeg = None if capture is None or capture.image is None else self._jpeg(capture.image)
-        if capture is not None and jpeg is not None:
-            image = Image(
-                camera=self.settings.name, seq=seq, capture_ns=capture.capture_ns, jpeg=jpeg
-            )
-            self.bus.publish(self._image_key, image)
+        if capture is not None and capture.image is not None:
+            self._send_image(seq, capture.capture_ns, capture.image)
 
     def _marks(self, capture: Capture) -> Marks:
         if self.operator is not None and self.tracker.frames == 0 and capture.image is not None:
@@ -387,17 +383,7 @@ class CameraNode:
         seq = self._send_points(capture.capture_ns, trigger, points, int(w), int(h))
         self.frames += 1
         if image is not None and self._image_due():
-            jpeg = self._jpeg(image)
-            if jpeg is not None:
-                self.bus.publish(
-                    self._image_key,
-                    Image(
-                        camera=self.settings.name,
-                        seq=seq,
-                        capture_ns=capture.capture_ns,
-                        jpeg=jpeg,
-                    ),
-                )
+            self._send_image(seq, capture.capture_ns, image)
 
     def _send_points(
         self, capture_ns: int, trigger: int, points: tuple[TrackedPoint, ...], w: int, h: int
@@ -433,11 +419,16 @@ class CameraNode:
         self._image_at = now
         return True
 
-    def _jpeg(self, image: np.ndarray[Any, Any]) -> bytes | None:
+    def _send_image(self, seq: int, capture_ns: int, image: np.ndarray[Any, Any]) -> None:
+        """Publish `image` as a signed JPEG preview (nothing if it does not encode)."""
         cv2 = import_cv2()
         bgr = cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2BGR)
         ok, data = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, self.settings.jpeg_quality])
-        return bytes(data) if ok else None
+        if ok:
+            preview = Image(
+                camera=self.settings.name, seq=seq, capture_ns=capture_ns, jpeg=bytes(data)
+            )
+            self.bus.publish(self._image_key, sign(preview, self._key))
 
 
 def _point(name: str, px: np.ndarray[Any, Any], valid: bool, score: float) -> TrackedPoint:

@@ -8,13 +8,15 @@ never raises anything else, so a node that receives garbage logs it, counts it a
 Every message a node acts on is signed (`Signed`): commands, heartbeats and halts, the
 operator's actions, the robot's state, the servo's triggers and target marks, the
 cameras' points, the survey's calibrations (the page suggests targets from them) and the
-servo's status (the operator decides on what it shows).
+servo's status (the operator decides on what it shows), and the cameras' image previews
+(the operator marks the target in them, and the page matches the mark into the other views
+from them).
 `sign(message, key)` puts an HMAC-SHA256 of the message's encoding (with an empty
 `signature`) into `signature`; a node acts only on what `verify(message, key)`
 accepts, so a process that does not hold the rig's key can neither move the arm nor feed
 the servo pixels or positions. The key is 32 random bytes per rig (`new_key`), given to
 every node in a file or in the environment, never on a command line. Not signed: what is
-only shown or recorded (`Image` previews, `Frame`).
+only recorded (`Frame`, the servo's account of each frame).
 
 Times are `time.time_ns()` of the machine that stamped them (nanoseconds since the epoch);
 between machines they are comparable only as well as the clocks are synchronised (NTP or
@@ -140,12 +142,15 @@ class Image(_Message, frozen=True, tag="image"):
         seq: the frame's sequence number (as in `Points`).
         capture_ns: capture time, `time.time_ns()`.
         jpeg: the JPEG-encoded image.
+        signature: as in `Command` (a page that holds the rig key shows and matches only
+            images that verify: a forged image must not be where the operator marks).
     """
 
     camera: str
     seq: int
     capture_ns: int
     jpeg: bytes
+    signature: bytes = b""
 
 
 class Trigger(_Message, frozen=True, tag="trigger"):
@@ -524,6 +529,7 @@ Signed = (
     | Points
     | SurveyStatus
     | ServoStatus
+    | Image
 )
 """The messages a node acts on only if they verify under the rig key."""
 S = TypeVar(
@@ -538,6 +544,7 @@ S = TypeVar(
     Points,
     SurveyStatus,
     ServoStatus,
+    Image,
 )
 
 

@@ -189,7 +189,7 @@ class RigView:
             self._changed()
 
     def _on_image(self, key: str, message: Message) -> None:
-        if not isinstance(message, Image) or not message.jpeg:
+        if not isinstance(message, Image) or not message.jpeg or not self._verified(message):
             return
         with self._lock:
             cam = self._camera(key)
@@ -225,7 +225,7 @@ class RigView:
                 )
             self._changed()
 
-    def _verified(self, message: RobotState | Points | SurveyStatus | ServoStatus) -> bool:
+    def _verified(self, message: RobotState | Points | SurveyStatus | ServoStatus | Image) -> bool:
         """Whether to take `message`: it verifies under the key, or this page has none."""
         return self._key is None or verify(message, self._key)
 
