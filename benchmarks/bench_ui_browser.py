@@ -98,7 +98,7 @@ def _case(case: str, seconds: float, jpeg: bytes) -> float:
                 page = context.new_page()
                 page.goto(server.url)
                 page.wait_for_selector(".tile")
-                pids = _browser_pids(profile)
+                pids = _browser_pids([])  # every descendant: no rig here
                 feeder.start()
                 time.sleep(2.0)
                 cpu0, wall0 = _cpu_s(pids), time.monotonic()
