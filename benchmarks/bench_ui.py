@@ -55,8 +55,9 @@ watch; default 0, unpaced: a move takes only the physics' wall time, so the iter
 as short as this machine allows and the page's share of it as large as it gets).
 
 Besides the medians it prints the paired cost: each round runs *without* and *with* back
-to back, and the mean of with/without − 1 over the rounds, with its standard error, says
-whether the difference stands out of the run-to-run spread.
+to back (in turn the one and the other first), and the mean of with/without − 1 over the
+rounds, with its standard error, says whether the difference stands out of the run-to-run
+spread.
 """
 
 from __future__ import annotations
@@ -381,7 +382,9 @@ def main() -> int:
     runs: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(args.runs):
-            for with_page in (False, True):
+            # ABBA: every other round runs "with" first, so that what the second run of a
+            # round gains (warm caches, a settled machine) does not count for one side
+            for with_page in (False, True) if i % 2 == 0 else (True, False):
                 run = _run(
                     with_page,
                     not args.no_browser,
@@ -439,10 +442,8 @@ def main() -> int:
         f"{100 * table['with']['browser_cpu_share']:.0f} %"
     )
     print(f"  the live view's cost: {100 * rel:+.1f} % of the iteration time in all (medians)")
-    paired = [
-        w["per_frame_ms"] / wo["per_frame_ms"] - 1
-        for wo, w in zip(runs[::2], runs[1::2], strict=True)
-    ]
+    rounds = [sorted(runs[k : k + 2], key=lambda r: r["with_page"]) for k in range(0, len(runs), 2)]
+    paired = [w["per_frame_ms"] / wo["per_frame_ms"] - 1 for wo, w in rounds]
     paired_mean = float(np.mean(paired))
     paired_se = float(np.std(paired, ddof=1) / np.sqrt(len(paired))) if len(paired) > 1 else 0.0
     print(
