@@ -137,3 +137,84 @@ def test_the_ball_centre_is_refused_without_a_ball_and_the_coverage_needs_a_back
     fit = ball_centre(image, ORANGE_MARK, np.array([40.0, 40.0]), 6.0, image)
     assert not isinstance(fit, str) and not fit.coverage
     assert isinstance(ball_centre(image, ORANGE_MARK, np.array([5.0, 40.0]), 6.0), str)
+
+
+CYAN = (0.05, 0.75, 0.85)  # the keyed block's cyan disc (scene.keyed)
+
+
+def _disc(centre, semi, angle_deg, blur=0.0, noise=2.0, seed=0, shape=(80, 100)):
+    """An RGB image of a cyan elliptical disc (semi-axes `semi` (a, b) px, turned by
+    `angle_deg`) on a grey surface shaded from left to right, area-averaged from a
+    supersampled render, with sensor noise of `noise` grey levels (the same in each
+    channel, as the scene's)."""
+    h, w = shape
+    v, u = np.mgrid[0 : h * SUPER, 0 : w * SUPER]
+    u = (u + 0.5) / SUPER - 0.5 - centre[0]
+    v = (v + 0.5) / SUPER - 0.5 - centre[1]
+    t = np.deg2rad(angle_deg)
+    x, y = np.cos(t) * u + np.sin(t) * v, -np.sin(t) * u + np.cos(t) * v
+    inside = ((x / semi[0]) ** 2 + (y / semi[1]) ** 2 <= 1).astype(float)
+    cover = inside.reshape(h, SUPER, w, SUPER).mean(axis=(1, 3))
+    shade = np.linspace(0.8, 1.1, w)[None, :, None]
+    grey, cyan = np.array([158.0, 153, 148]) * shade, 255 * np.array(CYAN) * shade
+    image = (1 - cover)[..., None] * grey + cover[..., None] * cyan
+    if blur > 0:
+        image = cv2.GaussianBlur(image, (0, 0), blur)
+    image += np.random.default_rng(seed).normal(0, noise, (h, w, 1))
+    return np.clip(np.rint(image), 0, 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize("blur", [0.0, 1.5])
+def test_the_disc_centre_is_sub_pixel(blur):
+    from eyefuse.vision.centres import RAYS, disc_centre
+    from eyefuse.vision.features import HueMark
+
+    cyan = HueMark.of("cyan", CYAN)
+    rng = np.random.default_rng(11)
+    err = []
+    for k in range(12):
+        centre = np.array([50.0, 40.0]) + rng.uniform(-0.5, 0.5, 2)
+        semi = (9.0, 9.0 * rng.uniform(0.55, 0.95))  # a 9 px disc seen at a slant
+        image = _disc(centre, semi, rng.uniform(0, 180), blur, noise=rng.uniform(1, 4), seed=k)
+        blob = detect_mark(image, cyan)
+        assert blob is not None
+        start = blob.centre_px + rng.uniform(-1.5, 1.5, 2)  # a rough point, as a tracker's
+        fit = disc_centre(image, cyan, start, max(blob.size_px) / 2)
+        assert not isinstance(fit, str), fit
+        assert fit.points >= RAYS - 4
+        np.testing.assert_allclose(sorted(fit.axes_px / 2), sorted(semi), atol=0.6)
+        err.append(np.linalg.norm(fit.centre_px - centre))
+    assert max(err) < 0.1, err  # measured 0.029 max, 0.018 mean sharp; 0.053, 0.043 blurred
+
+
+def test_a_partly_hidden_disc_is_fitted_without_the_hidden_part_or_refused():
+    from eyefuse.scene.keyed_world import _centroid
+    from eyefuse.vision.centres import RAYS, disc_centre
+    from eyefuse.vision.features import HueMark
+
+    cyan = HueMark.of("cyan", CYAN)
+    centre = np.array([50.3, 40.6])
+    image = _disc(centre, (9.0, 6.5), 20.0, blur=1.0)
+    blob = detect_mark(image, cyan)
+    assert blob is not None
+    start, radius = blob.centre_px, max(blob.size_px) / 2
+    clean = disc_centre(image, cyan, start, radius)
+    assert not isinstance(clean, str) and clean.points == RAYS
+    v, u = np.mgrid[0 : image.shape[0], 0 : image.shape[1]]
+    arm = image.copy()  # a thin grey arm across the disc: the rays along it are cut short
+    arm[np.abs((u - 50) * 0.6 - (v - 38)) < 1] = (90, 90, 95)
+    fit = disc_centre(arm, cyan, start, radius)
+    assert not isinstance(fit, str), fit
+    assert fit.points < RAYS - 6  # the cut rays were dropped, not fitted
+    assert np.linalg.norm(fit.centre_px - centre) < 0.1  # measured 0.03
+    assert np.linalg.norm(_centroid(cyan, arm, start, blob.size_px) - centre) > 0.2  # 0.31
+    wide = image.copy()  # a wide arm across the disc's middle: refused
+    wide[np.abs((u - 50) * 0.6 - (v - 38)) < 3] = (90, 90, 95)
+    assert isinstance(disc_centre(wide, cyan, start, radius), str)
+    hidden = image.copy()  # a third of the disc behind something grey: refused
+    hidden[:, 53:] = (90, 90, 95)
+    why = disc_centre(hidden, cyan, start, radius)
+    assert isinstance(why, str) and f"of {RAYS} rays" in why
+    gone = np.full_like(image, 120)  # nothing there at all, and at the border: no crash
+    assert isinstance(disc_centre(gone, cyan, start, radius), str)
+    assert isinstance(disc_centre(image, cyan, np.array([1.0, 1.0]), radius), str)

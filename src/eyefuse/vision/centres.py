@@ -34,6 +34,20 @@ true image, per camera). A centre model fits the outline at sub-pixel precision 
   and the threshold model err by 0.45 px: the blur mixes the ring and the cube behind
   the ball into its edge, and the threshold moves with what is mixed in).
 
+* **A flat disc** (`disc_centre`): the keyed block's cyan and blue marks, seen as
+  ellipses. Along rays from an approximate centre, a pixel covering a fraction a of the
+  disc reads I = B + a (C - B) (C the disc's colour, B the ray's surround's: blur and a
+  pixel's partial cover mix colours linearly), so a is measured on the colours, and the
+  outline is a = 1/2 on each ray (the coverage model); an ellipse through those points
+  gives the centre. The feature centroid (the scene's marking before) weights every
+  pixel of the edge through the hue feature's clips and ramps, which are not linear in
+  a: on synthetic discs 0.06 px mean off in sharp images, the coverage ellipse 0.02 px.
+  A disc partly hidden (an arm in front of it) has outline points off any ellipse: they
+  are dropped as outliers against the fit's own scatter, and a disc with more than a
+  quarter of its outline dropped or not found is refused (`str`), not fitted. A cap cut
+  off by a straight edge is not found this way (the rest is near another ellipse); the
+  scene takes the median of several frames' fits.
+
 What the centre is the centre *of*: the ring is a slab 0.6 mm thick on the cube's top
 face, so its outline's centre is the image of the slab's middle, 0.3 mm above the hole's
 opening (`scene.mjcf.TARGET_MARK_CENTRE_MM`); the scene accounts for that in the goal.
@@ -49,7 +63,7 @@ from numpy.typing import NDArray
 from .._optional import import_cv2
 from .features import MarkColour
 
-__all__ = ["BallFit", "OutlineFit", "ball_centre", "hole_centre", "ray_profiles"]
+__all__ = ["BallFit", "OutlineFit", "ball_centre", "disc_centre", "hole_centre", "ray_profiles"]
 
 FloatArray = NDArray[np.float64]
 
@@ -103,17 +117,30 @@ class OutlineFit:
     rms: float
 
 
-def _ellipse(points: FloatArray) -> OutlineFit:
+_Ellipse = tuple[FloatArray, FloatArray, float]  # centre (2,), semi-axes (2,), angle (rad)
+
+
+def _ellipse_params(points: FloatArray) -> _Ellipse:
     cv2 = import_cv2()
     (cu, cv), (a, b), angle = cv2.fitEllipse(points.astype(np.float32))
-    centre = np.array([cu, cv], dtype=float)
-    t = np.deg2rad(angle)
+    semi = np.array([max(a, 1e-6), max(b, 1e-6)]) / 2
+    return np.array([cu, cv], dtype=float), semi, float(np.deg2rad(angle))
+
+
+def _radial(ellipse: _Ellipse, points: FloatArray) -> FloatArray:
+    """Each point's radius in units of the ellipse (1 on it)."""
+    centre, semi, t = ellipse
     rot = np.array([[np.cos(t), np.sin(t)], [-np.sin(t), np.cos(t)]])
     local = (points - centre) @ rot.T  # ellipse axes along x, y
-    semi = np.array([max(a, 1e-6), max(b, 1e-6)]) / 2
-    radial = np.hypot(local[:, 0] / semi[0], local[:, 1] / semi[1])
-    rms = float(np.sqrt(np.mean((radial - 1.0) ** 2)))
-    return OutlineFit(centre, np.array([a, b], dtype=float), len(points), rms)
+    return np.asarray(np.hypot(local[:, 0] / semi[0], local[:, 1] / semi[1]), dtype=float)
+
+
+def _ellipse(points: FloatArray) -> OutlineFit:
+    """OpenCV's ellipse through `points` (n, 2), with the rms of their radial deviation."""
+    ellipse = _ellipse_params(points)
+    rms = float(np.sqrt(np.mean((_radial(ellipse, points) - 1.0) ** 2)))
+    centre, semi, _ = ellipse
+    return OutlineFit(centre, 2 * semi, len(points), rms)
 
 
 def _rising_edges(
@@ -171,6 +198,133 @@ def hole_centre(
             return "the hole's outline is centred outside the ring"
         centre = fit.centre_px
     assert fit is not None
+    return fit
+
+
+MIN_DISC_RAYS = 54
+"""Fewest rays (of `RAYS`) whose outline point fits a disc's ellipse: a disc with more than a
+quarter of its outline hidden, cut off or not found is refused."""
+OUTLIER_SIGMAS = 4.0
+"""An outline point further from the disc's ellipse than this many times the points' own
+robust scatter (1.4826 MAD of their distances, px) is dropped; never closer than
+`RAY_STEP_PX`, the sampling step, below which a point's distance is interpolation."""
+
+
+def _disc_edges(
+    image: NDArray[np.uint8], centre_px: FloatArray, radius_px: float, rays: int = RAYS
+) -> tuple[FloatArray, FloatArray] | str:
+    """Per ray from `centre_px`, where the disc covers half of the image (the coverage
+    model on the colours): with the disc's colour C (the median over all rays within
+    half the radius) and the ray's surround's B (its median from 1.4 r to 1.4 r + 3 px
+    out, past the blurred edge), a pixel covering a fraction a of the disc reads
+    I = B + a (C - B), so a = (I - B)·(C - B) / |C - B|², linear in the image (blur and a
+    pixel's partial cover mix colours linearly; a feature's threshold or clip does not);
+    the outline is the first crossing of a = 1/2 beyond half the radius.
+
+    Returns:
+        (rays, 2) offsets of the outline points from `centre_px`, NaN where a ray does not
+        cross or its surround differs from the disc less than half the median surround
+        does (something else there); and C (3,). Or why there is no disc.
+    """
+    cv2 = import_cv2()
+    angles = np.linspace(0.0, 2.0 * np.pi, rays, endpoint=False)
+    radii = np.arange(0.0, 1.4 * radius_px + 4.0, RAY_STEP_PX)
+    map_u = (centre_px[0] + np.cos(angles)[:, None] * radii[None]).astype(np.float32)
+    map_v = (centre_px[1] + np.sin(angles)[:, None] * radii[None]).astype(np.float32)
+    rgb = np.ascontiguousarray(image, dtype=np.float32)
+    samples = cv2.remap(rgb, map_u, map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    inner = radii < 0.5 * radius_px
+    outer = (radii >= 1.4 * radius_px) & (radii <= 1.4 * radius_px + 3.0)
+    disc = np.median(samples[:, inner].reshape(-1, 3), axis=0)
+    surround = np.median(samples[:, outer], axis=1)  # (rays, 3)
+    contrast = disc[None] - surround
+    power = np.einsum("ij,ij->i", contrast, contrast)
+    typical = float(np.median(power))
+    if not typical > 0.0:
+        return "no disc: its colour is its surround's"
+    cover = np.einsum("ijc,ic->ij", samples - surround[:, None], contrast)
+    cover /= np.where(power > 0.25 * typical, power, np.inf)[:, None]
+    first = int(np.flatnonzero(inner)[-1]) + 1
+    out = np.full((rays, 2), np.nan)
+    for i, (angle, a) in enumerate(zip(angles, cover, strict=True)):
+        if power[i] <= 0.25 * typical:
+            continue  # something else around it on this ray
+        below = np.flatnonzero(a[first:] < 0.5)
+        if below.size == 0:
+            continue
+        k = first + int(below[0])
+        if not a[k - 1] >= 0.5:
+            continue
+        f = (a[k - 1] - 0.5) / (a[k - 1] - a[k])
+        r = radii[k - 1] + f * (radii[k] - radii[k - 1])
+        out[i] = r * np.array([np.cos(angle), np.sin(angle)])
+    return out, disc
+
+
+def _robust_ellipse(points: FloatArray) -> OutlineFit | str:
+    """An ellipse through the points that lie on one: first through the `MIN_DISC_RAYS`
+    points nearest a fit through all of them (a least-squares ellipse bends towards a
+    hidden part's outline, and the points off it then hide among the rest), then
+    through every point within `OUTLIER_SIGMAS` of those points' own scatter of it."""
+    ellipse = _ellipse_params(points)
+    keep = np.zeros(len(points), dtype=bool)
+    keep[np.argsort(np.abs(_radial(ellipse, points) - 1.0))[:MIN_DISC_RAYS]] = True
+    for _ in range(2):
+        ellipse = _ellipse_params(points[keep])
+        distance = (_radial(ellipse, points) - 1.0) * float(ellipse[1].mean())  # px
+        d = distance[keep]
+        scatter = 1.4826 * float(np.median(np.abs(d - np.median(d))))
+        keep = np.abs(distance) <= max(OUTLIER_SIGMAS * scatter, RAY_STEP_PX)
+        if int(keep.sum()) < MIN_DISC_RAYS:
+            return (
+                f"the disc's outline fits an ellipse on {int(keep.sum())} of {RAYS} rays "
+                f"(fewer than {MIN_DISC_RAYS}: partly hidden or cut off)"
+            )
+    return _ellipse(points[keep])
+
+
+def disc_centre(
+    image: NDArray[np.uint8], colour: MarkColour, centre_px: FloatArray, radius_px: float
+) -> OutlineFit | str:
+    """The centre of a flat disc mark from an ellipse through its outline (module docstring).
+
+    Args:
+        image: (H, W, 3) uint8 RGB.
+        colour: the disc's feature channel (what says the inside is the disc).
+        centre_px: (2,) an approximate centre (the detector's or the tracker's), within
+            about a third of the disc's radius.
+        radius_px: the disc's largest radius in the image, px (its blob's half size).
+
+    Returns:
+        The fit through the outline points kept (`points`; `rms` over the mean semi-axis),
+        or why there is none: not the disc's colour inside, fewer than `MIN_DISC_RAYS`
+        outline points on an ellipse (a disc partly hidden or cut off), or an ellipse not
+        about the given disc.
+    """
+    centre = np.asarray(centre_px, dtype=float)
+    fit: OutlineFit | str = "no outline"
+    for _ in range(2):  # the second pass from the first pass's centre
+        found = _disc_edges(image, centre, radius_px)
+        if isinstance(found, str):
+            return found
+        edges, disc = found
+        pixel = np.clip(np.rint(disc), 0, 255).astype(np.uint8).reshape(1, 1, 3)
+        if int(colour.feature(pixel)[0, 0]) < colour.threshold:
+            return f"no disc: the colour inside is not the {colour.name}'s"
+        points = centre + edges[np.all(np.isfinite(edges), axis=1)]
+        if len(points) < MIN_DISC_RAYS:
+            return (
+                f"the disc's outline found on {len(points)} of {RAYS} rays "
+                f"(fewer than {MIN_DISC_RAYS}: partly hidden or cut off)"
+            )
+        fit = _robust_ellipse(points)
+        if isinstance(fit, str):
+            return fit
+        if not np.all(np.isfinite(fit.centre_px)) or not 0.0 < max(fit.axes_px) < 3 * radius_px:
+            return f"the disc's outline is no ellipse of about {2 * radius_px:.1f} px"
+        if np.linalg.norm(fit.centre_px - np.asarray(centre_px)) > radius_px:
+            return "the disc's outline is centred more than its radius from the given point"
+        centre = fit.centre_px
     return fit
 
 
