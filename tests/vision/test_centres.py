@@ -218,3 +218,71 @@ def test_a_partly_hidden_disc_is_fitted_without_the_hidden_part_or_refused():
     gone = np.full_like(image, 120)  # nothing there at all, and at the border: no crash
     assert isinstance(disc_centre(gone, cyan, start, radius), str)
     assert isinstance(disc_centre(image, cyan, np.array([1.0, 1.0]), radius), str)
+
+
+GREEN = (0.1, 0.75, 0.2)  # the keyed block's frame around the hole (scene.keyed)
+
+
+def _square_frame(theta, yaw, roll, offset, blur=0.0, noise=2.0, seed=0, shape=(110, 130)):
+    """An RGB image of the keyed block's green square frame (9-22 mm from the centre, a
+    dark 7.5 mm hole in it) seen by a 1515 px pinhole 1.5 m away, the plane tilted by
+    `theta` degrees, area-averaged from a supersampled render; and the true image of
+    the square's centre."""
+    from scipy.spatial.transform import Rotation
+
+    h, w = shape
+    f, d = 1515.0, 1500.0
+    turn = Rotation.from_euler("zxz", [roll, theta, yaw], degrees=True).as_matrix()
+    K = np.array([[f, 0, w / 2 + offset[0]], [0, f, h / 2 + offset[1]], [0, 0, 1]])
+    H = K @ np.column_stack([turn[:, 0], turn[:, 1], [0, 0, d]])  # plane (x, y, 1) -> image
+    v, u = np.mgrid[0 : h * SUPER, 0 : w * SUPER]
+    q = np.linalg.inv(H) @ np.stack(
+        [((u + 0.5) / SUPER - 0.5).ravel(), ((v + 0.5) / SUPER - 0.5).ravel(), np.ones(u.size)]
+    )
+    x, y = (q[:2] / q[2]).reshape(2, h * SUPER, w * SUPER)
+    m = np.maximum(np.abs(x), np.abs(y))
+
+    def cover(a):
+        return a.astype(float).reshape(h, SUPER, w, SUPER).mean(axis=(1, 3))[..., None]
+
+    frame, hole = cover((m >= 9) & (m <= 22)), cover(m < 7.5)
+    grey, green, dark = np.array([158.0, 153, 148]), 255 * np.array(GREEN), np.full(3, 25.0)
+    image = (1 - frame - hole) * grey + frame * green + hole * dark
+    if blur > 0:
+        image = cv2.GaussianBlur(image, (0, 0), blur)
+    image += np.random.default_rng(seed).normal(0, noise, (h, w, 1))
+    c = H @ [0.0, 0.0, 1.0]
+    return np.clip(np.rint(image), 0, 255).astype(np.uint8), c[:2] / c[2]
+
+
+@pytest.mark.parametrize("blur", [0.0, 1.5])
+def test_the_square_centre_is_where_the_diagonals_cross_in_perspective(blur):
+    from eyefuse.scene.keyed_world import _centroid
+    from eyefuse.vision.centres import square_centre
+    from eyefuse.vision.features import HueMark
+
+    green = HueMark.of("green", GREEN)
+    rng = np.random.default_rng(1)
+    err, centroid = [], []
+    for k in range(12):
+        angles = rng.uniform(30, 55), rng.uniform(0, 90), rng.uniform(-180, 180)
+        image, true = _square_frame(*angles, rng.uniform(-3, 3, 2), blur, rng.uniform(1, 4), k)
+        blob = detect_mark(image, green)
+        assert blob is not None
+        fit = square_centre(image, green, blob.centre_px, blob.size_px.astype(float))
+        assert not isinstance(fit, str), fit
+        err.append(np.linalg.norm(fit.centre_px - true))
+        centroid.append(
+            np.linalg.norm(_centroid(green, image, blob.centre_px, blob.size_px) - true)
+        )
+    # measured: 0.025 mean (0.093 at most) sharp, 0.050 (0.109) blurred; the feature
+    # centroid 0.245 and 0.234 mean (the perspective of a 22 mm square)
+    assert np.mean(err) < 0.07 and max(err) < 0.15
+    assert np.mean(centroid) > 4 * np.mean(err)
+    image, _ = _square_frame(40.0, 20.0, 10.0, (0.0, 0.0))
+    blob = detect_mark(image, green)
+    assert blob is not None
+    hidden = image.copy()  # half of it behind something grey: refused, not fitted
+    hidden[:, 65:] = (90, 90, 95)
+    why = square_centre(hidden, green, blob.centre_px, blob.size_px.astype(float))
+    assert isinstance(why, str)

@@ -63,7 +63,15 @@ from numpy.typing import NDArray
 from .._optional import import_cv2
 from .features import MarkColour
 
-__all__ = ["BallFit", "OutlineFit", "ball_centre", "disc_centre", "hole_centre", "ray_profiles"]
+__all__ = [
+    "BallFit",
+    "OutlineFit",
+    "ball_centre",
+    "disc_centre",
+    "hole_centre",
+    "ray_profiles",
+    "square_centre",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -210,16 +218,27 @@ robust scatter (1.4826 MAD of their distances, px) is dropped; never closer than
 `RAY_STEP_PX`, the sampling step, below which a point's distance is interpolation."""
 
 
+SURROUND_PX = (2.0, 4.0)
+"""Where a ray's surround is sampled, px beyond the disc's edge as its feature's threshold
+puts it: past the blur's reach (σ up to 1.5 px: the threshold is already outside the
+half-cover point), and near enough the edge that another object a few px away (a ball
+beside the disc) is not taken for what the edge mixes in."""
+
+
 def _disc_edges(
-    image: NDArray[np.uint8], centre_px: FloatArray, radius_px: float, rays: int = RAYS
+    image: NDArray[np.uint8],
+    colour: MarkColour,
+    centre_px: FloatArray,
+    radius_px: float,
+    rays: int = RAYS,
 ) -> tuple[FloatArray, FloatArray] | str:
     """Per ray from `centre_px`, where the disc covers half of the image (the coverage
     model on the colours): with the disc's colour C (the median over all rays within
-    half the radius) and the ray's surround's B (its median from 1.4 r to 1.4 r + 3 px
-    out, past the blurred edge), a pixel covering a fraction a of the disc reads
-    I = B + a (C - B), so a = (I - B)·(C - B) / |C - B|², linear in the image (blur and a
-    pixel's partial cover mix colours linearly; a feature's threshold or clip does not);
-    the outline is the first crossing of a = 1/2 beyond half the radius.
+    half the radius) and the ray's surround's B (its median `SURROUND_PX` beyond where
+    the disc's feature falls below its threshold), a pixel covering a fraction a of the
+    disc reads I = B + a (C - B), so a = (I - B)·(C - B) / |C - B|², linear in the image
+    (blur and a pixel's partial cover mix colours linearly; a feature's threshold or
+    clip does not); the outline is the first crossing of a = 1/2 beyond half the radius.
 
     Returns:
         (rays, 2) offsets of the outline points from `centre_px`, NaN where a ray does not
@@ -228,27 +247,36 @@ def _disc_edges(
     """
     cv2 = import_cv2()
     angles = np.linspace(0.0, 2.0 * np.pi, rays, endpoint=False)
-    radii = np.arange(0.0, 1.4 * radius_px + 4.0, RAY_STEP_PX)
+    radii = np.arange(0.0, 1.5 * radius_px + SURROUND_PX[1] + 2.0, RAY_STEP_PX)
     map_u = (centre_px[0] + np.cos(angles)[:, None] * radii[None]).astype(np.float32)
     map_v = (centre_px[1] + np.sin(angles)[:, None] * radii[None]).astype(np.float32)
     rgb = np.ascontiguousarray(image, dtype=np.float32)
     samples = cv2.remap(rgb, map_u, map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    feature = cv2.remap(
+        np.ascontiguousarray(colour.feature(image), dtype=np.float32),
+        map_u,
+        map_v,
+        cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_REPLICATE,
+    )
     inner = radii < 0.5 * radius_px
-    outer = (radii >= 1.4 * radius_px) & (radii <= 1.4 * radius_px + 3.0)
-    disc = np.median(samples[:, inner].reshape(-1, 3), axis=0)
-    surround = np.median(samples[:, outer], axis=1)  # (rays, 3)
-    contrast = disc[None] - surround
-    power = np.einsum("ij,ij->i", contrast, contrast)
-    typical = float(np.median(power))
-    if not typical > 0.0:
-        return "no disc: its colour is its surround's"
-    cover = np.einsum("ijc,ic->ij", samples - surround[:, None], contrast)
-    cover /= np.where(power > 0.25 * typical, power, np.inf)[:, None]
     first = int(np.flatnonzero(inner)[-1]) + 1
+    disc = np.median(samples[:, inner].reshape(-1, 3), axis=0)
+    window = (np.array(SURROUND_PX) / RAY_STEP_PX).astype(int)
+    surround = np.full((rays, 3), np.nan)
+    for i in range(rays):
+        off = np.flatnonzero(feature[i, first:] < colour.threshold)
+        if off.size and first + off[0] + window[1] < len(radii):
+            k = first + int(off[0])
+            surround[i] = np.median(samples[i, k + window[0] : k + window[1] + 1], axis=0)
+    contrast = disc[None] - surround
+    power = np.einsum("ij,ij->i", contrast, contrast)  # NaN where no surround
+    if not np.isfinite(power).any() or not float(np.nanmedian(power)) > 0.0:
+        return "no disc: its colour is its surround's, or it has no edge"
+    usable = np.isfinite(power) & (power > 0.25 * float(np.nanmedian(power)))
     out = np.full((rays, 2), np.nan)
-    for i, (angle, a) in enumerate(zip(angles, cover, strict=True)):
-        if power[i] <= 0.25 * typical:
-            continue  # something else around it on this ray
+    for i in map(int, np.flatnonzero(usable)):
+        a = (samples[i] - surround[i]) @ contrast[i] / power[i]
         below = np.flatnonzero(a[first:] < 0.5)
         if below.size == 0:
             continue
@@ -257,7 +285,7 @@ def _disc_edges(
             continue
         f = (a[k - 1] - 0.5) / (a[k - 1] - a[k])
         r = radii[k - 1] + f * (radii[k] - radii[k - 1])
-        out[i] = r * np.array([np.cos(angle), np.sin(angle)])
+        out[i] = r * np.array([np.cos(angles[i]), np.sin(angles[i])])
     return out, disc
 
 
@@ -304,7 +332,7 @@ def disc_centre(
     centre = np.asarray(centre_px, dtype=float)
     fit: OutlineFit | str = "no outline"
     for _ in range(2):  # the second pass from the first pass's centre
-        found = _disc_edges(image, centre, radius_px)
+        found = _disc_edges(image, colour, centre, radius_px)
         if isinstance(found, str):
             return found
         edges, disc = found
@@ -326,6 +354,118 @@ def disc_centre(
             return "the disc's outline is centred more than its radius from the given point"
         centre = fit.centre_px
     return fit
+
+
+SQUARE_RAYS = 180
+"""Rays from the approximate centre of a square mark (every 2 degrees)."""
+MIN_SIDE_POINTS = 6
+"""Fewest outline points away from the corners a side's line is fitted through."""
+
+
+def _line(points: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Total-least-squares line through `points` (n, 2): a point on it and its normal."""
+    mean = points.mean(axis=0)
+    _, _, vt = np.linalg.svd(points - mean)
+    return mean, vt[1]
+
+
+def _meet(a: tuple[FloatArray, FloatArray], b: tuple[FloatArray, FloatArray]) -> FloatArray:
+    """The intersection of two lines given as (point, normal)."""
+    n = np.stack([a[1], b[1]])
+    return np.asarray(np.linalg.solve(n, [a[1] @ a[0], b[1] @ b[0]]), dtype=float)
+
+
+def square_centre(
+    image: NDArray[np.uint8], colour: MarkColour, centre_px: FloatArray, size_px: FloatArray
+) -> OutlineFit | str:
+    """The centre of a flat square mark (the keyed block's frame around the hole) from the
+    diagonals of its outer outline: the image of a square's centre is where the diagonals
+    of its image cross, in any perspective (a centre of symmetry, an ellipse's or the
+    centroid's, is off it by about f a² sin θ cos θ / d², 0.16 px for the 22 mm frame at
+    1.5 m and 45°). The outline is where the mark covers half of a pixel on the colours
+    (the coverage model, `disc_centre`) between its colour and its outer surround's; the
+    four sides are lines through the outline points away from the (blurred) corners.
+
+    Args:
+        image: (H, W, 3) uint8 RGB.
+        colour: the mark's feature channel.
+        centre_px: (2,) an approximate centre, within a few px.
+        size_px: (2,) the mark's blob size (width, height), px.
+
+    Returns:
+        The fit (`axes_px`: the diagonals' lengths; `points`: outline points on the four
+        sides; `rms`: their rms distance from the sides over the mean half-diagonal), or
+        why there is none (the outline is no quadrilateral: hidden, cut off).
+    """
+    cv2 = import_cv2()
+    c0 = np.asarray(centre_px, dtype=float)
+    length = 0.75 * float(np.hypot(*size_px)) + 8.0
+    angles = np.linspace(0.0, 2.0 * np.pi, SQUARE_RAYS, endpoint=False)
+    radii = np.arange(0.0, length, RAY_STEP_PX)
+    direction = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    map_u = (c0[0] + direction[:, :1] * radii[None]).astype(np.float32)
+    map_v = (c0[1] + direction[:, 1:] * radii[None]).astype(np.float32)
+    rgb = np.ascontiguousarray(image, dtype=np.float32)
+    samples = cv2.remap(rgb, map_u, map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    feature = cv2.remap(
+        np.ascontiguousarray(colour.feature(image), dtype=np.float32),
+        map_u,
+        map_v,
+        cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_REPLICATE,
+    )
+    on = feature >= colour.threshold
+    if on.sum() < SQUARE_RAYS:
+        return "the square's colour is not around the given point"
+    mark = np.median(samples[on], axis=0)
+    gap = int(np.ceil(3.0 / RAY_STEP_PX))  # the surround from 3 px past the mark's last pixel
+    points = []
+    for i in range(SQUARE_RAYS):
+        last = np.flatnonzero(on[i])
+        if last.size == 0 or last[-1] + 2 * gap >= len(radii):
+            continue
+        k = int(last[-1])
+        surround = np.median(samples[i, k + gap : k + 2 * gap], axis=0)
+        contrast = mark - surround
+        power = float(contrast @ contrast)
+        if power <= 0.0:
+            continue
+        a = (samples[i, : k + 2 * gap] - surround) @ contrast / power
+        above = np.flatnonzero(a >= 0.5)
+        if above.size == 0 or above[-1] + 1 >= len(a):
+            continue
+        m = int(above[-1])
+        f = (a[m] - 0.5) / (a[m] - a[m + 1])
+        points.append(c0 + (radii[m] + f * RAY_STEP_PX) * direction[i])
+    if len(points) < 4 * MIN_SIDE_POINTS:
+        return f"the square's outline found on {len(points)} of {SQUARE_RAYS} rays"
+    pts = np.array(points)
+    hull = cv2.convexHull(pts.astype(np.float32))
+    corners = cv2.approxPolyDP(hull, 0.04 * cv2.arcLength(hull, True), True).reshape(-1, 2)
+    if len(corners) != 4:
+        return f"the square's outline has {len(corners)} corners, not 4"
+    lines = []
+    on_sides = 0
+    for i in range(4):
+        a, b = corners[i].astype(float), corners[(i + 1) % 4].astype(float)
+        side = b - a
+        t = (pts - a) @ side / float(side @ side)
+        normal = np.array([-side[1], side[0]]) / float(np.linalg.norm(side))
+        near = (t > 0.2) & (t < 0.8) & (np.abs((pts - a) @ normal) < 0.1 * np.linalg.norm(side))
+        if near.sum() < MIN_SIDE_POINTS:
+            return f"a side of the square's outline has {int(near.sum())} points"
+        lines.append(_line(pts[near]))
+        on_sides += int(near.sum())
+    quad = np.array([_meet(lines[i - 1], lines[i]) for i in range(4)])
+    diagonals = (quad[0], (quad[2] - quad[0])), (quad[1], (quad[3] - quad[1]))
+    normals = [np.array([-d[1], d[0]]) / np.linalg.norm(d) for _, d in diagonals]
+    centre = _meet((diagonals[0][0], normals[0]), (diagonals[1][0], normals[1]))
+    if not np.all(np.isfinite(centre)) or np.linalg.norm(centre - c0) > 0.5 * min(size_px):
+        return "the square's diagonals cross away from the given point"
+    half = 0.5 * np.array([np.linalg.norm(d) for _, d in diagonals])
+    distances = np.min(np.abs(np.stack([(pts - p0) @ n for p0, n in lines])), axis=0)
+    rms = float(np.sqrt(np.mean(distances**2))) / float(half.mean())
+    return OutlineFit(centre, 2 * half, on_sides, rms)
 
 
 BALL_RAYS = 90
