@@ -120,6 +120,33 @@ def test_a_hidden_point_is_invalid_alone(keyed_world):
     assert ok[j, 0] and ok[j, 2] and ok[j, 3:].all()  # every other point still is
 
 
+def test_the_block_marks_are_centred_on_their_outlines(keyed_world):
+    """Each camera's block marks from their outlines (the median of the first frames'
+    fits) lie within 0.15 px of the true images of their slabs' middles; the template's
+    points (cut at the feature centroid) are the fallback where no frame fitted."""
+    from eyefuse.scene.keyed import MARK_CENTRE_MM, mark_layout_mm
+    from eyefuse.scene.keyed_goal import target_pixels
+    from eyefuse.scene.keyed_world import OUTLINE_FRAMES
+
+    w = keyed_world
+    for _ in range(3):
+        w.observe_points()
+    px, count = w.target_centres()
+    assert count.max() <= OUTLINE_FRAMES
+    fitted = count > 0
+    assert fitted.sum(axis=1).max() == 3 and fitted.any(axis=1).sum() >= 2
+    centres = (
+        np.asarray(w.config.hole_mm)
+        + (mark_layout_mm() - [0.0, 0.0, MARK_CENTRE_MM]) @ w.target_rotation.T
+    )
+    for j, k in zip(*np.nonzero(fitted), strict=True):
+        true = w.project_true(int(j), centres)[k]
+        assert np.linalg.norm(px[j, k] - true) < 0.15, (j, k, px[j, k], true)
+    used, seen = target_pixels(w)
+    np.testing.assert_array_equal(used[fitted], px[fitted])
+    assert np.isfinite(used[seen]).all()
+
+
 def _place_at(w, position_mm, R_task):
     """Put the arm at rest at a tool pose (test set-up, through the IK)."""
     R_world = R_TASK @ R_task

@@ -43,6 +43,7 @@ __all__ = [
     "HOLE_DEPTH_MM",
     "HOLE_HALF_MM",
     "MARK_ARM_MM",
+    "MARK_CENTRE_MM",
     "MAX_TILT_DEG",
     "MAX_YAW_DEG",
     "PEG_HALF_MM",
@@ -55,6 +56,7 @@ __all__ = [
     "keyed_assets",
     "mark_layout_mm",
     "sample_block_pose",
+    "target_layout_mm",
     "tool_xml",
 ]
 
@@ -82,6 +84,11 @@ MAX_YAW_DEG = 45.0
 """The block is turned about the vertical by up to this, degrees."""
 MAX_TILT_DEG = 15.0
 """The block is tilted by up to this, degrees."""
+MARK_CENTRE_MM = 0.3
+"""The block's marks' outline centres above its top face, mm: the middle of their 0.6 mm
+slabs (`block_xml`), where a camera's view of the slab's side puts the outline's centre
+(`scene.keyed_world`; measured on 8 runs' first frames: the outline centres lie 0.11 px
+mean from the true images of the slabs' middles, 0.26 px from the face's)."""
 _FLANGE_TO_TOOL_M = 0.150
 """The tool point (the orange ball) along the flange's z, m: 65 mm below the tool's cube,
 where cameras above the arm still see it (at 110 mm the cube hid it from the third)."""
@@ -99,6 +106,14 @@ def mark_layout_mm() -> FloatArray:
     angles = np.deg2rad(MARK_ANGLES_DEG)
     arms = MARK_ARM_MM * np.stack([np.cos(angles), np.sin(angles), np.zeros(2)], axis=1)
     return np.vstack([np.zeros(3), arms])
+
+
+def target_layout_mm() -> FloatArray:
+    """(3, 3) the block's track points as their outlines' centres are, in the target's
+    frame, mm: `mark_layout_mm()` `MARK_CENTRE_MM` above the top face (its z points into
+    the block), so that a layout fitted to them has its origin at the hole's centre on
+    the face."""
+    return mark_layout_mm() - np.array([0.0, 0.0, MARK_CENTRE_MM])
 
 
 _TOOL = (

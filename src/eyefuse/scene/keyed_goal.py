@@ -20,7 +20,7 @@ from ..core.selfcal.pose import (
     target_pose,
 )
 from ..errors import ConfigError
-from .keyed import goal_offset_mm
+from .keyed import goal_offset_mm, target_layout_mm
 
 if TYPE_CHECKING:
     from .keyed_world import KeyedWorld
@@ -29,7 +29,6 @@ __all__ = [
     "DEFAULT_PERSPECTIVE",
     "FEED_FORWARD_MAX_DEG",
     "FIT_LEVEL",
-    "TARGET_FRAMES",
     "Perspective",
     "calibrated_goal",
     "calibrated_target",
@@ -46,11 +45,6 @@ turn, `orientation_config`)."""
 FIT_LEVEL = 0.99
 """The χ² test of a refinement's rigid fit (`fitting_best`): a fit beyond this quantile
 of its noise's distribution is one the pixel noise does not explain."""
-TARGET_FRAMES = 8
-"""The target's points for `calibrated_target`: the median of their first 8 frames (the
-start and its test moves). Later frames are taken with the tool over the target, whose
-arms and balls hide parts of the discs: in three saved runs a disc was tracked up to 4 px
-off there (0.05-0.3 px in the first frames)."""
 
 
 class Perspective(StrEnum):
@@ -102,7 +96,7 @@ def calibrated_target(world: KeyedWorld) -> TargetPose:
     centres = np.array([((c.width - 1) / 2, (c.height - 1) / 2) for c in world.config.cameras])
     calibrations = calibrate_from_poses(points, tool_px, tool_ok, centres_px=centres)
     px, seen = target_pixels(world)
-    return target_pose(calibrations, px, seen, world.layout_mm)
+    return target_pose(calibrations, px, seen, target_layout_mm())
 
 
 def turn_towards(world: KeyedWorld, rotation: FloatArray) -> FloatArray:
@@ -123,18 +117,17 @@ def turn_towards(world: KeyedWorld, rotation: FloatArray) -> FloatArray:
 
 
 def target_pixels(world: KeyedWorld) -> tuple[FloatArray, NDArray[np.bool_]]:
-    """(J, K, 2) each camera's target points, the median of the first `TARGET_FRAMES`
-    frames that saw them (NaN where none did), and (J, K) where some did."""
-    seen = np.stack([o.target_valid[0] for o in world.observations])
-    px = np.stack([o.target_px[0] for o in world.observations])
-    J, K = seen.shape[1:]
-    out = np.full((J, K, 2), np.nan)
-    for j in range(J):
-        for k in range(K):
-            first = np.flatnonzero(seen[:, j, k])[:TARGET_FRAMES]
-            if first.size:
-                out[j, k] = np.median(px[first, j, k], axis=0)
-    return out, np.asarray(seen.any(axis=0), dtype=bool)
+    """(J, K, 2) each camera's target points, and (J, K) where it has them: each point's
+    outline centre, the median of its first frames' fits (`KeyedWorld.target_centres`;
+    NaN, and not had, where no frame's fit was kept: not seen, or partly hidden).
+
+    Before 2026-12-25 the points were the median of the tracked points in the first 8
+    frames: the templates' points, cut at each mark's feature centroid in the marking
+    image, 0.2-0.3 px off the true images for the frame around the hole (perspective),
+    0.05-0.3 px for the discs, and up to 5 px for a disc marked while partly hidden
+    (docs/orientation.md, "The block's marks on their outlines")."""
+    px, count = world.target_centres()
+    return px, np.asarray(count > 0, dtype=bool)
 
 
 def fitting_best(pose: TargetPose, earlier: TargetPose | None) -> TargetPose:
@@ -142,7 +135,7 @@ def fitting_best(pose: TargetPose, earlier: TargetPose | None) -> TargetPose:
     block's layout worse than the pixel noise explains and worse than the earlier one.
 
     Every calibration triangulates the same pixels (`target_pixels`: the first frames'
-    median), so a change of the fit is the camera models' alone. The test is the fit's
+    outline centres), so a change of the fit is the camera models' alone. The test is the fit's
     χ² against its own noise: K rms² / σ_X² (σ_X from each camera's estimated pixel
     noise, `core.selfcal.pose.noise_rms_mm`) against χ²(3K − 6)'s `FIT_LEVEL` quantile.
     More frames usually calibrate better, and a fit that the noise explains is kept even

@@ -2,7 +2,9 @@
 
 B = 1 run, J rendered cameras, K = 3 track points on the tool and on the block
 (`scene.keyed`), each point marked by its hue in the first image that shows it whole
-and then tracked by its own template, with its own validity. The robot moves the tool
+and then tracked by its own template, with its own validity. The block's marks are also
+centred on their outlines in the first `OUTLINE_FRAMES` frames that track them
+(`target_centres`, for the calibrated goal: `keyed_goal.target_pixels`). The robot moves the tool
 point (task frame, mm) and turns the tool about it (a rotation vector in the tool's
 frame, degrees) through `Arm.move_by(..., orientation=R)`; it reports its position and
 orientation from its joint encoders. Ground truth (`tool_true_mm`, `target_rotation`,
@@ -17,6 +19,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
+from ..vision.centres import OutlineFit, disc_centre, hole_centre, square_centre
 from ..vision.detect import detect_mark
 from ..vision.features import HueMark
 from ..vision.marks import MAX_TARGET_HOLE_OFFSET, TARGET_SEARCH_PX
@@ -40,10 +43,16 @@ from .world import ArmScene, InsertionResult, MarkingError
 if TYPE_CHECKING:
     from .config import SceneConfig
 
-__all__ = ["KeyedWorld"]
+__all__ = ["MIN_DISC_AREA", "OUTLINE_FRAMES", "KeyedWorld"]
 
 FloatArray = NDArray[np.float64]
 Image = NDArray[np.uint8]
+
+OUTLINE_FRAMES = 8
+"""Frames in which each of the block's marks is centred on its outline, from its first
+tracked frame on (`KeyedWorld.target_centres`): the start and its test moves. Later
+frames are taken with the tool over the block, whose arms and balls hide parts of the
+discs (a disc was tracked up to 4 px off there in three saved runs)."""
 
 
 def _centroid(
@@ -63,12 +72,66 @@ def _centroid(
     return np.array([(f * u).sum() / total, (f * v).sum() / total])
 
 
+MIN_DISC_AREA = 0.5
+"""A disc's outline whose ellipse is smaller than this share of the largest disc ellipse
+its camera fitted is refused (`KeyedWorld.target_centres`): both discs are 9 mm on the
+block's face, so perspective makes their images differ by about 20 % in area (±10 % in
+distance at 1.3 m and more); one much smaller is partly hidden (the peg and an arm in
+front of it at the start: a sliver fitted 5 px off in one run)."""
+
+
+def _outline_centre(
+    colour: HueMark, image: Image, centre: FloatArray, size: NDArray[np.int64], frame: bool
+) -> OutlineFit | str:
+    """A flat mark's centre from its outline in a patch about `centre`.
+
+    A disc: its ellipse's centre (`vision.centres.disc_centre`). The frame around the
+    hole: the mean of where the diagonals of its outer outline cross (`square_centre`:
+    exact in perspective, but the outline is long and its far corners blur) and of the
+    centre of an ellipse through its inner outline (`hole_centre`: the inner square is
+    small, so its symmetric centre's perspective bias is too, but it borders the hole,
+    whose walls a camera sees on one side only); either alone where the other is
+    refused. Measured on the first frames of 8 runs (3 cameras each) against the true
+    images of the slab's middle: outer 0.13 px mean, inner 0.11, their mean 0.077.
+
+    Each centre is the image of the middle of the mark's 0.6 mm slab
+    (`scene.keyed.MARK_CENTRE_MM`): a camera sees the slab's side that faces it, so
+    the outline is the top face's on the far side and the bottom face's on the near one.
+    """
+    half = int(np.ceil(1.5 * max(size))) + 10
+    c = np.rint(centre).astype(int)
+    h, w = image.shape[:2]
+    u0, v0 = max(c[0] - half, 0), max(c[1] - half, 0)
+    patch = np.ascontiguousarray(image[v0 : min(c[1] + half + 1, h), u0 : min(c[0] + half + 1, w)])
+    origin = np.array([u0, v0], dtype=float)
+    at = centre - origin
+    if frame:
+        outer = square_centre(patch, colour, at, size.astype(float))
+        inner = hole_centre(colour.feature(patch), at, float(max(size)) / 2)
+        if isinstance(outer, str) or isinstance(inner, str):
+            fit = inner if isinstance(outer, str) else outer
+        else:
+            fit = OutlineFit(
+                (outer.centre_px + inner.centre_px) / 2, outer.axes_px, outer.points, outer.rms
+            )
+    else:
+        fit = disc_centre(patch, colour, at, float(max(size)) / 2)
+    if isinstance(fit, str):
+        return fit
+    return OutlineFit(fit.centre_px + origin, fit.axes_px, fit.points, fit.rms)
+
+
 class _PointTracker:
-    """One track point in one camera: marked when first seen whole, then tracked."""
+    """One track point in one camera: marked when first seen whole, then tracked; a flat
+    (static) mark is also centred on its outline in its first `OUTLINE_FRAMES` tracked
+    frames (`centres`; `refused`: why a frame gave none)."""
 
     def __init__(self, colour: HueMark, tracking: TrackerConfig, static: bool, ring: bool):
         self.colour, self.tracking, self.static, self.ring = colour, tracking, static, ring
         self.tracker: TemplateTracker | None = None
+        self.size = np.zeros(2, dtype=np.int64)
+        self.centres: list[OutlineFit] = []
+        self.refused: list[str] = []
 
     def track(self, image: Image) -> tuple[FloatArray, bool]:
         if self.tracker is None:
@@ -86,8 +149,16 @@ class _PointTracker:
                 self.tracker = TemplateTracker(
                     image, centre, blob.size_px, self.colour, self.tracking, search
                 )
+                self.size = np.asarray(blob.size_px, dtype=np.int64)
             return np.full(2, np.nan), False  # it counts from the next frame on
         result = self.tracker.track(image)
+        tried = len(self.centres) + len(self.refused)
+        if result.valid and self.static and tried < OUTLINE_FRAMES:
+            fit = _outline_centre(self.colour, image, result.position_px, self.size, self.ring)
+            if isinstance(fit, str):
+                self.refused.append(fit)
+            else:
+                self.centres.append(fit)
         return (result.position_px if result.valid else np.full(2, np.nan)), result.valid
 
 
@@ -164,6 +235,31 @@ class KeyedWorld(ArmScene):
                 px[j, k], ok[j, k] = point.track(image)
         self.times.track_s += time.perf_counter() - t0
         return px, ok, images
+
+    def target_centres(self) -> tuple[FloatArray, NDArray[np.int64]]:
+        """The block's marks centred on their outlines: (J, K, 2) each camera's median
+        of its first `OUTLINE_FRAMES` tracked frames' outline centres (NaN where no frame
+        gave one: not seen, refused, or a disc partly hidden: `MIN_DISC_AREA`), and
+        (J, K) how many frames gave one. The block and the cameras do not move: the
+        median averages the image noise and drops a minority of frames with something
+        in front of the mark."""
+        K, J = self.n_points, self.n_cameras
+        px = np.full((J, K, 2), np.nan)
+        count = np.zeros((J, K), dtype=np.int64)
+        for j in range(J):
+            marks = self._points[j][K:]
+            areas = [[float(np.prod(f.axes_px)) for f in m.centres] for m in marks]
+            largest = max((a for k in range(1, K) for a in areas[k]), default=0.0)
+            for k, point in enumerate(marks):
+                kept = [
+                    f.centre_px
+                    for f, area in zip(point.centres, areas[k], strict=True)
+                    if k == 0 or area >= MIN_DISC_AREA * largest
+                ]
+                if kept:
+                    px[j, k] = np.median(np.stack(kept), axis=0)
+                    count[j, k] = len(kept)
+        return px, count
 
     def observe_points(self) -> PointsObservation:
         """Render every camera and track every point in each image."""
