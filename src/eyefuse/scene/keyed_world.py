@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from ..vision.centres import OutlineFit, disc_centre, hole_centre, square_centre
+from ..vision.centres import OutlineFit, ball_centre, disc_centre, hole_centre, square_centre
 from ..vision.detect import detect_mark
 from ..vision.features import HueMark
 from ..vision.marks import MAX_TARGET_HOLE_OFFSET, TARGET_SEARCH_PX
@@ -124,14 +124,25 @@ def _outline_centre(
 class _PointTracker:
     """One track point in one camera: marked when first seen whole, then tracked; a flat
     (static) mark is also centred on its outline in its first `OUTLINE_FRAMES` tracked
-    frames (`centres`; `refused`: why a frame gave none)."""
+    frames (`centres`; `refused`: why a frame gave none); a ball, with `ball`, on its
+    outline in every frame (`ball_frames`: frames from the outline, from the template)."""
 
-    def __init__(self, colour: HueMark, tracking: TrackerConfig, static: bool, ring: bool):
+    def __init__(
+        self,
+        colour: HueMark,
+        tracking: TrackerConfig,
+        static: bool,
+        ring: bool,
+        ball: bool = False,
+    ):
         self.colour, self.tracking, self.static, self.ring = colour, tracking, static, ring
+        self.ball = ball
         self.tracker: TemplateTracker | None = None
         self.size = np.zeros(2, dtype=np.int64)
+        self.radius_px = 0.0
         self.centres: list[OutlineFit] = []
         self.refused: list[str] = []
+        self.ball_frames = [0, 0]
 
     def track(self, image: Image) -> tuple[FloatArray, bool]:
         if self.tracker is None:
@@ -150,6 +161,7 @@ class _PointTracker:
                     image, centre, blob.size_px, self.colour, self.tracking, search
                 )
                 self.size = np.asarray(blob.size_px, dtype=np.int64)
+                self.radius_px = float(max(blob.size_px)) / 2
             return np.full(2, np.nan), False  # it counts from the next frame on
         result = self.tracker.track(image)
         tried = len(self.centres) + len(self.refused)
@@ -159,6 +171,13 @@ class _PointTracker:
                 self.refused.append(fit)
             else:
                 self.centres.append(fit)
+        if result.valid and self.ball:
+            ball = ball_centre(image, self.colour, result.position_px, self.radius_px)
+            if not isinstance(ball, str):
+                self.ball_frames[0] += 1
+                self.radius_px = ball.radius_px
+                return ball.centre_px, True
+            self.ball_frames[1] += 1
         return (result.position_px if result.valid else np.full(2, np.nan)), result.valid
 
 
@@ -172,6 +191,13 @@ class KeyedWorld(ArmScene):
         block: the block's pose.
         rng: the image noise (camera j draws from the j-th child, as `SceneWorld`).
         tracking: the template trackers' parameters.
+        tool_outline: the tool's balls centred on their outlines in every frame
+            (`vision.centres.ball_centre`, its threshold model on the hue feature, seeded
+            by the template's point; the template's point where it is refused); False:
+            the template's point (before 2026-12-25). Measured at the goal pose of 4 runs:
+            0.20-0.29 px mean from the true images, the templates 0.28-0.34 (cut at the
+            start pose, they drift as the tool turns); the blurred and the distorted
+            camera stay near 0.3 px, the sharp one falls from 0.08-0.27 to 0.01-0.22.
 
     Raises:
         MarkingError: fewer than two cameras see the tool point and the target point in
@@ -184,6 +210,7 @@ class KeyedWorld(ArmScene):
         block: BlockPose,
         rng: np.random.Generator,
         tracking: TrackerConfig | None = None,
+        tool_outline: bool = True,
     ) -> None:
         hole_w = task_to_world(config.hole_mm, config.task_origin_mm)
         xml = build_mjcf(
@@ -198,7 +225,7 @@ class KeyedWorld(ArmScene):
         """The tool point (3,) and orientation (3, 3) the encoders gave at each observation."""
         tracking = tracking or TrackerConfig()
         self._points = [
-            [_PointTracker(c, tracking, False, False) for c in TOOL_COLOURS]
+            [_PointTracker(c, tracking, False, False, tool_outline) for c in TOOL_COLOURS]
             + [_PointTracker(c, tracking, True, k == 0) for k, c in enumerate(TARGET_COLOURS)]
             for _ in range(config.n_cameras)
         ]
