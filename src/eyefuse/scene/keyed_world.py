@@ -2,9 +2,10 @@
 
 B = 1 run, J rendered cameras, K = 3 track points on the tool and on the block
 (`scene.keyed`), each point marked by its hue in the first image that shows it whole
-and then tracked by its own template, with its own validity. The block's marks are also
-centred on their outlines in the first `OUTLINE_FRAMES` frames that track them
-(`target_centres`, for the calibrated goal: `keyed_goal.target_pixels`). The robot moves the tool
+and then tracked by its own template, with its own validity. Each tool ball's point is
+moved onto its outline in every frame (`tool_outline`); the block's marks are centred on
+their outlines in the first `OUTLINE_FRAMES` frames that track them (`target_centres`,
+for the calibrated goal: `keyed_goal.target_pixels`). The robot moves the tool
 point (task frame, mm) and turns the tool about it (a rotation vector in the tool's
 frame, degrees) through `Arm.move_by(..., orientation=R)`; it reports its position and
 orientation from its joint encoders. Ground truth (`tool_true_mm`, `target_rotation`,
