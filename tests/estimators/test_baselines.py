@@ -113,3 +113,57 @@ def test_the_oracles_gauss_newton_step_never_raises_on_a_singular_or_broken_syst
     N[2] = np.nan  # run 1: singular (a camera of weight 0), run 2: garbage
     step = calibrated._solve(N, np.ones((3, 3)))
     np.testing.assert_allclose(step, [[0.5] * 3, [0.0] * 3, [0.0] * 3])
+
+
+def _oracle_runs(B: int, poses: bool, seed: int = 5) -> tuple[np.ndarray, np.ndarray]:
+    """The accumulating oracle on B runs of one geometry (two cameras 30° apart at 1 m,
+    σ = 2 px): with `poses`, the tool first seen alone at 10 poses (`test_poses`), then
+    12 frames of tool and target, the tool 85 mm from the target, then 1.2 mm for eleven.
+    Returns p̂ − p (B, 3) after the last frame and the calibrated bound's covariance
+    (3, 3) for the same frames."""
+    from eyefuse.bounds import calibrated_bound
+    from eyefuse.core.estimators import Frame
+    from eyefuse.experiments.beyond.selfcal import arc_cameras
+
+    cams = arc_cameras(2, 1000.0, 30.0)
+    rig, noise, rng = CameraRig(cams), 2.0, np.random.default_rng(seed)
+    target = np.array([10.0, -20.0, 5.0])
+    poses_mm = rng.uniform(-60, 60, (10, 3)) + np.array([120.0, 0.0, 40.0])  # from the target
+    approach = np.array([[80.0, 0, 30.0]] + [[1.0, 0.5, -0.5]] * 11)  # each frame's m - g
+    est = CalibratedTriangulation(cams)
+    est.reset(B, 2)
+    est.new_test_moves(np.zeros((B, 4, 3)), 50 * np.eye(3), np.zeros((B, 3)), np.zeros((B, 2, 2)))
+
+    def seen(X: np.ndarray) -> np.ndarray:
+        px, _ = rig.project(np.broadcast_to(X, (B, 3)))
+        return px + rng.normal(0, noise, px.shape)
+
+    if poses:  # relative to where the first frame is taken
+        offsets = np.stack([np.broadcast_to(q - approach[0], (B, 3)) for q in poses_mm])
+        est.test_poses(offsets, np.stack([seen(target + q) for q in poses_mm]),
+                       np.ones((10, B, 2), bool))  # fmt: skip
+    for k, a in enumerate(approach):
+        moved = np.broadcast_to(a - approach[max(k - 1, 0)], (B, 3))
+        frame = Frame(np.zeros((B, 4)), seen(target + a), seen(target), np.ones((B, 2)), moved)
+        estimate = est.update(frame)
+    error = estimate.error_mm - approach[-1]
+    _, A = rig.project(target + np.concatenate([poses_mm[: 10 * poses], approach]))
+    _, A_target = rig.project(target[None])
+    bound = calibrated_bound(A_target, A[None], np.array([len(approach)], float), noise)
+    return error, bound[0, 0]
+
+
+@pytest.mark.parametrize("poses", [True, False])
+def test_the_calibrated_oracle_reaches_its_bound(poses):
+    """The maximum-likelihood oracle: unbiased, and the spread of p̂ over 3000 runs is the
+    calibrated Cramér–Rao bound for the same frames (within Monte Carlo error: the trace
+    of a sample covariance of 3000 runs is within about 3 % of its expectation), with and
+    without the tool-only poses; the poses make it better."""
+    error, bound = _oracle_runs(3000, poses)
+    cov = np.cov(error.T)
+    assert np.all(np.abs(error.mean(axis=0)) < 4 * np.sqrt(np.diag(cov) / 3000))
+    ratio = np.trace(cov) / np.trace(bound)
+    assert 0.92 < ratio < 1.08
+    if poses:
+        without, _ = _oracle_runs(3000, False)
+        assert np.trace(np.cov(without.T)) > 1.1 * np.trace(cov)

@@ -1,16 +1,25 @@
 """Baseline: the calibrated oracle, triangulation with the TRUE cameras.
 
-Position-based servoing with perfect calibration: every frame, the tool and goal images
-are triangulated with the simulator's true pinhole cameras (linear DLT start, then
-Gauss–Newton on the reprojection error), giving X̂ (B, 3) mm with information
-Λ = Σ_j w_j A_jᵀ A_j / σ² (A_j = ∂π_j/∂X, px/mm). With `accumulate` (the default) the
-oracle also uses that the target is static and the robot's moves are known, which makes
-it the maximum-likelihood estimate whose limit is the calibrated Cramér–Rao bound:
+Position-based servoing with perfect calibration. With `accumulate` (the default) the
+oracle uses that the target is static and the robot's moves are known, and is the
+maximum-likelihood estimate, whose limit is the calibrated Cramér–Rao bound
+(`bounds.calibrated_bound`, for the same frames):
 
-    ô = Λ_o⁻¹ Σ_k Λ_m(k) (X̂_m(k) − c_k),   ĝ = Λ_g⁻¹ Σ_k Λ_g(k) X̂_g(k),   p̂ = ô + c_n − ĝ.
+- the tool is at o + c_k in frame k (c_k the known moves, o unknown), also at every
+  test-move (and calibration-tour) pose `test_poses` hands over, so
+      ô = argmin Σ_k Σ_j w_j ‖x_kj − π_j(ô + c_k)‖²,
+  Gauss–Newton over all the tool's frames every frame (from the last ô);
+- the target is the same point every frame, so the mean of its images per camera
+  (`StaticTarget`) is a sufficient statistic: ĝ triangulates b̂_j with weights w_j N_j;
+- p̂ = ô + c_n − ĝ, Cov = σ̂² (Λ_o⁻¹ + Λ_g⁻¹), Λ = Σ w Aᵀ A at the solutions.
 
-Without it, p̂ = X̂_m − X̂_g of the current frame (classic PBVS). It needs cameras
-without lens distortion (k1 = 0). The only controller in eyefuse that sees true cameras.
+Without it, p̂ = X̂_m − X̂_g of the current frame (classic PBVS), each triangulated (linear
+DLT start, then Gauss–Newton on the reprojection error). It needs cameras without lens
+distortion (k1 = 0). The only controller in eyefuse that sees true cameras.
+
+(Until 2026-12-24 the accumulating oracle fused each frame's triangulations weighted by
+their information at the noisy estimates and ignored the test-move poses; docs/selfcal.md
+says what the change did in `reproduce selfcal`.)
 """
 
 from __future__ import annotations
@@ -120,26 +129,32 @@ class CalibratedTriangulation(Estimator):
 
     Args:
         cameras: the world's true cameras, in the world's order.
-        accumulate: fuse all frames using the static target and the known moves.
+        accumulate: the maximum-likelihood fusion of all frames (module docstring).
         prior_noise_px: σ₀ for the covariance before the target scatter tells, px.
+        iterations: Gauss–Newton steps per frame.
     """
 
     def __init__(
-        self, cameras: Sequence[PinholeCamera], accumulate: bool = True, prior_noise_px: float = 2.0
+        self,
+        cameras: Sequence[PinholeCamera],
+        accumulate: bool = True,
+        prior_noise_px: float = 2.0,
+        iterations: int = 3,
     ) -> None:
         self.rig = CameraRig(cameras)
         self.accumulate = accumulate
         self.prior_noise_px = prior_noise_px
+        self.iterations = iterations
 
     def reset(self, n_runs: int, n_cameras: int) -> None:
         super().reset(n_runs, n_cameras)
         B = n_runs
         self.c = np.zeros((B, 3))  # commanded moves since the first frame, mm
-        self.info_o = np.zeros((B, 3, 3))
-        self.eta_o = np.zeros((B, 3))
-        self.info_g = np.zeros((B, 3, 3))
-        self.eta_g = np.zeros((B, 3))
         self.target = StaticTarget(B, n_cameras, self.prior_noise_px)
+        self._at: list[np.ndarray] = []  # the tool's frames: c_k (B, 3),
+        self._px: list[np.ndarray] = []  # its images (B, J, 2) (0 where unseen),
+        self._w: list[np.ndarray] = []  # and their weights (B, J)
+        self._offset_mm: np.ndarray | None = None  # ô: the tool at c = 0
         self._tool_mm: np.ndarray | None = None  # last estimates: the next Gauss-Newton start
         self._goal_mm: np.ndarray | None = None
 
@@ -153,28 +168,65 @@ class CalibratedTriangulation(Estimator):
         if self._tool_mm is not None:
             self._tool_mm = self._tool_mm + moved_mm
 
+    def test_poses(self, offsets_mm: np.ndarray, tool_px: np.ndarray, valid: np.ndarray) -> None:
+        for offset, px, seen in zip(offsets_mm, tool_px, valid, strict=True):
+            self._add_tool(self.c + offset, px, np.asarray(seen, dtype=float))
+
+    def _add_tool(self, at_mm: np.ndarray, px: np.ndarray, weights: np.ndarray) -> None:
+        ok = (weights > 0) & np.isfinite(px).all(axis=-1) & np.isfinite(at_mm).all(-1)[:, None]
+        self._at.append(np.where(np.isfinite(at_mm), at_mm, 0.0))
+        self._px.append(np.where(ok[..., None], px, 0.0))
+        self._w.append(np.where(ok, weights, 0.0))
+
     def update(self, frame: Frame) -> Estimate:
         self.c = self.c + frame.moved_mm
         self.target.add(frame.goal_px, frame.weights)
-        tool_start = None if self._tool_mm is None else self._tool_mm + frame.moved_mm
-        goal_start = self._goal_mm
-        Xm, Im = triangulate(self.rig, frame.tool_px, frame.weights, start_mm=tool_start)
-        Xg, Ig = triangulate(self.rig, frame.goal_px, frame.weights, start_mm=goal_start)
-        if self.accumulate:
-            self.info_o += Im
-            self.eta_o += np.einsum("bik,bk->bi", Im, Xm - self.c)
-            self.info_g += Ig
-            self.eta_g += np.einsum("bik,bk->bi", Ig, Xg)
-            Io, Ig = self.info_o, self.info_g
-            o = np.linalg.solve(Io + _RIDGE * np.eye(3), self.eta_o[..., None])[..., 0]
-            g = np.linalg.solve(Ig + _RIDGE * np.eye(3), self.eta_g[..., None])[..., 0]
-            p = o + self.c - g
-            self._tool_mm, self._goal_mm = o + self.c, g
-        else:
-            Io, p = Im, Xm - Xg
+        if not self.accumulate:
+            tool_start = None if self._tool_mm is None else self._tool_mm + frame.moved_mm
+            Xm, Io = triangulate(self.rig, frame.tool_px, frame.weights, start_mm=tool_start)
+            Xg, Ig = triangulate(self.rig, frame.goal_px, frame.weights, start_mm=self._goal_mm)
+            p = Xm - Xg
             self._tool_mm, self._goal_mm = Xm, Xg
+        else:
+            self._add_tool(self.c, frame.tool_px, frame.weights)
+            o, Io = self._tool_offset(frame)
+            seen = (frame.weights > 0) & (self.target.count > 0)
+            weights = np.where(seen, frame.weights * self.target.count, 0.0)
+            Xg, Ig = triangulate(
+                self.rig, self.target.mean_px, weights, self.iterations, self._goal_mm
+            )
+            self._offset_mm, self._goal_mm = o, Xg
+            self._tool_mm = o + self.c
+            p = self._tool_mm - Xg
         eye = _RIDGE * np.eye(3)
         cov = (np.linalg.inv(Io + eye) + np.linalg.inv(Ig + eye)) * self.target.noise_var_px2[
             :, None, None
         ]
         return Estimate.from_error(p, self.D, cov)
+
+    def _tool_offset(self, frame: Frame) -> tuple[np.ndarray, np.ndarray]:
+        """ô (B, 3) by Gauss–Newton over every tool frame kept, and its Λ_o (B, 3, 3)."""
+        at, x, w = np.stack(self._at, 1), np.stack(self._px, 1), np.stack(self._w, 1)
+        if self._offset_mm is None:  # start: this frame's triangulation
+            Xm, _ = triangulate(self.rig, frame.tool_px, frame.weights)
+            o = np.where(np.isfinite(Xm), Xm, 0.0) - self.c
+        else:
+            o = self._offset_mm
+        info, g = self._normal_equations(o, at, x, w)
+        for _ in range(self.iterations):
+            o = o + _solve(info + _RIDGE * np.eye(3), g)
+            info, g = self._normal_equations(o, at, x, w)
+        return o, info
+
+    def _normal_equations(
+        self, o: np.ndarray, at: np.ndarray, x: np.ndarray, w: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Σ w AᵀA (B, 3, 3) and Σ w Aᵀ r (B, 3) of the tool at o + c_k, frames (B, K)."""
+        B, K = at.shape[:2]
+        px, A = self.rig.project((o[:, None] + at).reshape(-1, 3))
+        px, A = px.reshape(B, K, -1, 2), A.reshape(B, K, -1, 2, 3)
+        good = np.isfinite(px).all(-1) & np.isfinite(A).all((-1, -2))
+        A = np.where(good[..., None, None], A, 0.0)
+        Aw = A * np.where(good, w, 0.0)[..., None, None]
+        r = np.where(good[..., None], x - np.nan_to_num(px), 0.0)
+        return np.einsum("bkjui,bkjuv->biv", Aw, A), np.einsum("bkjui,bkju->bi", Aw, r)
