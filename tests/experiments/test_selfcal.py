@@ -44,6 +44,29 @@ def test_a_block_and_its_row() -> None:
         block["residual"]["selfcal"][50].mean()
     )
     assert 0.0 <= row["selfcal_pinhole_at_end"] <= 1.0
+    best = row["done"]["best_affine"]
+    paired = block["residual"]["selfcal"][50] - block["residual"][best][50]
+    assert row["done"]["paired_minus_best_affine_mm"] == pytest.approx(paired.mean())
+
+
+def test_the_bounds_are_for_the_frames_selfcal_is_given() -> None:
+    """The tour's six tool-only corners lower both bounds (the calibrated one by about 5 %
+    after 10 frames here); without the new arguments the bounds are `compare`'s (the
+    settings' s, four tool-only frames)."""
+    from eyefuse.experiments.beyond.compare import _bounds
+    from eyefuse.experiments.paper.settings import REPRODUCED
+    from eyefuse.sim import sample_scenario
+
+    cameras = sc.arc_cameras(2, 1000.0, 30.0)
+    scenario = sample_scenario(5, np.random.default_rng(3), sc.travel_mm(1000.0), 50.0)
+    args = (cameras, scenario.start, scenario.target, 2.0, REPRODUCED, (10, 50))
+    plain, explicit = _bounds(*args), _bounds(*args, gain=REPRODUCED.gain, tour=False)
+    toured = _bounds(*args, tour=True)  # more information: never a higher bound
+    for k in (0, 1):
+        for n in (10, 50):
+            np.testing.assert_array_equal(plain[k][n], explicit[k][n])
+            assert np.all(toured[k][n] <= plain[k][n])
+    assert np.all(toured[1][10] < 0.99 * plain[1][10])
 
 
 def test_registered_and_writes_its_files(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

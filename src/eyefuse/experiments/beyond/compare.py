@@ -38,6 +38,7 @@ import numpy as np
 from ...baselines.calibrated import CameraRig
 from ...bounds import affine_bound, calibrated_bound, mean_distance, nominal_offsets
 from ...core.estimators import Estimate, Estimator, EstimatorWrapper, Frame
+from ...core.selfcal.motions import spread_moves
 from ...core.status import Status
 from ...core.termination import Termination
 from ...errors import ConfigError
@@ -140,13 +141,23 @@ def _bounds(
     noise: float,
     settings: PaperSettings,
     ns: tuple[int, ...],
+    gain: float | None = None,
+    tour: bool = False,
 ) -> tuple[dict[int, np.ndarray], dict[int, np.ndarray]]:
-    """Affine and calibrated mean-distance bounds (n -> (B,), mm) for one group of runs."""
+    """Affine and calibrated mean-distance bounds (n -> (B,), mm) for one group of runs.
+
+    The tool-only frames are the four test-move poses, and with `tour` also the six
+    corners of the calibration tour (`ServoConfig.calibration_moves`, no workspace box);
+    the iteration frames follow the noise-free approach at `gain` (default the settings'
+    s): the frames the estimator is given."""
     rig = CameraRig(cameras)
     D = np.eye(3) * settings.test_move_mm
     B = start.shape[0]
     after = start + D.sum(axis=1) - target
-    tests, offsets = nominal_offsets(after, D, settings.gain, MOVES)
+    tests, offsets = nominal_offsets(after, D, settings.gain if gain is None else gain, MOVES)
+    if tour:
+        corners = after[:, None] + np.cumsum(spread_moves(D), axis=0)[None]
+        tests = np.concatenate([tests, corners], axis=1)
     _, A = rig.project(target)
     cov_a = affine_bound(A, tests, offsets, noise)
     positions = target[:, None] + np.concatenate([tests, offsets], axis=1)

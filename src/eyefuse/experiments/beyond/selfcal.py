@@ -13,21 +13,26 @@ at 70 px/mm, no distortion (the oracle needs none). Each run starts `travel(d)` 
 min(375 mm, 0.3 d) from its target (the paper's 375 mm, shortened so that cameras half a
 metre away keep the tool in front of them), targets uniform in a cube of half-width
 min(50 mm, 0.05 d); test moves 50 mm along x, y, z; every method at its own gain where
-its registration names one (`km-rls-s1` and `selfcal` s = 1), else the reproduced s;
-50 correction moves, no early stop, health monitor off, common random numbers (each
-run's own streams, `experiments.streams`). Every method makes the calibration tour after
-the test moves (`ServoConfig.calibration_moves`): `selfcal` needs it, the others do not
+its registration names one (`km-rls-s1` and `selfcal` s = 1), the calibrated oracle at
+`selfcal`'s (its reference), else the reproduced s; 50 correction moves, no early stop,
+health monitor off, common random numbers (each run's own streams, `experiments.streams`).
+Every method makes the calibration tour after the test moves
+(`ServoConfig.calibration_moves`): `selfcal` needs it, the others but the oracle do not
 use its frames, and so every method sees the same noise frame for frame (without it the
 tour's extra frames shifted `selfcal`'s noise against the others', which moved the
 comparison by 2-7 % at 200 runs by chance alone). Residual: the simulator's true
-‖m − g‖ after n moves (as `compare`). Bounds: `compare`'s (the noise-free approach, four
-tool-only test frames, so for `selfcal`, which uses the tour's six more, they are a
-little high).
+‖m − g‖ after n moves (as `compare`). Bounds: for the frames `selfcal` is given (and
+the oracle uses): the noise-free approach at `selfcal`'s s = 1, tool-only frames at the
+four test poses and the tour's six corners (`compare._bounds(..., tour=True)`; until
+2026-12-25 they were `compare`'s, four tool-only frames at s = 0.425). The affine bound
+is for the same frames, which the affine estimators here do not use.
 
 Per cell and method: mean (and standard error) and 95th percentile residual after 10, 20,
 50 moves; for `selfcal` the share of runs in pinhole mode at the end and the median move
 of the switch. The issue's criterion per cell: d̄50(selfcal) ≤ 1.1 CRB_cal(50) and
-d̄50(selfcal) ≤ the best affine estimator's d̄50.
+d̄50(selfcal) ≤ the best affine estimator's d̄50 (the means); beside it, the paired mean
+of selfcal − best affine per run with its standard error, which tells a difference from
+the cell's noise (every method sees the same noise frame for frame).
 """
 
 from __future__ import annotations
@@ -99,12 +104,18 @@ def arc_cameras(n: int, distance_mm: float, baseline_deg: float) -> list[Pinhole
     return cameras
 
 
+def _gain(method: str) -> float:
+    """The method's own s where its registration names one; the oracle at `selfcal`'s (it is
+    the reference for `selfcal`); else the reproduced s."""
+    own = method_spec("selfcal" if method == "calibrated" else method).gain
+    return own if own is not None else REPRODUCED.gain
+
+
 def _config(method: str) -> ServoConfig:
-    own = method_spec(method).gain
     D = REPRODUCED.test_move_mm * np.eye(3)
     return ServoConfig(
         test_moves_mm=tuple(tuple(float(v) for v in row) for row in D.T),  # type: ignore[misc]
-        gain=own if own is not None else REPRODUCED.gain,
+        gain=_gain(method),
         termination=Termination((), MOVES),
         health=None,
         calibration_moves=True,  # every method: the same frames, so the same noise
@@ -138,8 +149,9 @@ def run_block(
             extra["switched_at"] = np.asarray(estimator.switched_at, dtype=float)  # type: ignore[attr-defined]
     settings = REPRODUCED
     affine, calibrated = _bounds(
-        cameras, scenario.start, scenario.target, cell.noise_px, settings, CHECKPOINTS
-    )
+        cameras, scenario.start, scenario.target, cell.noise_px, settings, CHECKPOINTS,
+        gain=_gain("selfcal"), tour=True,
+    )  # fmt: skip
     return {"residual": residual, "seconds": seconds, "affine": affine,
             "calibrated": calibrated, **extra}  # fmt: skip
 
@@ -152,6 +164,7 @@ class _Tally:
         self.d = {m: {n: Mean() for n in CHECKPOINTS} for m in methods}
         self.p95 = {m: Quantile(runs, 0.95) for m in methods}
         self.bound = {k: {n: Mean() for n in CHECKPOINTS} for k in ("affine", "calibrated")}
+        self.paired = {m: Mean() for m in AFFINE if m in methods and "selfcal" in methods}
         self.pinhole = Mean()
         self.switch = Quantile(runs)
         self.seconds = dict.fromkeys(methods, 0.0)
@@ -170,6 +183,8 @@ class _Tally:
         for k in ("affine", "calibrated"):
             for n in CHECKPOINTS:
                 self.bound[k][n].add(block[k][n], keep)
+        for m, paired in self.paired.items():
+            paired.add(block["residual"]["selfcal"][MOVES] - block["residual"][m][MOVES], keep)
         if "pinhole_at_end" in block:
             self.pinhole.add(block["pinhole_at_end"].astype(float), keep)
             switched = block["switched_at"]
@@ -204,6 +219,8 @@ class _Tally:
                 "best_affine": best,
                 "selfcal_over_best_affine": d50["selfcal"] / d50[best],
                 "not_worse_than_affine": bool(d50["selfcal"] <= d50[best]),
+                "paired_minus_best_affine_mm": self.paired[best].mean,
+                "paired_se_mm": self.paired[best].se,
             }
         return out
 
@@ -264,7 +281,8 @@ def _flat(row: dict[str, Any]) -> dict[str, Any]:
 
 
 def _text(rows: list[dict[str, Any]], elapsed: float) -> str:
-    header = ["d mm", "base°", "J", "σ", *METHODS, "CRB aff", "CRB cal", "sc/cal", "sc/aff", "pin%"]
+    header = ["d mm", "base°", "J", "σ", *METHODS, "CRB aff", "CRB cal", "sc/cal", "sc/aff",
+              "sc-aff mm", "± se", "pin%"]  # fmt: skip
     table = []
     for r in rows:
         m, b, d = r["methods"], r["bounds"], r["done"]
@@ -272,7 +290,7 @@ def _text(rows: list[dict[str, Any]], elapsed: float) -> str:
             r["distance_mm"], r["baseline_deg"], r["cameras"], r["noise_px"],
             *(m[x]["d_mean"]["50"] for x in METHODS), b["affine"]["50"], b["calibrated"]["50"],
             d["selfcal_over_calibrated_bound"], d["selfcal_over_best_affine"],
-            100 * r["selfcal_pinhole_at_end"],
+            d["paired_minus_best_affine_mm"], d["paired_se_mm"], 100 * r["selfcal_pinhole_at_end"],
         ])  # fmt: skip
     within = sum(r["done"]["within_1_1"] for r in rows)
     better = sum(r["done"]["not_worse_than_affine"] for r in rows)
