@@ -50,23 +50,37 @@ def test_a_block_and_its_row() -> None:
 
 
 def test_the_bounds_are_for_the_frames_selfcal_is_given() -> None:
-    """The tour's six tool-only corners lower both bounds (the calibrated one by about 5 %
-    after 10 frames here); without the new arguments the bounds are `compare`'s (the
-    settings' s, four tool-only frames)."""
-    from eyefuse.experiments.beyond.compare import _bounds
+    """More tool-only frames lower both bounds (the calibrated one by about 5 % after 10
+    frames here); the nominal test-move poses given explicitly are the default (`compare`'s
+    bounds), and the poses the servo hands over are the test moves' four and the tour's
+    six, the last where the first frame is taken."""
+    from eyefuse.bounds import nominal_offsets
+    from eyefuse.experiments.beyond.compare import TruePositions, _bounds
     from eyefuse.experiments.paper.settings import REPRODUCED
-    from eyefuse.sim import sample_scenario
+    from eyefuse.methods import make_estimator
+    from eyefuse.servo import servo
+    from eyefuse.sim import SimWorld, sample_scenario
 
     cameras = sc.arc_cameras(2, 1000.0, 30.0)
-    scenario = sample_scenario(5, np.random.default_rng(3), sc.travel_mm(1000.0), 50.0)
+    rng = np.random.default_rng(3)
+    scenario = sample_scenario(5, rng, sc.travel_mm(1000.0), 50.0)
+    after = scenario.start + 50.0 - scenario.target  # after +50 mm along x, y and z
+    tests, _ = nominal_offsets(after, 50.0 * np.eye(3), REPRODUCED.gain, sc.MOVES)
     args = (cameras, scenario.start, scenario.target, 2.0, REPRODUCED, (10, 50))
-    plain, explicit = _bounds(*args), _bounds(*args, gain=REPRODUCED.gain, tour=False)
-    toured = _bounds(*args, tour=True)  # more information: never a higher bound
+    plain, explicit = _bounds(*args), _bounds(*args, tool_only_mm=tests)
+    more = _bounds(*args, tool_only_mm=np.concatenate([tests, tests + 40.0], axis=1))
     for k in (0, 1):
         for n in (10, 50):
             np.testing.assert_array_equal(plain[k][n], explicit[k][n])
-            assert np.all(toured[k][n] <= plain[k][n])
-    assert np.all(toured[1][10] < 0.99 * plain[1][10])
+            assert np.all(more[k][n] <= plain[k][n])
+    assert np.all(more[1][10] < 0.99 * plain[1][10])
+
+    world = SimWorld(cameras, scenario, 0.0, rng)
+    recorder = TruePositions(make_estimator("calibrated", cameras=cameras), world)
+    servo(world, recorder, sc._config("calibrated"))
+    assert len(recorder.poses) == 10
+    np.testing.assert_allclose(recorder.poses[0] - scenario.target, tests[:, 0], atol=1e-9)
+    np.testing.assert_allclose(recorder.poses[-1], recorder.positions[0], atol=1e-9)
 
 
 def test_registered_and_writes_its_files(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

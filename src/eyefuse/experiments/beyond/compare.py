@@ -38,7 +38,6 @@ import numpy as np
 from ...baselines.calibrated import CameraRig
 from ...bounds import affine_bound, calibrated_bound, mean_distance, nominal_offsets
 from ...core.estimators import Estimate, Estimator, EstimatorWrapper, Frame
-from ...core.selfcal.motions import spread_moves
 from ...core.status import Status
 from ...core.termination import Termination
 from ...errors import ConfigError
@@ -107,12 +106,18 @@ class CellResult:
 
 class TruePositions(EstimatorWrapper):
     """Evaluation only: hands every call on to `inner` and notes the simulator's true tool
-    position (B, 3) mm each time a frame is estimated, i.e. after 0, 1, 2, ... moves."""
+    position (B, 3) mm each time a frame is estimated, i.e. after 0, 1, 2, ... moves, and
+    at every tool-only pose the estimator is told of (`poses`, from `test_poses`)."""
 
     def __init__(self, inner: Estimator, world: SimWorld) -> None:
         super().__init__(inner)
         self.world = world
         self.positions: list[np.ndarray] = []
+        self.poses: list[np.ndarray] = []
+
+    def test_poses(self, offsets_mm: np.ndarray, tool_px: np.ndarray, valid: np.ndarray) -> None:
+        self.poses += list(self.world.tool[None] + offsets_mm)  # the robot reports the truth
+        super().test_poses(offsets_mm, tool_px, valid)
 
     def update(self, frame: Frame) -> Estimate:
         self.positions.append(self.world.tool.copy())
@@ -142,22 +147,21 @@ def _bounds(
     settings: PaperSettings,
     ns: tuple[int, ...],
     gain: float | None = None,
-    tour: bool = False,
+    tool_only_mm: np.ndarray | None = None,
 ) -> tuple[dict[int, np.ndarray], dict[int, np.ndarray]]:
     """Affine and calibrated mean-distance bounds (n -> (B,), mm) for one group of runs.
 
-    The tool-only frames are the four test-move poses, and with `tour` also the six
-    corners of the calibration tour (`ServoConfig.calibration_moves`, no workspace box);
-    the iteration frames follow the noise-free approach at `gain` (default the settings'
-    s): the frames the estimator is given."""
+    The iteration frames follow the noise-free approach at `gain` (default the settings'
+    s); the tool-only frames are `tool_only_mm` (B, T, 3), the tool's offsets from the
+    target where the estimator was told of it alone (`TruePositions.poses`, each taken
+    as seen by every camera), by default the four nominal test-move poses."""
     rig = CameraRig(cameras)
     D = np.eye(3) * settings.test_move_mm
     B = start.shape[0]
     after = start + D.sum(axis=1) - target
     tests, offsets = nominal_offsets(after, D, settings.gain if gain is None else gain, MOVES)
-    if tour:
-        corners = after[:, None] + np.cumsum(spread_moves(D), axis=0)[None]
-        tests = np.concatenate([tests, corners], axis=1)
+    if tool_only_mm is not None:
+        tests = tool_only_mm
     _, A = rig.project(target)
     cov_a = affine_bound(A, tests, offsets, noise)
     positions = target[:, None] + np.concatenate([tests, offsets], axis=1)

@@ -22,10 +22,12 @@ use its frames, and so every method sees the same noise frame for frame (without
 tour's extra frames shifted `selfcal`'s noise against the others', which moved the
 comparison by 2-7 % at 200 runs by chance alone). Residual: the simulator's true
 ‖m − g‖ after n moves (as `compare`). Bounds: for the frames `selfcal` is given (and
-the oracle uses): the noise-free approach at `selfcal`'s s = 1, tool-only frames at the
-four test poses and the tour's six corners (`compare._bounds(..., tour=True)`; until
-2026-12-25 they were `compare`'s, four tool-only frames at s = 0.425). The affine bound
-is for the same frames, which the affine estimators here do not use.
+the oracle uses): the noise-free approach at `selfcal`'s s = 1, the tool alone at every
+pose the servo hands over (`TruePositions.poses`: the four test-move poses, four more
+for each round of longer test moves where a run's H was too noisy (every run of the batch
+is seen again then, the others where they stand), the tour's six corners), until
+2026-12-25 `compare`'s (four tool-only frames at s = 0.425). The affine bound is for the
+same frames, which the affine estimators here do not use.
 
 Per cell and method: mean (and standard error) and 95th percentile residual after 10, 20,
 50 moves; for `selfcal` the share of runs in pinhole mode at the end and the median move
@@ -148,9 +150,11 @@ def run_block(
             extra["pinhole_at_end"] = mode[-1] == 1 if len(mode) else np.zeros(len(runs), bool)
             extra["switched_at"] = np.asarray(estimator.switched_at, dtype=float)  # type: ignore[attr-defined]
     settings = REPRODUCED
+    # every method is told of the same tool-only poses (they come before any correction)
+    alone = np.stack(recorder.poses, axis=1) - scenario.target[:, None]
     affine, calibrated = _bounds(
         cameras, scenario.start, scenario.target, cell.noise_px, settings, CHECKPOINTS,
-        gain=_gain("selfcal"), tour=True,
+        gain=_gain("selfcal"), tool_only_mm=alone,
     )  # fmt: skip
     return {"residual": residual, "seconds": seconds, "affine": affine,
             "calibrated": calibrated, **extra}  # fmt: skip
