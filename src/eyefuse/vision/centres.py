@@ -56,6 +56,7 @@ opening (`scene.mjcf.TARGET_MARK_CENTRE_MM`); the scene accounts for that in the
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -106,6 +107,16 @@ def ray_profiles(
     image = np.ascontiguousarray(feature, dtype=np.float32)
     profiles = cv2.remap(image, map_u, map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     return angles, radii, profiles
+
+
+def _colour_profiles(
+    image: NDArray[np.uint8], colour: MarkColour, centre_px: FloatArray, length_px: float, rays: int
+) -> tuple[FloatArray, FloatArray, NDArray[np.float32], NDArray[np.float32]]:
+    """`ray_profiles` of the image's colours (rays, S, 3) and of `colour`'s feature
+    (rays, S) along the same rays: angles, radii, colours, feature."""
+    angles, radii, samples = ray_profiles(image, centre_px, length_px, rays)
+    _, _, feature = ray_profiles(colour.feature(image), centre_px, length_px, rays)
+    return angles, radii, samples, feature
 
 
 @dataclass(frozen=True)
@@ -245,20 +256,8 @@ def _disc_edges(
         cross or its surround differs from the disc less than half the median surround
         does (something else there); and C (3,). Or why there is no disc.
     """
-    cv2 = import_cv2()
-    angles = np.linspace(0.0, 2.0 * np.pi, rays, endpoint=False)
-    radii = np.arange(0.0, 1.5 * radius_px + SURROUND_PX[1] + 2.0, RAY_STEP_PX)
-    map_u = (centre_px[0] + np.cos(angles)[:, None] * radii[None]).astype(np.float32)
-    map_v = (centre_px[1] + np.sin(angles)[:, None] * radii[None]).astype(np.float32)
-    rgb = np.ascontiguousarray(image, dtype=np.float32)
-    samples = cv2.remap(rgb, map_u, map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    feature = cv2.remap(
-        np.ascontiguousarray(colour.feature(image), dtype=np.float32),
-        map_u,
-        map_v,
-        cv2.INTER_LINEAR,
-        borderMode=cv2.BORDER_REPLICATE,
-    )
+    length = 1.5 * radius_px + SURROUND_PX[1] + 2.0
+    angles, radii, samples, feature = _colour_profiles(image, colour, centre_px, length, rays)
     inner = radii < 0.5 * radius_px
     first = int(np.flatnonzero(inner)[-1]) + 1
     disc = np.median(samples[:, inner].reshape(-1, 3), axis=0)
@@ -286,7 +285,7 @@ def _disc_edges(
         f = (a[k - 1] - 0.5) / (a[k - 1] - a[k])
         r = radii[k - 1] + f * (radii[k] - radii[k - 1])
         out[i] = r * np.array([np.cos(angles[i]), np.sin(angles[i])])
-    return out, disc
+    return out, cast(FloatArray, disc)  # float32, as OpenCV samples it
 
 
 def _robust_ellipse(points: FloatArray) -> OutlineFit | str:
@@ -397,23 +396,10 @@ def square_centre(
         sides; `rms`: their rms distance from the sides over the mean half-diagonal), or
         why there is none (the outline is no quadrilateral: hidden, cut off).
     """
-    cv2 = import_cv2()
     c0 = np.asarray(centre_px, dtype=float)
     length = 0.75 * float(np.hypot(*size_px)) + 8.0
-    angles = np.linspace(0.0, 2.0 * np.pi, SQUARE_RAYS, endpoint=False)
-    radii = np.arange(0.0, length, RAY_STEP_PX)
+    angles, radii, samples, feature = _colour_profiles(image, colour, c0, length, SQUARE_RAYS)
     direction = np.stack([np.cos(angles), np.sin(angles)], axis=1)
-    map_u = (c0[0] + direction[:, :1] * radii[None]).astype(np.float32)
-    map_v = (c0[1] + direction[:, 1:] * radii[None]).astype(np.float32)
-    rgb = np.ascontiguousarray(image, dtype=np.float32)
-    samples = cv2.remap(rgb, map_u, map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    feature = cv2.remap(
-        np.ascontiguousarray(colour.feature(image), dtype=np.float32),
-        map_u,
-        map_v,
-        cv2.INTER_LINEAR,
-        borderMode=cv2.BORDER_REPLICATE,
-    )
     on = feature >= colour.threshold
     if on.sum() < SQUARE_RAYS:
         return "the square's colour is not around the given point"
@@ -440,6 +426,7 @@ def square_centre(
     if len(points) < 4 * MIN_SIDE_POINTS:
         return f"the square's outline found on {len(points)} of {SQUARE_RAYS} rays"
     pts = np.array(points)
+    cv2 = import_cv2()
     hull = cv2.convexHull(pts.astype(np.float32))
     corners = cv2.approxPolyDP(hull, 0.04 * cv2.arcLength(hull, True), True).reshape(-1, 2)
     if len(corners) != 4:
