@@ -367,6 +367,12 @@ def main() -> int:
     args = parser.parse_args()
     if args.light_client_of:
         return _light_client(args.light_client_of, 600.0)
+    if args.runs < 1:
+        parser.error(f"--runs {args.runs}: expected at least 1 round")
+    if args.browser_with_servo and args.servo_cpu is None:
+        parser.error("--browser-with-servo: only with --servo-cpu N (which CPU is the servo's)")
+    if args.light_client and args.no_browser:
+        parser.error("--light-client replaces the browser: not with --no-browser")
     if not 0 <= args.robot_pace <= 100:
         parser.error(f"--robot-pace {args.robot_pace:g}: expected a factor in [0, 100]")
     cpus = os.cpu_count() or 1
