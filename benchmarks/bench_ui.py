@@ -451,10 +451,11 @@ def main() -> int:
     rounds = [sorted(runs[k : k + 2], key=lambda r: r["with_page"]) for k in range(0, len(runs), 2)]
     paired = [w["per_frame_ms"] / wo["per_frame_ms"] - 1 for wo, w in rounds]
     paired_mean = float(np.mean(paired))
-    paired_se = float(np.std(paired, ddof=1) / np.sqrt(len(paired))) if len(paired) > 1 else 0.0
+    paired_se = float(np.std(paired, ddof=1) / np.sqrt(len(paired))) if len(paired) > 1 else None
+    spread = f" ± {100 * paired_se:.1f} %" if paired_se is not None else " (one round: no error)"
     print(
-        f"  paired over the {len(paired)} rounds: {100 * paired_mean:+.1f} % ± "
-        f"{100 * paired_se:.1f} % (mean ± standard error of with/without - 1)"
+        f"  paired over the {len(paired)} rounds: {100 * paired_mean:+.1f} %{spread} "
+        "(mean ± standard error of with/without - 1)"
     )
     publish = table["with"]["status_publish_us_per_frame"]
     print(
