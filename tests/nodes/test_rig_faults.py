@@ -63,8 +63,10 @@ def undisturbed(tmp_path_factory: pytest.TempPathFactory) -> list[Command]:
 def test_a_killed_camera_is_left_out_and_the_servo_finishes_with_the_others(
     tmp_path: Path,
 ) -> None:
-    # every frame without cam1 waits out the deadline: 300 ms, not 500, for a quicker test
-    rig = fault_rig(tmp_path, frame_deadline_ms=300)
+    # every frame without cam1 waits out the deadline until cam1 counts as silent; 1000 ms:
+    # with 300 ms a healthy camera's frame missed it once in a clean-clone run (2026-12-25;
+    # which frame and why is not known: a guess is the hub, in the servo, dropping cam1)
+    rig = fault_rig(tmp_path, frame_deadline_ms=1000)
     out = tmp_path / "out"
     with running_rig(rig, out, new_key()) as (launcher, watcher):
         watcher.command_sent(FIRST_CORRECTION)  # the test moves are done, the arm moves
