@@ -185,20 +185,10 @@ def _light_client(url: str, seconds: float) -> int:
     return 0
 
 
-def _run(
-    with_page: bool,
-    browser: bool,
-    seed: int,
-    work: Path,
-    browser_nice: int = 0,
-    image_rate_hz: float = 5.0,
-    servo_cpu: int | None = None,
-    robot_pace: float = 0.0,
-    browser_idle: bool = False,
-    light_client: bool = False,
-    browser_with_servo: bool = False,
-) -> dict[str, Any]:
-    """One run of the rig; the servo's figures from its summary.json."""
+def _run(with_page: bool, args: argparse.Namespace, work: Path) -> dict[str, Any]:
+    """One run of the rig as the command line `args` sets it up; the servo's figures from
+    its summary.json."""
+    servo_cpu, light_client = args.servo_cpu, args.light_client
     servo_cpus = None if servo_cpu is None else {servo_cpu}
     rig_cpus = None if servo_cpu is None else set(range(os.cpu_count() or 1)) - {servo_cpu}
     out = work / f"{'with' if with_page else 'without'}-{time.monotonic_ns()}"
@@ -206,11 +196,11 @@ def _run(
     if not with_page:
         servo_args += ("--no-status",)
     rig = SimulatedRig(
-        seed=seed,
+        seed=args.seed,
         endpoint=free_endpoint(),
         servo_args=servo_args,
-        camera_args=("--image-rate", f"{image_rate_hz:g}" if with_page else "1"),
-        robot_args=("--scene-pace", f"{robot_pace:g}"),
+        camera_args=("--image-rate", f"{args.image_rate:g}" if with_page else "1"),
+        robot_args=("--scene-pace", f"{args.robot_pace:g}"),
     )
     key = new_key()
     with ExitStack() as stack:
@@ -242,14 +232,16 @@ def _run(
             stack.callback(_end, client)
             browser_pids = [client.pid]
             _pin(browser_pids, rig_cpus, servo_cpu is not None)
-        elif with_page and browser:
+        elif with_page and not args.no_browser:
             page = _browser(stack, work)
             page.goto(server.url)
             page.wait_for_selector(".tile")
             browser_pids = _browser_pids([launcher.nodes["servo"].process.pid, *rig_pids])
-            for pid in browser_pids if browser_nice else ():
-                os.setpriority(os.PRIO_PROCESS, pid, browser_nice)
-            _pin(browser_pids, servo_cpus if browser_with_servo else rig_cpus, browser_idle)
+            for pid in browser_pids if args.browser_nice else ():
+                os.setpriority(os.PRIO_PROCESS, pid, args.browser_nice)
+            _pin(
+                browser_pids, servo_cpus if args.browser_with_servo else rig_cpus, args.browser_idle
+            )
         if not with_page:  # no status: wait for the servo's log line instead
             log = out / "logs" / "servo.log"
             while "waiting for the operator" not in log.read_text(errors="replace"):
@@ -391,19 +383,7 @@ def main() -> int:
             # ABBA: every other round runs "with" first, so that what the second run of a
             # round gains (warm caches, a settled machine) does not count for one side
             for with_page in (False, True) if i % 2 == 0 else (True, False):
-                run = _run(
-                    with_page,
-                    not args.no_browser,
-                    args.seed,
-                    Path(tmp),
-                    args.browser_nice,
-                    args.image_rate,
-                    args.servo_cpu,
-                    args.robot_pace,
-                    args.browser_idle,
-                    args.light_client,
-                    args.browser_with_servo,
-                )
+                run = _run(with_page, args, Path(tmp))
                 runs.append(run)
                 print(
                     f"run {i + 1} {'with   ' if with_page else 'without'}: {run['status']} "
