@@ -188,7 +188,15 @@ def check_position(position: object, B: int) -> FloatArray:
 
 @runtime_checkable
 class World(Protocol):
-    """What the servo loop talks to: a simulator, a physics scene or a real robot."""
+    """What the servo loop talks to: a simulator, a physics scene or a real robot.
+
+    A world may also tell whether its robot can make a move before it is asked to:
+    `can_move(delta_mm, active) -> (B,) bool` (its joint limits, singularities; nothing
+    moves), and a `PoseWorld` `can_rotate(rotvec_deg, active)` for its turns. The servo
+    then makes a test move the other way round where the robot cannot make it one way
+    (as where the workspace box allows only one: `servo.test_moves`); a world without
+    them is taken to reach every move inside the box.
+    """
 
     @property
     def n_runs(self) -> int:

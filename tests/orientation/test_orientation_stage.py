@@ -11,6 +11,7 @@ from eyefuse.core.orientation import (
     contrasts,
     helmert,
 )
+from eyefuse.core.orientation.offset import FixedGoal
 from eyefuse.core.status import Status
 from eyefuse.core.termination import Progress, Termination
 from eyefuse.errors import ConfigError
@@ -158,3 +159,58 @@ def test_relative_turn_matches_scipy():
     tiny = Rotation.from_rotvec(np.tile([1e-9, 0.0, 0.0], (1, 1)))
     np.testing.assert_allclose(relative_turn_deg(np.eye(3)[None], tiny.as_matrix()),
                                tiny.as_rotvec(degrees=True), atol=1e-15)  # fmt: skip
+
+
+def test_a_turn_the_robot_cannot_make_is_made_the_other_way():
+    """A wrist that cannot turn positively about the tool's x (a joint limit): the x test
+    turn goes the other way round and the stage still puts the frames together."""
+    rng = np.random.default_rng(3)
+    scenario = sample_pose_scenario(20, rng, position_error_mm=5.0, rotation_error_deg=30.0)
+    world = PoseSimWorld(_parallel_cameras(), scenario, axis_marks(), 0.0, rng)
+    turns = []
+    turn = world.rotate
+
+    def rotate(rotvec, active):
+        turns.append(np.array(rotvec))
+        turn(rotvec, active)
+
+    world.rotate = rotate
+    world.can_rotate = lambda rotvec, active: ~(rotvec[:, 0] > 0) | ~active
+    result = servo(
+        OrientationView(world), rotation_rls(), orientation_config(20.0, gain=0.5, health=None)
+    )
+    np.testing.assert_allclose(turns[0], np.tile([-20.0, 0.0, 0.0], (20, 1)))
+    assert np.all(result.status == Status.MAX_ITERATIONS)
+    assert world.orientation_error_deg().max() < 0.05
+
+
+class _HiddenArms(FixedGoal):
+    """The tool's track points 1 and 2 hidden from every camera: no contrast is seen."""
+
+    def observe_points(self):
+        p = self.world.observe_points()
+        hidden = np.array(p.tool_valid, bool)
+        hidden[:, :, 1:] = False
+        return type(p)(p.tool_px, p.target_px, hidden, p.target_valid)
+
+
+def test_a_refinement_whose_test_turns_determine_nothing_leaves_the_stage_before():
+    """The refinement's test turns see no contrast (RankDeficientError in every run): the
+    tool turns back to where that stage began and the poses end as without it."""
+    ends = []
+    for refine in (None, True):
+        rng = np.random.default_rng(11)
+        scenario = sample_pose_scenario(5, rng, position_error_mm=40.0, rotation_error_deg=20.0)
+        world = PoseSimWorld(_parallel_cameras(), scenario, axis_marks(), 0.0, rng)
+        position = ServoConfig(termination=Termination((), 30), gain=0.5, health=None)
+        ls = lambda: make_estimator("paper-ls")  # noqa: E731
+        hide = lambda w: _HiddenArms(w, np.zeros((5, 3, 3, 2)), np.zeros((5, 3, 3), bool))  # noqa: E731
+        result = pose_servo(
+            world, ls, ls, position, orientation_config(20.0, gain=0.5, health=None),
+            refine_orientation=hide if refine else None, refinements=2,
+        )  # fmt: skip
+        assert result.n_orientation == 1 and len(result.stages) == 3
+        assert ("does not determine" in result.unrefined) == bool(refine)
+        ends.append((world.tool_rotation.as_matrix(), world.tool.copy()))
+    np.testing.assert_allclose(ends[1][0], ends[0][0], atol=1e-9)
+    np.testing.assert_allclose(ends[1][1], ends[0][1], atol=1e-6)

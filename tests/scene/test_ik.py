@@ -86,3 +86,19 @@ def test_unreachable_tool_pose_is_a_clear_error(world):
     with pytest.raises(IKError, match="cannot reach") as info:
         world.arm.ik(np.array([1.6, 0.0, 0.2]), Q_SEED)
     assert info.value.remaining_mm > 500
+
+
+def test_a_move_is_asked_about_before_it_is_made(world):
+    """`can_move_by` runs the move's own inverse kinematics and moves nothing; the scene
+    world answers per run, in the task frame, and True for a run that does not move."""
+    arm = world.arm
+    q, ctrl = world.data.qpos.copy(), world.data.ctrl.copy()
+    assert arm.can_move_by(np.array([0.01, 0.0, -0.01]))
+    assert not arm.can_move_by(np.array([2.0, 0.0, 0.0]))  # 2 m: out of reach
+    turned = arm.orientation @ np.diag([1.0, -1.0, -1.0])  # the peg pointing up
+    assert not arm.can_move_by(np.zeros(3), orientation=turned)
+    np.testing.assert_array_equal(world.data.qpos, q)
+    np.testing.assert_array_equal(world.data.ctrl, ctrl)
+    assert world.can_move(np.array([[0.0, 0.0, 10.0]]), np.array([True])).tolist() == [True]
+    assert world.can_move(np.array([[3000.0, 0.0, 0.0]]), np.array([True])).tolist() == [False]
+    assert world.can_move(np.array([[3000.0, 0.0, 0.0]]), np.array([False])).tolist() == [True]

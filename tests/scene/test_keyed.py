@@ -1,10 +1,13 @@
 """The keyed peg (scene/keyed.py, keyed_world.py, keyed_run.py): the block's pose sampler,
 the track points' colours, a hidden point, the insertion along an axis, one whole run."""
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 from msgspec.structs import replace
 
+from eyefuse.core.status import Status
 from eyefuse.errors import ConfigError
 from eyefuse.scene.config import SceneConfig
 from eyefuse.scene.frames import R_TASK, task_to_world
@@ -17,7 +20,7 @@ from eyefuse.scene.keyed import (
     goal_offset_mm,
     sample_block_pose,
 )
-from eyefuse.scene.keyed_run import inner_box
+from eyefuse.scene.keyed_run import INSERT_TILT_DEG, READY_FRAMES, inner_box, ready_to_insert
 
 pytestmark = pytest.mark.scene
 
@@ -97,6 +100,30 @@ def test_the_inner_box_turned_into_the_task_frame_stays_in_the_task_box():
         corners = np.array(np.meshgrid(*zip(low, high, strict=True))).reshape(3, -1).T
         task = corners @ R.T
         assert np.all(task >= lo - 1e-9) and np.all(task <= hi + 1e-9)
+
+
+def _stage(status, turns_deg, evidence):
+    """An orientation stage's result as `ready_to_insert` reads it: its status and the
+    estimated turn and evidence of each frame."""
+    turns = np.asarray(turns_deg, float)
+    error = np.zeros((len(turns), 1, 3))
+    error[:, 0, 2] = turns
+    log = SimpleNamespace(error_mm=error, evidence=np.asarray(evidence, bool).reshape(-1, 1))
+    return SimpleNamespace(status=np.array([int(status)]), log=log)
+
+
+def test_the_insertion_waits_for_an_orientation_good_enough_for_the_clearance():
+    assert 2.5 < INSERT_TILT_DEG < 3.0  # atan(1.5 mm clearance / 30 mm depth)
+    cycling = [0.3, 1.4, 0.8, 0.5, 1.3, 0.8]  # a turn that keeps jumping back
+    n = len(cycling)
+    assert ready_to_insert(_stage(Status.CARTESIAN_STEP, [0.05, 0.04], [True, True]))
+    assert ready_to_insert(_stage(Status.MAX_ITERATIONS, cycling, [True] * n))
+    assert not ready_to_insert(_stage(Status.MAX_ITERATIONS, [*cycling[:-1], 3.5], [True] * n))
+    assert not ready_to_insert(_stage(Status.MAX_ITERATIONS, cycling, [True] * (n - 1) + [False]))
+    few = [0.1] * (READY_FRAMES - 1)
+    assert not ready_to_insert(_stage(Status.MAX_ITERATIONS, few, [True] * len(few)))
+    for stopped in (Status.DIVERGED, Status.UNDETERMINED, Status.ABORTED, Status.STALLED):
+        assert not ready_to_insert(_stage(stopped, cycling, [True] * n))
 
 
 @pytest.fixture(scope="module")

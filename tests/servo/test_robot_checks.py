@@ -5,6 +5,7 @@ import pytest
 
 import eyefuse
 from eyefuse.sim import robot_faults as arm
+from eyefuse.world import WorldWrapper
 
 BOX = eyefuse.SafetyLimits(workspace_min_mm=(-500.0,) * 3, workspace_max_mm=(500.0,) * 3)
 
@@ -105,3 +106,52 @@ def test_a_position_report_of_the_wrong_shape_is_refused_by_name():
     sim = eyefuse.SimWorld(eyefuse.paper_cameras(2), eyefuse.sample_scenario(4, rng), 1.0, rng)
     with pytest.raises(eyefuse.MeasurementError, match="position_mm"):
         eyefuse.servo(Broken(sim, 0.0), eyefuse.KalmanFilter())
+
+
+class _Refusing(WorldWrapper):
+    """A robot that says it cannot move along +x (a joint limit there) and records every
+    move it is given."""
+
+    def __init__(self, world, answer=None):
+        super().__init__(world)
+        self.moves, self.answer = [], answer
+
+    def can_move(self, delta_mm, active):
+        return self.answer if self.answer is not None else ~(delta_mm[:, 0] > 0) | ~active
+
+    def move(self, delta_mm, active):
+        self.moves.append(delta_mm.copy())
+        super().move(delta_mm, active)
+
+
+def test_a_test_move_the_robot_cannot_make_is_made_the_other_way():
+    """Noise-free cameras: the -x test move measures the same H (negated back), and the
+    runs reach the target as they do with +x."""
+    rng = np.random.default_rng(4)
+    sim = eyefuse.SimWorld(eyefuse.paper_cameras(2), eyefuse.sample_scenario(6, rng), 0.0, rng)
+    world = _Refusing(sim)
+    config = eyefuse.ServoConfig(safety=BOX, termination=eyefuse.Termination((), 30), health=None)
+    result = eyefuse.servo(world, eyefuse.LeastSquares(), config)
+    x_test = world.moves[0]  # the first test move, along x
+    assert np.all(x_test[:, 0] < 0) and np.allclose(x_test[:, 1:], 0.0)
+    assert result.statuses() == [eyefuse.Status.MAX_ITERATIONS] * 6
+    assert sim.residual_mm().max() < 0.2  # from 375 mm (pinhole cameras: H is a secant)
+
+
+def test_a_test_move_the_robot_can_make_neither_way_makes_no_move():
+    rng = np.random.default_rng(4)
+    sim = eyefuse.SimWorld(eyefuse.paper_cameras(2), eyefuse.sample_scenario(3, rng), 0.5, rng)
+    world = _Refusing(sim, answer=np.zeros(3, dtype=bool))
+    result = eyefuse.servo(world, eyefuse.KalmanFilter(), eyefuse.ServoConfig(safety=BOX))
+    assert result.statuses() == [eyefuse.Status.ABORTED] * 3
+    assert all("possible neither way" in reason for reason in result.reasons)
+    assert not any(np.any(m != 0) for m in world.moves)
+
+
+@pytest.mark.parametrize("answer", [np.ones(3), np.ones(2, dtype=bool), "yes"])
+def test_a_reach_answer_that_is_not_one_boolean_a_run_is_refused_by_name(answer):
+    rng = np.random.default_rng(4)
+    sim = eyefuse.SimWorld(eyefuse.paper_cameras(2), eyefuse.sample_scenario(3, rng), 0.5, rng)
+    with pytest.raises(eyefuse.MeasurementError, match="can_move"):
+        eyefuse.servo(_Refusing(sim, answer=answer), eyefuse.KalmanFilter(),
+                      eyefuse.ServoConfig(safety=BOX))  # fmt: skip

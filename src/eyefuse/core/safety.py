@@ -13,6 +13,7 @@ are refused before anything moves.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -150,20 +151,32 @@ def inside_box(position_mm: FloatArray, limits: SafetyLimits) -> BoolArray:
 
 
 def orient_test_move(
-    move_mm: FloatArray, position_mm: FloatArray, limits: SafetyLimits
+    move_mm: FloatArray,
+    position_mm: FloatArray,
+    limits: SafetyLimits,
+    reachable: Callable[[FloatArray, BoolArray], BoolArray] | None = None,
 ) -> FloatArray:
-    """The sign each run makes a test move with: +1, -1 where only -d fits the box, 0 where
-    neither does.
+    """The sign each run makes a test move with: +1, -1 where only -d is possible, 0 where
+    neither is.
 
     Args:
         move_mm: (3,) the test move d_i, mm.
         position_mm: (B, 3) current commanded positions, mm.
+        limits: the box the move must end in.
+        reachable: ((B, 3) moves, (B,) runs) -> (B,) whether the robot can make them,
+            asked for the runs whose move fits the box (and, for -d, only where +d is
+            not possible); None: every move in the box is.
 
     Returns:
         (B,) signs.
     """
-    forward = inside_box(position_mm + move_mm, limits)
-    backward = inside_box(position_mm - move_mm, limits)
+    d = np.broadcast_to(np.asarray(move_mm, dtype=float), position_mm.shape)
+    forward = inside_box(position_mm + d, limits)
+    if reachable is not None and forward.any():
+        forward &= reachable(d.copy(), forward.copy())
+    backward = ~forward & inside_box(position_mm - d, limits)
+    if reachable is not None and backward.any():
+        backward &= reachable(-d, backward.copy())
     return np.where(forward, 1.0, np.where(backward, -1.0, 0.0))
 
 

@@ -24,8 +24,9 @@ class Status(IntEnum):
     UNDETERMINED = 5
     """Stopped safely: the cameras in use no longer determine a 3D move (rank(H) < 3)."""
     ABORTED = 6
-    """Aborted: no safe move existed: the estimate was not finite, or a test move fitted
-    the workspace box neither way; no move was commanded."""
+    """Aborted: no safe move existed: the estimate was not finite, or a test move was
+    possible neither way (it left the workspace box, or the robot said it could not make
+    it: `World.can_move`); no move was commanded."""
     COVARIANCE = 7
     """Converged: the estimator's own covariance says the error is small enough."""
     ROBOT_MISMATCH = 8

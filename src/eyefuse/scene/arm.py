@@ -237,48 +237,58 @@ class Arm:
                 as it moves, and `self.orientation` becomes it. None: unchanged.
 
         Raises:
-            IKError: a waypoint is out of reach.
+            IKError: a waypoint is out of reach (`can_move_by` asks first, moving nothing).
         """
-        if orientation is not None:
-            self._move_and_turn(np.asarray(delta_m, float), np.asarray(orientation, float))
-            return
-        q_start = self.data.ctrl.copy()
-        self._mj.mj_kinematics(self.model, self._scratch_at(q_start))
-        start = self._scratch.site_xpos[self._site].copy()
-        length = float(np.linalg.norm(delta_m))
-        n = max(1, int(np.ceil(length / self.waypoint_m)))
-        steps_per = max(1, round(length / n / self.speed_m_s / self.model.opt.timestep))
-        q = q_start
-        for i in range(1, n + 1):
-            q_next = self.ik(start + delta_m * (i / n), q)
+        waypoints, steps_per, end = self._path(np.asarray(delta_m, float), orientation)
+        q = self.data.ctrl.copy()
+        for target, R in waypoints:
+            q_next = self.ik(target, q, orientation=R)
             if not self._step_to(q, q_next, steps_per):
                 return
             q = q_next
+        self.orientation = end
         self.settle()
 
-    def _move_and_turn(self, delta_m: FloatArray, orientation: FloatArray) -> None:
-        """`move_by` with a turn: waypoints every `waypoint_m` and every `waypoint_rad`,
-        the orientation interpolated along the rotation's geodesic (scipy's Rotation)."""
+    def can_move_by(self, delta_m: FloatArray, orientation: FloatArray | None = None) -> bool:
+        """Whether `move_by(delta_m, orientation)` would reach every waypoint: the same
+        inverse kinematics from the same set-points, nothing moved."""
+        waypoints, _, _ = self._path(np.asarray(delta_m, float), orientation)
+        q = self.data.ctrl.copy()
+        try:
+            for target, R in waypoints:
+                q = self.ik(target, q, orientation=R)
+        except IKError:
+            return False
+        return True
+
+    def _path(
+        self, delta_m: FloatArray, orientation: FloatArray | None
+    ) -> tuple[list[tuple[FloatArray, FloatArray | None]], int, FloatArray]:
+        """A move's waypoints (tool point, orientation or None for `self.orientation`),
+        the physics steps between two, and the orientation at its end: every `waypoint_m`
+        along the line and, with a turn, every `waypoint_rad` along the rotation's
+        geodesic (scipy's Rotation)."""
+        self._mj.mj_kinematics(self.model, self._scratch_at(self.data.ctrl.copy()))
+        start = self._scratch.site_xpos[self._site].copy()
+        length = float(np.linalg.norm(delta_m))
+        if orientation is None:
+            n = max(1, int(np.ceil(length / self.waypoint_m)))
+            steps_per = max(1, round(length / n / self.speed_m_s / self.model.opt.timestep))
+            points = [(start + delta_m * (i / n), None) for i in range(1, n + 1)]
+            return points, steps_per, self.orientation  # type: ignore[return-value]
         from scipy.spatial.transform import Rotation
 
-        q_start = self.data.ctrl.copy()
-        self._mj.mj_kinematics(self.model, self._scratch_at(q_start))
-        start = self._scratch.site_xpos[self._site].copy()
         R0 = np.asarray(self.orientation, dtype=float)
-        turn = Rotation.from_matrix(R0.T @ orientation).as_rotvec()
-        length, angle = float(np.linalg.norm(delta_m)), float(np.linalg.norm(turn))
+        turn = Rotation.from_matrix(R0.T @ np.asarray(orientation, float)).as_rotvec()
+        angle = float(np.linalg.norm(turn))
         n = max(1, int(np.ceil(length / self.waypoint_m)), int(np.ceil(angle / self.waypoint_rad)))
         seconds = max(length / self.speed_m_s, angle / self.turn_rad_s) / n
         steps_per = max(1, round(seconds / self.model.opt.timestep))
-        q = q_start
-        for i in range(1, n + 1):
-            R = R0 @ Rotation.from_rotvec(turn * (i / n)).as_matrix()
-            q_next = self.ik(start + delta_m * (i / n), q, orientation=R)
-            if not self._step_to(q, q_next, steps_per):
-                return
-            q = q_next
-        self.orientation = R0 @ Rotation.from_rotvec(turn).as_matrix()
-        self.settle()
+        turned = [
+            (start + delta_m * (i / n), R0 @ Rotation.from_rotvec(turn * (i / n)).as_matrix())
+            for i in range(1, n + 1)
+        ]
+        return turned, steps_per, R0 @ Rotation.from_rotvec(turn).as_matrix()
 
     def _step_to(self, q: FloatArray, q_next: FloatArray, steps: int) -> bool:
         """Servo the joint targets from `q` to `q_next` over `steps` physics steps; False

@@ -45,7 +45,15 @@ from ..errors import MeasurementError
 from ..methods import make_estimator
 from ..servo import ServoConfig
 from ..servo.pose import PoseResult, orientation_config, pose_servo
-from .keyed import GOAL_ABOVE_MM, BlockPose, goal_offset_mm
+from ..servo.result import ServoResult
+from .keyed import (
+    GOAL_ABOVE_MM,
+    HOLE_DEPTH_MM,
+    HOLE_HALF_MM,
+    PEG_HALF_MM,
+    BlockPose,
+    goal_offset_mm,
+)
 from .keyed_goal import DEFAULT_PERSPECTIVE, Perspective, calibrated_goal
 
 if TYPE_CHECKING:
@@ -53,13 +61,49 @@ if TYPE_CHECKING:
     from .evaluation import ErrorBudget
     from .keyed_world import KeyedWorld
 
-__all__ = ["KeyedResult", "inner_box", "keyed_settings", "run_keyed"]
+__all__ = [
+    "INSERT_TILT_DEG",
+    "KeyedResult",
+    "inner_box",
+    "keyed_settings",
+    "ready_to_insert",
+    "run_keyed",
+]
 
 FloatArray = NDArray[np.float64]
 
 ORIENTATION_STOP = Termination((RotationStep(0.1, count=2),), 30)
 """The orientation stage stops when two correction turns in a row were each under 0.1°,
 after 30 turns at the latest (km-rls's turns at 0.05° never came three in a row)."""
+
+
+INSERT_TILT_DEG = math.degrees(math.atan((HOLE_HALF_MM - PEG_HALF_MM) / HOLE_DEPTH_MM))
+"""The largest estimated turn an orientation stage that ran to I_max may leave for the
+insertion to be tried: the tilt at which the peg, centred at the hole's top, would touch
+the walls at the hole's bottom (atan(clearance / depth) = 2.9°). The insertion is
+force-guarded: a peg that meets a wall stops on it."""
+READY_FRAMES = 5
+"""The last frames of such a stage that must all show evidence of the goal near and
+estimate a turn under `INSERT_TILT_DEG` (the monitor's isolation window)."""
+
+
+def ready_to_insert(stage: ServoResult) -> bool:
+    """Whether the last orientation stage leaves the peg turned well enough to insert:
+    it converged, or it ran to I_max and its last `READY_FRAMES` frames all showed
+    evidence that the goal is near and estimated a remaining turn under
+    `INSERT_TILT_DEG` (a turn that keeps jumping back, as a contrast admitted and
+    rejected by turns does, never meets a two-turns-in-a-row stop)."""
+    status = Status(int(stage.status[0]))
+    if status.converged:
+        return True
+    last = slice(-READY_FRAMES, None)
+    turns = np.linalg.norm(stage.log.error_mm[last, 0], axis=-1)
+    return bool(
+        status == Status.MAX_ITERATIONS
+        and len(turns) == READY_FRAMES
+        and stage.log.evidence[last, 0].all()
+        and np.all(turns < INSERT_TILT_DEG)
+    )
 
 
 CORRECTION_MOVE_MM = 35.0
@@ -129,6 +173,8 @@ class KeyedResult:
         calibrated: the target's pose from each refined stage's own calibration (where
             `targets` kept the earlier one, they differ).
         refused: why a refined stage fell back on the secant (`Perspective.CALIBRATED`).
+        unrefined: why fewer refined orientation stages were made than asked
+            (`PoseResult.unrefined`); "" where all were.
     """
 
     status: Status
@@ -154,6 +200,7 @@ class KeyedResult:
     targets: tuple[TargetPose, ...] = ()
     calibrated: tuple[TargetPose, ...] = ()
     refused: tuple[str, ...] = ()
+    unrefined: str = ""
 
 
 def run_keyed(
@@ -272,8 +319,7 @@ def run_keyed(
                     obs_final.target_px[0, :, 0],
                 )
         axis = world.orientation()[0][:, 2]  # the hole's axis as the tool now has it
-        converged = Status(int(result.orientation.status[0])).converged
-        insertion = insert(world, final, axis) if converged else None
+        insertion = insert(world, final, axis) if ready_to_insert(result.orientation) else None
         t_insert = time.perf_counter()
         obs = world.observations
         tool_px = np.stack([o.tool_px[0, :, 0] for o in obs])
@@ -313,6 +359,7 @@ def run_keyed(
             targets=tuple(targets),
             calibrated=tuple(fresh_poses),
             refused=tuple(refused),
+            unrefined=result.unrefined,
         )
 
 

@@ -311,14 +311,24 @@ class KeyedWorld(ArmScene):
         the tool's frame, degrees, and settle."""
         if not bool(np.asarray(active).reshape(-1)[0]):
             return
-        from scipy.spatial.transform import Rotation
-
         t0 = time.perf_counter()
-        turn = Rotation.from_rotvec(np.deg2rad(np.asarray(rotvec_deg, float).reshape(3)))
-        commanded = np.asarray(self.arm.orientation) @ turn.as_matrix()
-        self.arm.move_by(np.zeros(3), orientation=commanded)
+        self.arm.move_by(np.zeros(3), orientation=self._turned(rotvec_deg))
         self.times.control_s += time.perf_counter() - t0
         self.times.moves += 1
+
+    def can_rotate(self, rotvec_deg: FloatArray, active: NDArray[np.bool_]) -> NDArray[np.bool_]:
+        """(1,) whether the arm reaches every waypoint of `rotate(rotvec_deg)` within its
+        joint limits (`Arm.can_move_by`), nothing moved; True where not `active`."""
+        if not bool(np.asarray(active).reshape(-1)[0]):
+            return np.ones(1, dtype=bool)
+        return np.array([self.arm.can_move_by(np.zeros(3), orientation=self._turned(rotvec_deg))])
+
+    def _turned(self, rotvec_deg: FloatArray) -> FloatArray:
+        """(3, 3) the commanded orientation turned by `rotvec_deg` (tool frame, deg)."""
+        from scipy.spatial.transform import Rotation
+
+        turn = Rotation.from_rotvec(np.deg2rad(np.asarray(rotvec_deg, float).reshape(3)))
+        return np.asarray(self.arm.orientation) @ turn.as_matrix()
 
     def orientation(self) -> FloatArray:
         """(1, 3, 3) the tool's orientation from the joint encoders (tool to task frame)."""

@@ -171,6 +171,14 @@ class ArmScene:
         self.times.control_s += time.perf_counter() - t0
         self.times.moves += 1
 
+    def can_move(self, delta_mm: FloatArray, active: NDArray[np.bool_]) -> NDArray[np.bool_]:
+        """(1,) whether the arm reaches every waypoint of `move(delta_mm)` (its joint
+        limits; `Arm.can_move_by`), nothing moved; True where not `active`."""
+        if not bool(np.asarray(active).reshape(-1)[0]):
+            return np.ones(1, dtype=bool)
+        delta = np.asarray(delta_mm, dtype=float).reshape(3)
+        return np.array([self.arm.can_move_by(R_TASK @ delta / 1000.0)])
+
     def position_mm(self) -> FloatArray:
         """(1, 3) tool point from the joint encoders (forward kinematics), task frame, mm."""
         return world_to_task(self.arm.tool_point_m(), self.config.task_origin_mm)[None, :]

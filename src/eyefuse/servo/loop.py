@@ -59,6 +59,11 @@ BoolArray = NDArray[np.bool_]
 # an IntEnum member only after looking its type up for array hooks (about 1.5 µs a use)
 _RUNNING = int(Status.RUNNING)
 _ABORTED = int(Status.ABORTED)
+NO_TEST_MOVE = (
+    "a test move was possible neither way: it would leave the workspace box, or the robot "
+    "said it cannot make it (World.can_move); a start farther from the box's walls and the "
+    "arm's limits, or shorter test moves, would help"
+)
 _UNDETERMINED = int(Status.UNDETERMINED)
 _DIVERGED = int(Status.DIVERGED)
 
@@ -218,6 +223,8 @@ def start(world: World, estimator: Estimator, config: ServoConfig) -> RunState:
     poses = robot.take_poses(np.ones(B, bool))
     arm_ok = robot.stopped == 0
     status[failed & arm_ok] = _ABORTED
+    for b in np.flatnonzero(failed & arm_ok):
+        reasons[b] = NO_TEST_MOVE
     if arm_ok.any():  # a run whose arm failed says so, not that its cameras are bad
         if quality is None:
             cond = check_test_moves(H[arm_ok], h_valid[arm_ok], safety)
@@ -225,7 +232,7 @@ def start(world: World, estimator: Estimator, config: ServoConfig) -> RunState:
             undetermined[arm_ok] = cond < safety.min_conditioning
         else:
             undetermined = arm_ok & ~quality.determined
-            if undetermined[arm_ok].all():
+            if (arm_ok & ~failed).any() and undetermined[arm_ok & ~failed].all():
                 raise RankDeficientError(
                     "the test moves give a fusion matrix H that does not determine a 3D "
                     f"move in any run: {quality.describe(int(np.argmax(arm_ok)))}"
@@ -463,6 +470,8 @@ def new_test_moves(run: RunState) -> None:
     poses = robot.take_poses(again)
     run.h_noise[again] = h_noise[again]
     run.hear_robot()
+    for b in np.flatnonzero(failed & (run.status == _RUNNING)):
+        run.reasons[b] = NO_TEST_MOVE
     run.status[failed & (run.status == _RUNNING)] = _ABORTED
     run.H = np.where(again[:, None, None], H_new, run.H)
     run.h_valid = np.where(again[:, None], valid_new, run.h_valid)

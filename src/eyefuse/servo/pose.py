@@ -28,10 +28,15 @@ from numpy.typing import NDArray
 
 from ..core.estimators.base import Estimator
 from ..core.health import HealthSettings
-from ..core.orientation.views import ROTATION_CURVATURE, OrientationView, ToolFrameView
+from ..core.orientation.views import (
+    ROTATION_CURVATURE,
+    OrientationView,
+    ToolFrameView,
+    relative_turn_deg,
+)
 from ..core.safety import SafetyLimits
 from ..core.termination import Termination
-from ..errors import ConfigError
+from ..errors import ConfigError, RankDeficientError
 from ..world import PoseWorld
 from .config import ServoConfig
 from .loop import servo
@@ -125,6 +130,10 @@ class PoseResult:
 
     stages: tuple[ServoResult, ...]
     n_orientation: int = 1
+    unrefined: str = ""
+    """Why the refined orientation stages stopped before `refinements` of them were made
+    (a refinement whose test turns determined a turn in no run: the stage before
+    stands); "" where none stopped."""
 
     @property
     def position(self) -> ServoResult:
@@ -165,7 +174,9 @@ def pose_servo(
             orientation stage then runs on the world it returns (e.g. the goal images
             corrected for the perspective of Δc, measured where the stage before left the
             tool: `core.orientation.offset`), `refinements` times; None: none.
-        refinements: how many refined orientation stages.
+        refinements: how many refined orientation stages (fewer where one's test turns
+            determine a turn in no run: the tool turns back to where that stage began,
+            and the stage before's result stands, `PoseResult.unrefined` says why).
         refine_position: after the last position stage, called with `world`; a position
             stage with Δc = 0 then runs on the world it returns (whose goal images carry
             Δc: `core.orientation.offset`); None: none.
@@ -183,10 +194,18 @@ def pose_servo(
     view = ToolFrameView(world)
     first = servo(view, position_estimator(), settings(view))
     turns = [servo(OrientationView(world), orientation_estimator(), orientation)]
+    unrefined = ""
     for _ in range(refinements if refine_orientation is not None else 0):
         assert refine_orientation is not None
         turning = OrientationView(refine_orientation(world))
-        turns.append(servo(turning, orientation_estimator(), orientation))
+        before = np.asarray(world.orientation(), dtype=float)
+        try:
+            turns.append(servo(turning, orientation_estimator(), orientation))
+        except RankDeficientError as error:  # the tool turns back from its test turns
+            back = relative_turn_deg(np.asarray(world.orientation(), dtype=float), before)
+            world.rotate(back, np.ones(world.n_runs, dtype=bool))
+            unrefined = str(error)
+            break
     view = ToolFrameView(world)
     last = replace(settings(view), retest_after=None)
     final = [servo(view, position_estimator(), last)]
@@ -194,4 +213,4 @@ def pose_servo(
         view = ToolFrameView(refine_position(world), view.frame)
         at_zero = replace(last, goal_offset_mm=(0.0, 0.0, 0.0))
         final.append(servo(view, position_estimator(), at_zero))
-    return PoseResult((first, *turns, *final), len(turns))
+    return PoseResult((first, *turns, *final), len(turns), unrefined)

@@ -181,6 +181,25 @@ class ServoWorld:
         self.position = np.where(np.isfinite(reported), reported, self.position)
         self.trajectory.append(self.position.copy())
 
+    def can_move(self, delta: FloatArray, active: BoolArray) -> BoolArray:
+        """(B,) whether the robot says it can make `delta` (B, 3) in the `active` runs
+        (`World.can_move`; True where it has no such method, and where not `active`).
+
+        Raises:
+            MeasurementError: the world's answer is not B booleans.
+        """
+        ask = getattr(self.world, "can_move", None)
+        active = active & (self.stopped == 0)
+        if ask is None or not active.any():
+            return np.ones(self.B, dtype=bool)
+        answer = np.asarray(ask(np.where(active[:, None], delta, 0.0), active.copy()))
+        if answer.shape != (self.B,) or answer.dtype != np.bool_:
+            raise MeasurementError(
+                f"can_move() gave {answer.dtype} of shape {answer.shape}, expected ({self.B},) "
+                "booleans (whether the robot can make each run's move)"
+            )
+        return answer | ~active
+
     def move_in_pieces(self, delta: FloatArray, active: BoolArray) -> None:
         """Make `delta` (B, 3) in equal pieces no longer than `safety.max_step_mm`."""
         length = float(np.max(np.linalg.norm(delta, axis=1), initial=0.0))
@@ -193,9 +212,10 @@ class ServoWorld:
     ) -> TestMoves:
         """Make the test moves d_i (columns of D, mm), each `repeats` times there and back.
 
-        A run where +d_i would leave the workspace box makes -d_i instead and its image
-        displacement is negated (the model is linear); one where neither fits makes no
-        move and is reported `failed`.
+        A run where +d_i would leave the workspace box, or where the world says its robot
+        cannot make it (`can_move`), makes -d_i instead and its image displacement is
+        negated (the model is linear); one where neither is possible makes no move and is
+        reported `failed`.
         """
         self._frames = []
         before = self.observe_averaged(frames_per_pose)
@@ -203,7 +223,7 @@ class ServoWorld:
         count = np.zeros((self.B, self.J, 3))
         failed = np.zeros(self.B, dtype=bool)
         for i, d in enumerate(D.T):
-            sign = orient_test_move(d, self.position, self.safety)
+            sign = orient_test_move(d, self.position, self.safety, self.can_move)
             failed |= active & (sign == 0)
             for leg in range(2 * repeats - 1):
                 direction = sign if leg % 2 == 0 else -sign  # there, back, there, ...

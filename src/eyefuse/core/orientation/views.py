@@ -172,6 +172,11 @@ class OrientationView:
         """(B, 3) the sum of the reported turns, degrees."""
         return self._turned.copy()
 
+    def can_move(self, delta_mm: FloatArray, active: BoolArray) -> BoolArray:
+        """(B,) whether the robot can make the turns `delta_mm` (the world's `can_rotate`;
+        True where the world does not say)."""
+        return _can(self.world, "can_rotate", delta_mm, active)
+
 
 class ToolFrameView:
     """A `PoseWorld` whose translations are given in the tool's frame as it is when the
@@ -203,3 +208,15 @@ class ToolFrameView:
     def position_mm(self) -> FloatArray:
         p = np.asarray(self.world.position_mm(), dtype=float)
         return np.einsum("bji,bj->bi", self.frame, p)
+
+    def can_move(self, delta_mm: FloatArray, active: BoolArray) -> BoolArray:
+        """(B,) whether the robot can make the moves `delta_mm` (this view's frame; the
+        world's `can_move`, True where the world does not say)."""
+        return _can(self.world, "can_move", np.einsum("bij,bj->bi", self.frame, delta_mm), active)
+
+
+def _can(world: object, name: str, delta: FloatArray, active: BoolArray) -> BoolArray:
+    """What `world.name(delta, active)` answers (the servo checks it); all True where the
+    world has no such method."""
+    ask = getattr(world, name, None)
+    return np.ones(len(active), dtype=bool) if ask is None else ask(delta, active)

@@ -104,6 +104,7 @@ def _one_run(task: Run) -> dict[str, Any]:
         "end_offset_mm": res.end_offset_mm.round(3),
         "inserted": res.inserted,
         "depth_mm": round(res.depth_mm, 2),
+        "unrefined": res.unrefined,
         "seconds": round(res.seconds["setup"] + res.seconds["servo"] + res.seconds["insertion"], 2),
         "error": "",
     }
