@@ -222,8 +222,12 @@ class ServoWorld:
         total = np.zeros((self.B, self.J, 2, 3))
         count = np.zeros((self.B, self.J, 3))
         failed = np.zeros(self.B, dtype=bool)
+
+        def reachable(moves: FloatArray, runs: BoolArray) -> BoolArray:
+            return self.can_move(moves, runs & active)
+
         for i, d in enumerate(D.T):
-            sign = orient_test_move(d, self.position, self.safety, self.can_move)
+            sign = orient_test_move(d, self.position, self.safety, reachable)
             failed |= active & (sign == 0)
             for leg in range(2 * repeats - 1):
                 direction = sign if leg % 2 == 0 else -sign  # there, back, there, ...
