@@ -61,6 +61,34 @@ position's affine bound neglects the pinhole's curvature). It is larger than the
 calibrated bound: the unknown rows are estimated from the same frames (the test turns'
 frames mostly), which a calibrated method spends on the pose alone.
 
+Self-calibration (issue 10): the cameras are pinholes with UNKNOWN projections P_j (3 × 4,
+11 dof: the scale is a gauge), u = P_1·X̃ / P_3·X̃, v = P_2·X̃ / P_3·X̃ (X̃ = (X, 1), w =
+P_3·X̃). The frame is the robot's with the origin at the tool's start: the tool frames sit
+at the known positions X_k the servo reports (a shift of the frame is absorbed by the P_j),
+the target at the unknown g. The unknowns are θ = (P_1 … P_J, g); the gradients of one
+point's image are
+
+    ∂(u, v)/∂vec P_j = (1/w) [[X̃ᵀ, 0, −u X̃ᵀ], [0, X̃ᵀ, −v X̃ᵀ]]      (2 × 12, row-major P),
+    ∂(u, v)/∂X = (1/w) [[P_1 − u P_3], [P_2 − v P_3]]_{:, :3}        (the true A_j(X)).
+
+Every row of the first is orthogonal to vec P_j (a scaled P_j projects alike), so the
+information on P_j is singular along vec P_j and nowhere else for ≥ 6 points in general
+position; the parameters orthogonal to it (an orthonormal basis Q_j, 12 × 11) are a minimal
+parametrisation. The P_j of different cameras share no row, so with n_t target frames
+
+    I_PP = Q_jᵀ [Σ_k J_P(X_k)ᵀ J_P(X_k) + n_t J_P(g)ᵀ J_P(g)] Q_j,
+    I_Pg = n_t Q_jᵀ J_P(g)ᵀ A_j(g),    I_gg = n_t A_j(g)ᵀ A_j(g),
+    Cov(ĝ) ⪰ σ² [Σ_j (I_gg − I_Pgᵀ I_PP⁻¹ I_Pg)]⁻¹.
+
+The final residual m_n − g has m_n known in this frame, so this is its bound, CRB_self.
+It is ⪰ the calibrated bound: the calibrated model is the sub-model P_j = P_j^true T(o)
+with T(o) the shift by the unknown start o, and a sub-model's bound on the same quantity
+is never larger. As the tool frames spread, I_PP grows without bound and CRB_self tends to
+the calibrated bound's target term σ² (n_t Σ_j A_jᵀ A_j)⁻¹. The computation runs in
+coordinates centred on the tool frames and scaled to unit spread (X' = (X − c)/s, P' =
+P T, g' = (g − c)/s: the same images, Cov(ĝ) = s² Cov(ĝ')), P' scaled to unit norm (the
+gauge), so I_PP is well conditioned in mm as in m.
+
 A covariance bound C becomes a bound on the mean distance through the Gaussian it
 implies: E‖x‖ for x ~ N(0, C) (`mean_distance`).
 """
@@ -81,6 +109,7 @@ __all__ = [
     "orientation_affine_bound",
     "orientation_bound",
     "pose_information",
+    "self_calibration_bound",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -178,6 +207,74 @@ def calibrated_bound(
     info_g = n_targets[None, :, None, None] * A_g[:, None]
     cov = np.linalg.inv(info_m) + np.linalg.inv(info_g)
     return np.asarray(cov * noise_px**2, dtype=float)
+
+
+def _pinhole_gradients(P: FloatArray, X: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The gradients of the pinhole images of points X (..., 3) under P (..., 3, 4) with
+    respect to vec P (row-major, (..., 2, 12)) and to X ((..., 2, 3)), module docstring."""
+    Xh = np.concatenate([X, np.ones((*X.shape[:-1], 1))], axis=-1)
+    h = np.einsum("...ri,...i->...r", P, Xh)
+    Xh = np.broadcast_to(Xh, (*h.shape[:-1], 4))
+    w = h[..., 2:]
+    uv = h[..., :2] / w
+    zero = np.zeros_like(Xh)
+    row_u = np.concatenate([Xh, zero, -uv[..., :1] * Xh], axis=-1)
+    row_v = np.concatenate([zero, Xh, -uv[..., 1:] * Xh], axis=-1)
+    J_P = np.stack([row_u, row_v], axis=-2) / w[..., None]
+    J_X = (P[..., :2, :3] - uv[..., :, None] * P[..., 2:, :3]) / w[..., None]
+    return J_P, J_X
+
+
+def self_calibration_bound(
+    projections: FloatArray,
+    tool_points_mm: FloatArray,
+    target_mm: FloatArray,
+    target_frames: FloatArray,
+    noise_px: float,
+) -> FloatArray:
+    """Self-calibration CRB on the position error: the cameras' P_j unknown (module
+    docstring), the frames those of `calibrated_bound`.
+
+    Args:
+        projections: (B, J, 3, 4) the true projections P_j, px (any scale; any frame the
+            points share: the bound does not depend on the frame's origin).
+        tool_points_mm: (B, T + K, 3) the tool's true positions in each tool frame (the T
+            tool-only frames first), mm.
+        target_mm: (B, 3) the target g, mm.
+        target_frames: (K',) frame counts n_t of target frames to evaluate at; the tool
+            frames used are the first T + n_t (as `calibrated_bound`).
+        noise_px: σ, px.
+
+    Returns:
+        (B, K', 3, 3) the bound on Cov(ĝ) = Cov(m_n − ĝ), mm².
+    """
+    n_targets = np.asarray(target_frames, dtype=int)
+    T = tool_points_mm.shape[1] - int(n_targets.max())
+    centre = tool_points_mm.mean(axis=1)  # (B, 3)
+    spread = np.sqrt(((tool_points_mm - centre[:, None]) ** 2).sum(-1).mean(-1))  # (B,)
+    shift = np.zeros((len(centre), 4, 4))
+    shift[:, :3, :3] = spread[:, None, None] * np.eye(3)
+    shift[:, :3, 3] = centre
+    shift[:, 3, 3] = 1.0
+    P = np.einsum("bjri,bik->bjrk", projections, shift)
+    P = P / np.linalg.norm(P, axis=(-2, -1), keepdims=True)
+    X = (tool_points_mm - centre[:, None]) / spread[:, None, None]
+    g = (target_mm - centre) / spread[:, None]
+    # the 11 directions orthogonal to the gauge vec P_j
+    Q = np.swapaxes(np.linalg.svd(P.reshape(*P.shape[:2], 1, 12))[2][..., 1:, :], -1, -2)
+    J_tool, _ = _pinhole_gradients(P[:, None], X[:, :, None])  # (B, T + K, J, 2, 12)
+    J_tool = J_tool @ Q[:, None]  # (B, T + K, J, 2, 11)
+    J_Pg, A = _pinhole_gradients(P, g[:, None])  # (B, J, 2, 12), (B, J, 2, 3)
+    J_Pg = J_Pg @ Q
+    per_frame = np.einsum("btjui,btjuk->btjik", J_tool, J_tool)
+    tool_info = np.cumsum(per_frame, axis=1)[:, T + n_targets - 1]  # (B, K', J, 11, 11)
+    n = n_targets[None, :, None, None, None].astype(float)
+    I_PP = tool_info + n * np.einsum("bjui,bjuk->bjik", J_Pg, J_Pg)[:, None]
+    I_Pg = n * np.einsum("bjui,bjuk->bjik", J_Pg, A)[:, None]
+    I_gg = n * np.einsum("bjui,bjuk->bjik", A, A)[:, None]
+    schur = I_gg - np.swapaxes(I_Pg, -1, -2) @ np.linalg.solve(I_PP, I_Pg)
+    cov = np.linalg.inv(schur.sum(axis=2))
+    return np.asarray(cov * (noise_px * spread[:, None, None, None]) ** 2, dtype=float)
 
 
 def mean_distance(cov: FloatArray, step: float = 0.5) -> FloatArray:

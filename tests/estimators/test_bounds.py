@@ -4,8 +4,15 @@ import numpy as np
 import pytest
 
 from eyefuse.baselines.calibrated import CameraRig
-from eyefuse.bounds import affine_bound, calibrated_bound, mean_distance, nominal_offsets
-from eyefuse.sim import paper_cameras
+from eyefuse.bounds import (
+    affine_bound,
+    calibrated_bound,
+    mean_distance,
+    nominal_offsets,
+    self_calibration_bound,
+)
+from eyefuse.sim import PinholeCamera, paper_cameras
+from eyefuse.sim.camera import look_at
 
 
 def _fisher(mean, theta, eps=1e-6):
@@ -61,6 +68,122 @@ def test_calibrated_bound_equals_brute_force_fisher(rng):
     _, TJ = rig.project(o + c)
     got = calibrated_bound(A_g, TJ[None], np.array([4]), sigma)[0, 0]
     np.testing.assert_allclose(got, expected, rtol=1e-5)
+
+
+def _projections(cameras):
+    return np.stack([c.projection_matrix for c in cameras])
+
+
+def _random_cameras(rng, n):
+    """`n` cameras 0.6-3 m from the origin in random directions above the table, looking at
+    a point near it, random focal length and principal point."""
+    cameras = []
+    for _ in range(n):
+        direction = rng.normal(0, 1, 3)
+        direction[2] = abs(direction[2]) + 0.3
+        centre = rng.uniform(600, 3000) * direction / np.linalg.norm(direction)
+        aim = rng.uniform(-50, 50, 3)
+        cameras.append(
+            PinholeCamera(
+                look_at(centre, aim), centre, focal_mm=rng.uniform(8, 30),
+                principal_px=tuple(rng.uniform(200, 400, 2)),
+            )
+        )  # fmt: skip
+    return cameras
+
+
+def test_projection_matrix_projects_as_the_camera(rng):
+    camera = _random_cameras(rng, 1)[0]
+    X = rng.uniform(-200, 200, (9, 3))
+    h = np.c_[X, np.ones(9)] @ camera.projection_matrix.T
+    np.testing.assert_allclose(h[:, :2] / h[:, 2:], camera.project(X)[0], atol=1e-9)
+
+
+def test_self_calibration_bound_equals_brute_force_fisher(rng):
+    """Against a finite-difference Fisher information with a different gauge: each P_j's
+    last entry held fixed, the other 11 perturbed in proportion to their size (P_j + S ⊙ δ;
+    S floored where an entry is zero)."""
+    cameras = paper_cameras(2)
+    P0 = _projections(cameras)
+    S = np.maximum(np.abs(P0), 1e-2 * np.abs(P0).max(axis=2, keepdims=True))
+    g = rng.uniform(-50, 50, 3)
+    tool = np.concatenate([g + rng.uniform(-150, 150, (8, 3)), g + rng.normal(0, 5, (3, 3))])
+    n_t, sigma = 3, 1.7
+
+    def project(P, X):
+        h = np.c_[X, np.ones(len(X))] @ P.T
+        return (h[:, :2] / h[:, 2:]).ravel()
+
+    def mean(theta):
+        out = []
+        for j in range(2):
+            delta = np.append(theta[11 * j : 11 * (j + 1)], 0.0).reshape(3, 4)
+            P = P0[j] + S[j] * delta
+            out += [project(P, tool), project(P, np.repeat(theta[22:][None], n_t, axis=0))]
+        return np.concatenate(out)
+
+    F = _fisher(mean, np.concatenate([np.zeros(22), g]), eps=1e-5) / sigma**2
+    expected = np.linalg.inv(F)[22:, 22:]
+    got = self_calibration_bound(P0[None], tool[None], g[None], np.array([n_t]), sigma)
+    np.testing.assert_allclose(got[0, 0], expected, rtol=1e-5)
+
+
+def test_unknown_cameras_know_less_than_calibrated_ones(rng):
+    """CRB_self ⪰ CRB_cal (PSD difference) on random geometries, for every n_t."""
+    for _ in range(5):
+        cameras = _random_cameras(rng, int(rng.integers(2, 5)))
+        rig = CameraRig(cameras)
+        B, T, K = 4, 10, 6
+        g = rng.uniform(-50, 50, (B, 3))
+        tool = g[:, None] + np.concatenate(
+            [rng.uniform(-200, 200, (B, T, 3)), rng.normal(0, 10, (B, K, 3))], axis=1
+        )
+        ns = np.array([1, 3, K])
+        P = np.broadcast_to(_projections(cameras), (B, len(cameras), 3, 4))
+        own = self_calibration_bound(P, tool, g, ns, 2.0)
+        _, A = rig.project(g)
+        _, TJ = rig.project(tool.reshape(-1, 3))
+        cal = calibrated_bound(A, TJ.reshape(B, T + K, *A.shape[1:]), ns, 2.0)
+        scale = np.linalg.eigvalsh(cal).max()
+        assert np.all(np.linalg.eigvalsh(own - cal) > -1e-9 * scale)
+
+
+def test_many_spread_tool_frames_calibrate_the_cameras(rng):
+    """With many well-spread tool frames the P_j are known and CRB_self tends to the
+    calibrated bound's target term σ² (n_t Σ_j A_jᵀ A_j)⁻¹, the excess shrinking as 1/T."""
+    cameras = paper_cameras(3)
+    rig = CameraRig(cameras)
+    g = rng.uniform(-50, 50, (1, 3))
+    P = _projections(cameras)[None]
+    _, A = rig.project(g)
+    n_t, sigma = 10, 2.0
+    target_term = np.linalg.inv(n_t * np.einsum("jui,juk->ik", A[0], A[0])) * sigma**2
+    excess = []
+    for T in (200, 2000):
+        tool = g[:, None] + rng.uniform(-300, 300, (1, T + n_t, 3))
+        own = self_calibration_bound(P, tool, g, np.array([n_t]), sigma)[0, 0]
+        assert np.all(np.linalg.eigvalsh(own - target_term) > -1e-12)
+        excess.append(np.trace(own) / np.trace(target_term) - 1)
+    assert excess[1] < 0.02
+    assert excess[1] < 0.2 * excess[0]
+
+
+def test_self_calibration_bound_ignores_the_gauge_and_the_frame(rng):
+    """Scaling each P_j (by any non-zero factor) or shifting the frame (X → X + t, P_j →
+    P_j [[I, −t], [0, 1]]) changes nothing."""
+    cameras = paper_cameras(2)
+    P = _projections(cameras)[None]
+    g = rng.uniform(-50, 50, (1, 3))
+    tool = g[:, None] + rng.uniform(-150, 150, (1, 12, 3))
+    ns = np.array([2, 5])
+    base = self_calibration_bound(P, tool, g, ns, 2.0)
+    scaled = P * np.array([-3e-4, 7e2])[None, :, None, None]
+    np.testing.assert_allclose(self_calibration_bound(scaled, tool, g, ns, 2.0), base, rtol=1e-9)
+    t = np.array([400.0, -250.0, 1000.0])
+    shift = np.eye(4)
+    shift[:3, 3] = -t
+    moved = self_calibration_bound(P @ shift, tool + t, g + t, ns, 2.0)
+    np.testing.assert_allclose(moved, base, rtol=1e-9)
 
 
 def test_affine_model_knows_less_than_calibrated_cameras(rng):

@@ -107,6 +107,20 @@ class PinholeCamera:
             seen = seen & (u >= 0) & (u < w) & (v >= 0) & (v < h)
         return px, seen
 
+    @property
+    def projection_matrix(self) -> FloatArray:
+        """(3, 4) P = K [R | −R c], px: the distortion-free pinhole as one matrix
+        (u = P_1·X̃ / P_3·X̃, v = P_2·X̃ / P_3·X̃); with k1 ≠ 0 it is the undistorted part."""
+        K = np.array(
+            [
+                [self.focal_px, 0.0, self.principal_px[0]],
+                [0.0, self.focal_px, self.principal_px[1]],
+                [0.0, 0.0, 1.0],
+            ]
+        )
+        R = np.asarray(self.rotation, float)
+        return np.asarray(K @ np.hstack([R, -(R @ np.asarray(self.centre_mm))[:, None]]))
+
     def affine_at(self, point_mm: FloatArray) -> FloatArray:
         """The true local image Jacobian ∂f/∂m at a point, (2, 3) px/mm (no distortion).
 
