@@ -47,6 +47,12 @@ def test_a_block_and_its_row() -> None:
     best = row["done"]["best_affine"]
     paired = block["residual"]["selfcal"][50] - block["residual"][best][50]
     assert row["done"]["paired_minus_best_affine_mm"] == pytest.approx(paired.mean())
+    # the unknown cameras' bound, per run, for the same frames: never below CRB_cal
+    for n in sc.CHECKPOINTS:
+        assert np.all(block["self"][n] >= block["calibrated"][n] * (1 - 1e-9))
+    assert row["done"]["attainable"] == (
+        row["bounds"]["self"]["50"] <= 1.1 * row["bounds"]["calibrated"]["50"]
+    )
 
 
 def test_the_bounds_are_for_the_frames_selfcal_is_given() -> None:

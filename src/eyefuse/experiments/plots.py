@@ -296,8 +296,8 @@ def orientation_figure(
 
 def selfcal_figure(rows: Sequence[dict[str, Any]], path: Path) -> Path:
     """`reproduce selfcal`: every method's mean residual after 50 moves over the
-    calibrated (pinhole) bound, one group of points per cell, with the affine bound and
-    the issue's 1.1 line.
+    calibrated (pinhole) bound, one group of points per cell, with the affine and the
+    self-calibration bounds and the issue's 1.1 line.
 
     Args:
         rows: the cells' rows of selfcal.json (`methods`, `bounds`, the cell's settings).
@@ -313,6 +313,9 @@ def selfcal_figure(rows: Sequence[dict[str, Any]], path: Path) -> Path:
         ax.plot(x + 0.08 * (k - len(names) / 2), y, style, lw=1.0, ms=6, label=name)
     affine = [r["bounds"]["affine"]["50"] / r["bounds"]["calibrated"]["50"] for r in rows]
     ax.plot(x, affine, "k_", ms=14, mew=2, label="CRB affine")
+    if rows and "self" in rows[0]["bounds"]:
+        own = [r["bounds"]["self"]["50"] / r["bounds"]["calibrated"]["50"] for r in rows]
+        ax.plot(x, own, "_", color="tab:purple", ms=14, mew=2, label="CRB self-calibration")
     ax.axhline(1.0, color="k", ls=":", lw=1, label="CRB calibrated")
     ax.axhline(1.1, color="tab:red", ls="--", lw=1, label="1.1 x CRB calibrated")
     ax.set_xticks(x)

@@ -61,6 +61,7 @@ __all__ = [
     "CellResult",
     "CompareTally",
     "blocks",
+    "bound_frames",
     "cameras_for",
     "cell_rows",
     "first_below",
@@ -139,6 +140,22 @@ def cameras_for(
     return PLACEMENTS[PLACEMENT_NAMES[placement]](n_cameras, distance_mm=distance_mm, rng=rng)
 
 
+def bound_frames(
+    start: np.ndarray,
+    target: np.ndarray,
+    settings: PaperSettings,
+    gain: float | None = None,
+    tool_only_mm: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The tool's offsets from the target (mm) in the frames the bounds count (`_bounds`):
+    (B, T, 3) tool-only (`tool_only_mm`, by default the four nominal test-move poses) and
+    (B, MOVES, 3) the noise-free approach at `gain` (default the settings' s)."""
+    D = np.eye(3) * settings.test_move_mm
+    after = start + D.sum(axis=1) - target
+    tests, offsets = nominal_offsets(after, D, settings.gain if gain is None else gain, MOVES)
+    return (tests if tool_only_mm is None else tool_only_mm), offsets
+
+
 def _bounds(
     cameras: list[Any],
     start: np.ndarray,
@@ -156,12 +173,8 @@ def _bounds(
     target where the estimator was told of it alone (`TruePositions.poses`, each taken
     as seen by every camera), by default the four nominal test-move poses."""
     rig = CameraRig(cameras)
-    D = np.eye(3) * settings.test_move_mm
     B = start.shape[0]
-    after = start + D.sum(axis=1) - target
-    tests, offsets = nominal_offsets(after, D, settings.gain if gain is None else gain, MOVES)
-    if tool_only_mm is not None:
-        tests = tool_only_mm
+    tests, offsets = bound_frames(start, target, settings, gain, tool_only_mm)
     _, A = rig.project(target)
     cov_a = affine_bound(A, tests, offsets, noise)
     positions = target[:, None] + np.concatenate([tests, offsets], axis=1)

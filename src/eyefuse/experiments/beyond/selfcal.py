@@ -27,7 +27,10 @@ pose the servo hands over (`TruePositions.poses`: the four test-move poses, four
 for each round of longer test moves where a run's H was too noisy (every run of the batch
 is seen again then, the others where they stand), the tour's six corners), until
 2026-12-25 `compare`'s (four tool-only frames at s = 0.425). The affine bound is for the
-same frames, which the affine estimators here do not use.
+same frames, which the affine estimators here do not use, and so is CRB_self
+(`bounds.self_calibration_bound`: the cameras' projections unknown, since 2026-12-25),
+the floor of any unbiased self-calibrating estimator: where it is above 1.1 CRB_cal the
+issue's criterion asks for more than the frames hold (`done.attainable`).
 
 Per cell and method: mean (and standard error) and 95th percentile residual after 10, 20,
 50 moves; for `selfcal` the share of runs in pinhole mode at the end and the median move
@@ -45,6 +48,7 @@ from typing import Any
 
 import numpy as np
 
+from ...bounds import mean_distance, self_calibration_bound
 from ...core.termination import Termination
 from ...methods import make_estimator, method_spec
 from ...servo import ServoConfig, servo
@@ -56,7 +60,7 @@ from ..common import Options, Report, compare_table, progress, write_csv, write_
 from ..paper.settings import REPRODUCED
 from ..plots import selfcal_figure
 from ..streams import RunStreams
-from .compare import TruePositions, _bounds
+from .compare import TruePositions, _bounds, bound_frames
 
 __all__ = ["AFFINE", "CELLS", "METHODS", "Cell", "arc_cameras", "run_block", "travel_mm"]
 
@@ -65,6 +69,9 @@ AFFINE = ("paper-kf", "km-rls", "km-rls-s1")
 """The affine (uncalibrated) estimators the perspective mode must not fall behind."""
 MOVES = 50
 CHECKPOINTS = (10, 20, 50)
+BOUNDS = ("affine", "calibrated", "self")
+"""The bounds per cell: the affine model's, the calibrated cameras' (CRB_cal) and the
+unknown pinholes' (CRB_self), `bounds`."""
 BLOCK = 250
 """Runs per servo call (the cut depends on the run count alone)."""
 
@@ -156,8 +163,27 @@ def run_block(
         cameras, scenario.start, scenario.target, cell.noise_px, settings, CHECKPOINTS,
         gain=_gain("selfcal"), tool_only_mm=alone,
     )  # fmt: skip
+    own = _self_bound(cameras, scenario.start, scenario.target, cell.noise_px, alone)
     return {"residual": residual, "seconds": seconds, "affine": affine,
-            "calibrated": calibrated, **extra}  # fmt: skip
+            "calibrated": calibrated, "self": own, **extra}  # fmt: skip
+
+
+def _self_bound(
+    cameras: list[PinholeCamera],
+    start: np.ndarray,
+    target: np.ndarray,
+    noise_px: float,
+    tool_only_mm: np.ndarray,
+) -> dict[int, np.ndarray]:
+    """CRB_self (`bounds.self_calibration_bound`, the cameras unknown) as a mean distance
+    (n -> (B,), mm), for the frames and true cameras `_bounds` gives CRB_cal."""
+    tests, offsets = bound_frames(start, target, REPRODUCED, _gain("selfcal"), tool_only_mm)
+    positions = target[:, None] + np.concatenate([tests, offsets], axis=1)
+    P = np.stack([c.projection_matrix for c in cameras])
+    P = np.broadcast_to(P, (len(target), *P.shape))
+    cov = self_calibration_bound(P, positions, target, np.array(CHECKPOINTS), noise_px)
+    distance = mean_distance(cov)
+    return {n: distance[:, i] for i, n in enumerate(CHECKPOINTS)}
 
 
 class _Tally:
@@ -167,7 +193,7 @@ class _Tally:
         self.methods = methods
         self.d = {m: {n: Mean() for n in CHECKPOINTS} for m in methods}
         self.p95 = {m: Quantile(runs, 0.95) for m in methods}
-        self.bound = {k: {n: Mean() for n in CHECKPOINTS} for k in ("affine", "calibrated")}
+        self.bound = {k: {n: Mean() for n in CHECKPOINTS} for k in BOUNDS}
         self.paired = {m: Mean() for m in AFFINE if m in methods and "selfcal" in methods}
         self.pinhole = Mean()
         self.switch = Quantile(runs)
@@ -184,7 +210,7 @@ class _Tally:
                 self.d[m][n].add(r[n], keep)
             self.p95[m].add(r[MOVES], keep)
             self.seconds[m] += block["seconds"][m]
-        for k in ("affine", "calibrated"):
+        for k in BOUNDS:
             for n in CHECKPOINTS:
                 self.bound[k][n].add(block[k][n], keep)
         for m, paired in self.paired.items():
@@ -216,10 +242,15 @@ class _Tally:
             out["selfcal_switch_median"] = None if median is None or median == np.inf else median
             d50 = {m: float(methods[m]["d_mean"]["50"]) for m in self.methods}
             crb = float(bounds["calibrated"]["50"] or np.nan)
+            crb_self = float(bounds["self"]["50"] or np.nan)
             best = min((m for m in AFFINE if m in d50), key=lambda m: d50[m])
             out["done"] = {
                 "selfcal_over_calibrated_bound": d50["selfcal"] / crb,
                 "within_1_1": bool(d50["selfcal"] <= 1.1 * crb),
+                "self_bound_over_calibrated_bound": crb_self / crb,
+                "selfcal_over_self_bound": d50["selfcal"] / crb_self,
+                # can any unbiased self-calibrating estimator meet the 1.1 x CRB_cal?
+                "attainable": bool(crb_self <= 1.1 * crb),
                 "best_affine": best,
                 "selfcal_over_best_affine": d50["selfcal"] / d50[best],
                 "not_worse_than_affine": bool(d50["selfcal"] <= d50[best]),
@@ -255,6 +286,7 @@ def selfcal(options: Options) -> Report:
             "cells": len(rows),
             "within_1_1": sum(d["within_1_1"] for d in done),
             "not_worse_than_affine": sum(d["not_worse_than_affine"] for d in done),
+            "attainable": sum(d["attainable"] for d in done),
         },
         "settings": {
             "runs": runs, "seed": options.seed, "moves": MOVES, "gain": REPRODUCED.gain,
@@ -285,22 +317,27 @@ def _flat(row: dict[str, Any]) -> dict[str, Any]:
 
 
 def _text(rows: list[dict[str, Any]], elapsed: float) -> str:
-    header = ["d mm", "base°", "J", "σ", *METHODS, "CRB aff", "CRB cal", "sc/cal", "sc/aff",
-              "sc-aff mm", "± se", "pin%"]  # fmt: skip
+    header = ["d mm", "base°", "J", "σ", *METHODS, "CRB aff", "CRB cal", "CRB self",
+              "self/cal", "sc/cal", "sc/self", "sc/aff", "sc-aff mm", "± se", "pin%"]  # fmt: skip
     table = []
     for r in rows:
         m, b, d = r["methods"], r["bounds"], r["done"]
         table.append([
             r["distance_mm"], r["baseline_deg"], r["cameras"], r["noise_px"],
             *(m[x]["d_mean"]["50"] for x in METHODS), b["affine"]["50"], b["calibrated"]["50"],
-            d["selfcal_over_calibrated_bound"], d["selfcal_over_best_affine"],
+            b["self"]["50"], d["self_bound_over_calibrated_bound"],
+            d["selfcal_over_calibrated_bound"], d["selfcal_over_self_bound"],
+            d["selfcal_over_best_affine"],
             d["paired_minus_best_affine_mm"], d["paired_se_mm"], 100 * r["selfcal_pinhole_at_end"],
         ])  # fmt: skip
     within = sum(r["done"]["within_1_1"] for r in rows)
     better = sum(r["done"]["not_worse_than_affine"] for r in rows)
+    attainable = sum(r["done"]["attainable"] for r in rows)
     return "\n".join([
         "mean residual after 50 moves, mm",
         compare_table(header, table, digits=3),
         f"selfcal within 1.1 x CRB_cal(50): {within} of {len(rows)} cells; "
         f"not worse than the best affine estimator: {better} of {len(rows)} ({elapsed:.0f} s)",
+        f"CRB_self(50) <= 1.1 x CRB_cal(50) (the criterion attainable by a self-calibrating "
+        f"estimator): {attainable} of {len(rows)} cells",
     ])  # fmt: skip
