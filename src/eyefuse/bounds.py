@@ -89,6 +89,18 @@ coordinates centred on the tool frames and scaled to unit spread (X' = (X − c)
 P T, g' = (g − c)/s: the same images, Cov(ĝ) = s² Cov(ĝ')), P' scaled to unit norm (the
 gauge), so I_PP is well conditioned in mm as in m.
 
+Self-calibration with the cameras' usual constraints (issue 10): P_j = K_j R_j [I | −C_j]
+with K = [[f, 0, c_x], [0, f, c_y], [0, 0, 1]] is a sub-model of the 11-dof one, θ_j of 9
+dof (f, c_x, c_y, R_j's rotation vector, C_j: "square pixels", zero skew and unit aspect),
+7 (c_x, c_y known: "known principal point") or 6 (K_j known: the extrinsics alone). The
+computation is the one above with the gauge basis Q_j replaced by the tangent basis
+∂vec P_j/∂θ_j (12 × n_θ, `pinhole_tangents`): J_θ = J_P ∂vec P/∂θ (the images do not see
+a tangent's component along vec P_j, so none is removed). Nested sub-models, so CRB_cal ⪯
+CRB_6 ⪯ CRB_7 ⪯ CRB_9 ⪯ CRB_self. The calibrated model is not the 6-dof one: it is the
+sub-model of the 6-dof one in which every camera's rotation is known and all centres share
+one unknown shift (C_j − o: the unknown start o seen from the cameras), 3 dof in all where
+the 6-dof model has 6 per camera, so CRB_cal ⪯ CRB_6, strictly in general.
+
 A covariance bound C becomes a bound on the mean distance through the Gaussian it
 implies: E‖x‖ for x ~ N(0, C) (`mean_distance`).
 """
@@ -108,6 +120,7 @@ __all__ = [
     "nominal_offsets",
     "orientation_affine_bound",
     "orientation_bound",
+    "pinhole_tangents",
     "pose_information",
     "self_calibration_bound",
 ]
@@ -225,12 +238,58 @@ def _pinhole_gradients(P: FloatArray, X: FloatArray) -> tuple[FloatArray, FloatA
     return J_P, J_X
 
 
+PINHOLE_MODELS = {"square-pixels": 9, "known-principal-point": 7, "known-intrinsics": 6}
+"""The constrained pinholes of `pinhole_tangents` and their dof per camera."""
+
+
+def pinhole_tangents(
+    intrinsics: FloatArray, rotation: FloatArray, centre_mm: FloatArray, model: str
+) -> FloatArray:
+    """∂P/∂θ of P = K R [I | −C] at the true θ, for a constrained pinhole (module docstring).
+
+    θ = (f, c_x, c_y, ω, C) for "square-pixels" (9), (f, ω, C) for "known-principal-point"
+    (7), (ω, C) for "known-intrinsics" (6); ω the rotation vector of R → exp([ω]×) R (a
+    turn in the camera's frame; any other parametrisation of the rotation spans the same
+    tangents and gives the same bound), px per px, px per rad, px per mm.
+
+    Args:
+        intrinsics: (..., 3, 3) K with zero skew, unit aspect and K₃₃ = 1, px.
+        rotation: (..., 3, 3) world-to-camera R.
+        centre_mm: (..., 3) optical centre C, mm.
+        model: a key of `PINHOLE_MODELS`.
+
+    Returns:
+        (..., 3, 4, n_θ) ∂P/∂θ_i in the last axis.
+    """
+    if model not in PINHOLE_MODELS:
+        raise ConfigError("pinhole model", model, "one of " + ", ".join(PINHOLE_MODELS))
+    K, R, C = (np.asarray(a, dtype=float) for a in (intrinsics, rotation, centre_mm))
+    if not np.allclose(K[..., [0, 1, 2, 2], [1, 0, 0, 1]], 0.0) or not np.allclose(
+        K[..., 0, 0], K[..., 1, 1]
+    ):
+        raise ConfigError("intrinsics", K.tolist(), "zero skew and unit aspect")
+    extrinsic = np.concatenate([R, -(R @ C[..., None])], axis=-1)  # R [I | −C]
+    eye = np.eye(3)
+    tangents = []
+    if model != "known-intrinsics":
+        tangents.append(np.diag([1.0, 1.0, 0.0]) @ extrinsic)  # f
+    if model == "square-pixels":
+        tangents += [np.outer(eye[i], eye[2]) @ extrinsic for i in (0, 1)]  # c_x, c_y
+    for i in range(3):  # ω_i: K [e_i]× R [I | −C]
+        tangents.append(K @ skew(eye[i]) @ extrinsic)
+    for i in range(3):  # C_i: K R [0 | −e_i]
+        column = -(K @ R @ eye[i])
+        tangents.append(np.concatenate([np.zeros_like(R), column[..., None]], axis=-1))
+    return np.stack(np.broadcast_arrays(*tangents), axis=-1)
+
+
 def self_calibration_bound(
     projections: FloatArray,
     tool_points_mm: FloatArray,
     target_mm: FloatArray,
     target_frames: FloatArray,
     noise_px: float,
+    tangents: FloatArray | None = None,
 ) -> FloatArray:
     """Self-calibration CRB on the position error: the cameras' P_j unknown (module
     docstring), the frames those of `calibrated_bound`.
@@ -244,6 +303,8 @@ def self_calibration_bound(
         target_frames: (K',) frame counts n_t of target frames to evaluate at; the tool
             frames used are the first T + n_t (as `calibrated_bound`).
         noise_px: σ, px.
+        tangents: (B, J, 3, 4, n_θ) ∂P_j/∂θ_j at `projections` (`pinhole_tangents`) for
+            a constrained pinhole; None: P_j free (11 dof).
 
     Returns:
         (B, K', 3, 3) the bound on Cov(ĝ) = Cov(m_n − ĝ), mm².
@@ -257,17 +318,21 @@ def self_calibration_bound(
     shift[:, :3, 3] = centre
     shift[:, 3, 3] = 1.0
     P = np.einsum("bjri,bik->bjrk", projections, shift)
-    P = P / np.linalg.norm(P, axis=(-2, -1), keepdims=True)
+    norm = np.linalg.norm(P, axis=(-2, -1), keepdims=True)
+    P = P / norm
     X = (tool_points_mm - centre[:, None]) / spread[:, None, None]
     g = (target_mm - centre) / spread[:, None]
-    # the 11 directions orthogonal to the gauge vec P_j
-    Q = np.swapaxes(np.linalg.svd(P.reshape(*P.shape[:2], 1, 12))[2][..., 1:, :], -1, -2)
+    if tangents is None:  # the 11 directions orthogonal to the gauge vec P_j
+        Q = np.swapaxes(np.linalg.svd(P.reshape(*P.shape[:2], 1, 12))[2][..., 1:, :], -1, -2)
+    else:  # the same map as P's, then an orthonormal basis of their span (conditioning)
+        moved = np.einsum("bjrin,bik->bjrkn", tangents, shift) / norm[..., None]
+        Q = np.linalg.svd(moved.reshape(*P.shape[:2], 12, -1), full_matrices=False)[0]
     J_tool, _ = _pinhole_gradients(P[:, None], X[:, :, None])  # (B, T + K, J, 2, 12)
-    J_tool = J_tool @ Q[:, None]  # (B, T + K, J, 2, 11)
+    J_tool = J_tool @ Q[:, None]  # (B, T + K, J, 2, n), n = 11 or n_θ
     J_Pg, A = _pinhole_gradients(P, g[:, None])  # (B, J, 2, 12), (B, J, 2, 3)
     J_Pg = J_Pg @ Q
     per_frame = np.einsum("btjui,btjuk->btjik", J_tool, J_tool)
-    tool_info = np.cumsum(per_frame, axis=1)[:, T + n_targets - 1]  # (B, K', J, 11, 11)
+    tool_info = np.cumsum(per_frame, axis=1)[:, T + n_targets - 1]  # (B, K', J, n, n)
     n = n_targets[None, :, None, None, None].astype(float)
     I_PP = tool_info + n * np.einsum("bjui,bjuk->bjik", J_Pg, J_Pg)[:, None]
     I_Pg = n * np.einsum("bjui,bjuk->bjik", J_Pg, A)[:, None]

@@ -1,16 +1,21 @@
 """The Cramér–Rao bounds against a brute-force Fisher information, and against methods."""
 
+import itertools
+
 import numpy as np
 import pytest
 
 from eyefuse.baselines.calibrated import CameraRig
 from eyefuse.bounds import (
+    PINHOLE_MODELS,
     affine_bound,
     calibrated_bound,
     mean_distance,
     nominal_offsets,
+    pinhole_tangents,
     self_calibration_bound,
 )
+from eyefuse.core.orientation.views import turn_matrix
 from eyefuse.sim import PinholeCamera, paper_cameras
 from eyefuse.sim.camera import look_at
 
@@ -184,6 +189,107 @@ def test_self_calibration_bound_ignores_the_gauge_and_the_frame(rng):
     shift[:3, 3] = -t
     moved = self_calibration_bound(P @ shift, tool + t, g + t, ns, 2.0)
     np.testing.assert_allclose(moved, base, rtol=1e-9)
+
+
+def _tangents(cameras, model):
+    return pinhole_tangents(
+        np.stack([c.intrinsics for c in cameras]),
+        np.stack([c.rotation for c in cameras]),
+        np.stack([c.centre_mm for c in cameras]),
+        model,
+    )
+
+
+def _constrained_projection(camera, theta, model):
+    """P(θ) of a constrained pinhole about `camera`, θ as in `pinhole_tangents`, built
+    from scratch (K from f and the principal point, R turned by Rodrigues)."""
+    f, (cx, cy) = camera.focal_px, camera.principal_px
+    if model != "known-intrinsics":
+        f, theta = f + theta[0], theta[1:]
+    if model == "square-pixels":
+        cx, cy, theta = cx + theta[0], cy + theta[1], theta[2:]
+    K = np.array([[f, 0.0, cx], [0.0, f, cy], [0.0, 0.0, 1.0]])
+    R = turn_matrix(np.rad2deg(theta[:3])) @ camera.rotation
+    return K @ R @ np.c_[np.eye(3), -(camera.centre_mm + theta[3:6])]
+
+
+@pytest.mark.parametrize("model", list(PINHOLE_MODELS))
+def test_constrained_pinhole_bound_equals_brute_force_fisher(rng, model):
+    """The constrained bound against a finite-difference Fisher information of the images
+    in θ = (intrinsics, rotation vector, centre) per camera and g, P(θ) built from scratch."""
+    cameras = _random_cameras(rng, 2)
+    n_theta = PINHOLE_MODELS[model]
+    g = rng.uniform(-50, 50, 3)
+    tool = np.concatenate([g + rng.uniform(-150, 150, (8, 3)), g + rng.normal(0, 5, (3, 3))])
+    n_t, sigma = 3, 1.7
+
+    def project(P, X):
+        h = np.c_[X, np.ones(len(X))] @ P.T
+        return (h[:, :2] / h[:, 2:]).ravel()
+
+    def mean(theta):
+        out = []
+        for j, camera in enumerate(cameras):
+            P = _constrained_projection(camera, theta[n_theta * j : n_theta * (j + 1)], model)
+            out += [project(P, tool), project(P, np.repeat(theta[-3:][None], n_t, axis=0))]
+        return np.concatenate(out)
+
+    F = _fisher(mean, np.concatenate([np.zeros(2 * n_theta), g]), eps=1e-5) / sigma**2
+    expected = np.linalg.inv(F)[-3:, -3:]
+    P = _projections(cameras)[None]
+    got = self_calibration_bound(
+        P, tool[None], g[None], np.array([n_t]), sigma, _tangents(cameras, model)[None]
+    )
+    np.testing.assert_allclose(got[0, 0], expected, rtol=1e-5)
+
+
+def test_constrained_pinholes_lie_between_the_calibrated_and_free_bounds(rng):
+    """Nested models: CRB_cal ⪯ 6 dof ⪯ 7 ⪯ 9 ⪯ CRB_self (11) (PSD differences), on random
+    geometries and for every n_t; the 6-dof one strictly above CRB_cal (the calibrated
+    model is its sub-model with the rotations known and one shift shared by all centres)."""
+    for _ in range(5):
+        cameras = _random_cameras(rng, int(rng.integers(2, 5)))
+        rig = CameraRig(cameras)
+        B, T, K = 3, 10, 6
+        g = rng.uniform(-50, 50, (B, 3))
+        tool = g[:, None] + np.concatenate(
+            [rng.uniform(-200, 200, (B, T, 3)), rng.normal(0, 10, (B, K, 3))], axis=1
+        )
+        ns = np.array([1, 3, K])
+        P = np.broadcast_to(_projections(cameras), (B, len(cameras), 3, 4))
+        _, A = rig.project(g)
+        _, TJ = rig.project(tool.reshape(-1, 3))
+        chain = [calibrated_bound(A, TJ.reshape(B, T + K, *A.shape[1:]), ns, 2.0)]
+        for model in ("known-intrinsics", "known-principal-point", "square-pixels"):
+            tangents = _tangents(cameras, model)
+            tangents = np.broadcast_to(tangents, (B, *tangents.shape))
+            chain.append(self_calibration_bound(P, tool, g, ns, 2.0, tangents))
+        chain.append(self_calibration_bound(P, tool, g, ns, 2.0))
+        scale = np.linalg.eigvalsh(chain[-1]).max()
+        for lower, upper in itertools.pairwise(chain):
+            assert np.all(np.linalg.eigvalsh(upper - lower) > -1e-9 * scale)
+        trace = [np.trace(c, axis1=2, axis2=3) for c in chain[:2]]
+        assert np.all(trace[1] > 1.001 * trace[0])
+
+
+def test_constrained_bound_ignores_the_frame(rng):
+    """Shifting the frame (X → X + t, the cameras' centres too) changes no constrained
+    bound."""
+    cameras = _random_cameras(rng, 3)
+    g = rng.uniform(-50, 50, (1, 3))
+    tool = g[:, None] + rng.uniform(-150, 150, (1, 12, 3))
+    ns = np.array([2, 5])
+    t = np.array([400.0, -250.0, 1000.0])
+    moved = [PinholeCamera(c.rotation, c.centre_mm + t, c.focal_mm, c.px_per_mm,
+                           c.principal_px) for c in cameras]  # fmt: skip
+    for model in PINHOLE_MODELS:
+        base = self_calibration_bound(
+            _projections(cameras)[None], tool, g, ns, 2.0, _tangents(cameras, model)[None]
+        )
+        shifted = self_calibration_bound(
+            _projections(moved)[None], tool + t, g + t, ns, 2.0, _tangents(moved, model)[None]
+        )
+        np.testing.assert_allclose(shifted, base, rtol=1e-8)
 
 
 def test_affine_model_knows_less_than_calibrated_cameras(rng):

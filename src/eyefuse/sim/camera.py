@@ -108,18 +108,24 @@ class PinholeCamera:
         return px, seen
 
     @property
-    def projection_matrix(self) -> FloatArray:
-        """(3, 4) P = K [R | −R c], px: the distortion-free pinhole as one matrix
-        (u = P_1·X̃ / P_3·X̃, v = P_2·X̃ / P_3·X̃); with k1 ≠ 0 it is the undistorted part."""
-        K = np.array(
+    def intrinsics(self) -> FloatArray:
+        """(3, 3) K = [[f, 0, u0], [0, f, v0], [0, 0, 1]], px: zero skew, unit aspect (one
+        f in px for both axes), the principal point `principal_px`."""
+        return np.array(
             [
                 [self.focal_px, 0.0, self.principal_px[0]],
                 [0.0, self.focal_px, self.principal_px[1]],
                 [0.0, 0.0, 1.0],
             ]
         )
+
+    @property
+    def projection_matrix(self) -> FloatArray:
+        """(3, 4) P = K [R | −R c], px: the distortion-free pinhole as one matrix
+        (u = P_1·X̃ / P_3·X̃, v = P_2·X̃ / P_3·X̃); with k1 ≠ 0 it is the undistorted part."""
         R = np.asarray(self.rotation, float)
-        return np.asarray(K @ np.hstack([R, -(R @ np.asarray(self.centre_mm))[:, None]]))
+        extrinsic = np.hstack([R, -(R @ np.asarray(self.centre_mm))[:, None]])
+        return np.asarray(self.intrinsics @ extrinsic)
 
     def affine_at(self, point_mm: FloatArray) -> FloatArray:
         """The true local image Jacobian ∂f/∂m at a point, (2, 3) px/mm (no distortion).

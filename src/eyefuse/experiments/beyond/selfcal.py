@@ -48,7 +48,7 @@ from typing import Any
 
 import numpy as np
 
-from ...bounds import mean_distance, self_calibration_bound
+from ...bounds import mean_distance, pinhole_tangents, self_calibration_bound
 from ...core.termination import Termination
 from ...methods import make_estimator, method_spec
 from ...servo import ServoConfig, servo
@@ -174,14 +174,27 @@ def _self_bound(
     target: np.ndarray,
     noise_px: float,
     tool_only_mm: np.ndarray,
+    model: str | None = None,
 ) -> dict[int, np.ndarray]:
     """CRB_self (`bounds.self_calibration_bound`, the cameras unknown) as a mean distance
-    (n -> (B,), mm), for the frames and true cameras `_bounds` gives CRB_cal."""
+    (n -> (B,), mm), for the frames and true cameras `_bounds` gives CRB_cal; with `model`
+    (a key of `bounds.PINHOLE_MODELS`) the bound for that constrained pinhole instead, true
+    of these cameras (zero skew, unit aspect, the principal point the nominal (320, 240),
+    no distortion)."""
     tests, offsets = bound_frames(start, target, REPRODUCED, _gain("selfcal"), tool_only_mm)
     positions = target[:, None] + np.concatenate([tests, offsets], axis=1)
     P = np.stack([c.projection_matrix for c in cameras])
     P = np.broadcast_to(P, (len(target), *P.shape))
-    cov = self_calibration_bound(P, positions, target, np.array(CHECKPOINTS), noise_px)
+    tangents = None
+    if model is not None:
+        tangents = pinhole_tangents(
+            np.stack([c.intrinsics for c in cameras]),
+            np.stack([c.rotation for c in cameras]),
+            np.stack([c.centre_mm for c in cameras]),
+            model,
+        )
+        tangents = np.broadcast_to(tangents, (len(target), *tangents.shape))
+    cov = self_calibration_bound(P, positions, target, np.array(CHECKPOINTS), noise_px, tangents)
     distance = mean_distance(cov)
     return {n: distance[:, i] for i, n in enumerate(CHECKPOINTS)}
 
