@@ -235,6 +235,20 @@ def test_a_halt_published_unasked_stops_the_servo_before_its_next_move() -> None
     assert len(robot.commands) == 1 and math.isnan(world.position_mm()[0, 0])
 
 
+def test_the_robot_acknowledging_the_servos_closing_halt_is_no_alarm() -> None:
+    """The servo's own last `Halt` is answered by a "halted" state; one that arrives after
+    `close` (while the servo writes its files) is not counted as the robot halting."""
+    key = new_key()
+    with scene_rig(key) as (bus, robot, _cams):
+        with NetworkWorld(bus, CAMERAS, key) as world:
+            world.wait_ready(20)
+            world.move(np.array([[0.0, 0.0, 5.0]]), np.array([True]))
+        assert eventually(lambda: bool(robot.halts))  # the closing halt reached the robot
+        robot.alarm("halt from the servo: the servo finished")
+        assert eventually(lambda: world._state is not None and world._state.status == "halted")
+    assert world.stats.robot.halted == 0 and world.stop_reason == ""
+
+
 def test_waiting_for_an_incomplete_rig_names_what_is_missing() -> None:
     key = new_key()
     with scene_rig(key) as (bus, _robot, _cams):

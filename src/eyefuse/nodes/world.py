@@ -827,6 +827,8 @@ class NetworkWorld:
                     if cam.candidate is not None and cam.candidate.capture_ns < self._settled_ns:
                         cam.candidate = None
                         cam.stats.stale += 1
+            elif self._closed:
+                pass  # the robot acknowledging this servo's own closing halt: no alarm
             elif message.status in ("halted", "fault") and self._command_seq > 0:
                 self._alarm = message  # unasked: the next move stops before it is sent
                 self.stats.robot.halted += 1
