@@ -17,6 +17,7 @@ Old names stay as aliases, so stored results keep their labels ("KF" in `table1.
 | `km-rls` | | known motion + filtered target + H refined by every move |
 | `km-rls-s1` | | `km-rls` with full correction moves, s = 1 |
 | `selfcal` | | `km-rls` (s = 1) until its model fails and the cameras calibrate, then pinhole |
+| `ml-selfcal` | | maximum likelihood with every camera's P_j unknown (CRB_self's model), s = 1 |
 | `km-rls-rotation` | | `km-rls` for the orientation stage (its curvature in px/deg²) |
 | `km-rls-turn` | | orientation: contrast rows linear in the rotation matrix, exact turns |
 
@@ -144,6 +145,10 @@ _register(MethodSpec(
     "selfcal", "km-rls-s1 until its affine model fails and the cameras calibrate, then pinhole",
     lambda **_: _self_calibrating(), gain=1.0,
 ))  # fmt: skip
+_register(MethodSpec(
+    "ml-selfcal", "maximum likelihood with every camera's 3x4 P_j unknown (CRB_self's model)",
+    lambda **_: _ml_self_calibration(), gain=1.0,
+))  # fmt: skip
 
 
 _register(MethodSpec(
@@ -162,6 +167,12 @@ def _self_calibrating() -> Estimator:
     from .core.estimators.perspective import SelfCalibrating
 
     return SelfCalibrating()
+
+
+def _ml_self_calibration() -> Estimator:
+    from .core.estimators.ml_selfcal import MaximumLikelihoodSelfCalibration
+
+    return MaximumLikelihoodSelfCalibration()
 
 
 def method_spec(name: str) -> MethodSpec:
