@@ -44,6 +44,7 @@ from ..selfcal.batch import (
 )
 from ..selfcal.calibrate import CalibrationSettings
 from .base import Estimate, Estimator, FloatArray, Frame
+from .perspective import judge_affine
 from .rls import KnownMotionRLS
 from .target_filter import StaticTarget
 
@@ -99,6 +100,8 @@ class MaximumLikelihoodSelfCalibration(Estimator):
         self.centre = np.full((B, 3), np.nan)
         self.solved = np.zeros(B, dtype=bool)  # runs with a solution to warm-start from
         self.used = np.zeros(B, dtype=bool)  # this frame's estimate is the ML one
+        self.affine_chi2, self.affine_dof = np.zeros(B), np.zeros(B)  # km-rls's innovations
+        self.affine_rejected = np.zeros(B, dtype=bool)
         self.trusted = np.zeros(B, dtype=bool)  # the ML estimate has been as determined as km-rls's
         self.spread_ratio = np.full(B, np.nan)  # tr Cov(ML) / tr Cov(km-rls), this frame
         self._lambda = np.full(B, 1e-3)
@@ -134,6 +137,10 @@ class MaximumLikelihoodSelfCalibration(Estimator):
         seen = (frame.weights > 0) & np.isfinite(target_px).all(axis=-1)
         self.target.add(np.where(seen[..., None], target_px, 0.0), np.where(seen, 1.0, 0.0))
         affine = self.affine.update(frame)
+        self.affine_chi2, self.affine_dof, beyond = judge_affine(
+            self.affine, self.affine_chi2, self.affine_dof, self.consistency_p
+        )
+        self.affine_rejected |= beyond
         guess = self.c - affine.error_mm - offset  # where km-rls puts the target
         g, info, ok = self._solve(guess)
         self.used = ok
@@ -148,12 +155,14 @@ class MaximumLikelihoodSelfCalibration(Estimator):
             spread_affine = np.trace(affine.covariance_mm2, axis1=1, axis2=2)
             self.spread_ratio = spread_ml / spread_affine
             # once it is, it stays the ML's: the information only grows with the frames,
-            # and km-rls's stated covariance leaves out its model's error (measured: at the
-            # end of 3 m 30° runs it is 0.7-1.9 x the ML's, median 1/1.12, while the ML
-            # is the better estimate)
+            # and km-rls's stated covariance leaves out its model's error (at the end of
+            # 3 m 30° runs it was 0.6-1.8 x the ML's); so does a run where km-rls's own
+            # model is rejected by its innovations (`perspective.judge_affine`, as
+            # `selfcal`): there its covariance says nothing of its bias
             determined = np.nan_to_num(spread_ml, nan=np.inf) <= np.nan_to_num(
                 spread_affine, nan=np.inf
             )
+            determined |= self.affine_rejected
             self.trusted |= ok & determined
             ok = ok & self.trusted
             cov = np.where(ok[:, None, None], cov, affine.covariance_mm2)

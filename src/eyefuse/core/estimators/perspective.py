@@ -56,9 +56,21 @@ from .base import Estimate, Estimator, FloatArray, Frame
 from .rls import KnownMotionRLS, RLSSettings
 from .target_filter import StaticTarget
 
-__all__ = ["PerspectiveSettings", "SelfCalibrating"]
+__all__ = ["PerspectiveSettings", "SelfCalibrating", "judge_affine"]
 
 _CALIBRATION = np.int8(int(Check.CALIBRATION))
+
+
+def judge_affine(
+    affine: KnownMotionRLS, chi2_sum: FloatArray, dof_sum: FloatArray, p: float
+) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
+    """km-rls's innovation test after its latest update: the χ² (B,) and degrees (B,) so
+    far with this frame's added, and where they are beyond the 1 − p quantile (B,)."""
+    used = affine.innovation_chi2 > 0
+    chi2_sum = chi2_sum + affine.innovation_chi2.sum(axis=1)
+    dof_sum = dof_sum + used.sum(axis=1)
+    beyond = (chi2_sum > chi2.isf(p, np.maximum(dof_sum, 1))) & (dof_sum > 0)
+    return chi2_sum, dof_sum, np.asarray(beyond)
 
 
 @dataclass(frozen=True)
@@ -167,12 +179,10 @@ class SelfCalibrating(Estimator):
         (f + rᵀ Δm, with its covariance, its curvature allowance included) against the
         ones seen, χ² summed over its rows and frames; beyond the 1 − `consistency_p`
         quantile the affine model is rejected for the run (and stays so)."""
-        used = self.affine.innovation_chi2 > 0
-        self.affine_chi2 = self.affine_chi2 + self.affine.innovation_chi2.sum(axis=1)
-        self.affine_dof = self.affine_dof + used.sum(axis=1)
-        dof = np.maximum(self.affine_dof, 1)
-        beyond = self.affine_chi2 > chi2.isf(self.settings.consistency_p, dof)
-        self.affine_rejected |= beyond & (self.affine_dof > 0)
+        self.affine_chi2, self.affine_dof, beyond = judge_affine(
+            self.affine, self.affine_chi2, self.affine_dof, self.settings.consistency_p
+        )
+        self.affine_rejected |= beyond
 
     def _triangulate(
         self, use: np.ndarray, weights: FloatArray, sigma: FloatArray, guess: FloatArray
