@@ -104,6 +104,25 @@ def test_projection_matrix_projects_as_the_camera(rng):
     np.testing.assert_allclose(h[:, :2] / h[:, 2:], camera.project(X)[0], atol=1e-9)
 
 
+def _images(P, X):
+    """(2N,) the pinhole images of points X (N, 3) under P (3, 4), px, flattened."""
+    h = np.c_[X, np.ones(len(X))] @ P.T
+    return (h[:, :2] / h[:, 2:]).ravel()
+
+
+def _small_case(rng):
+    """A target g and 11 tool positions: 8 spread ±150 mm about it, 3 near it."""
+    g = rng.uniform(-50, 50, 3)
+    return g, np.concatenate([g + rng.uniform(-150, 150, (8, 3)), g + rng.normal(0, 5, (3, 3))])
+
+
+def _spread_frames(rng, B, T, K):
+    """B targets (B, 3) and their tool frames (B, T + K, 3): T spread ±200 mm, K near g."""
+    g = rng.uniform(-50, 50, (B, 3))
+    spread = [rng.uniform(-200, 200, (B, T, 3)), rng.normal(0, 10, (B, K, 3))]
+    return g, g[:, None] + np.concatenate(spread, axis=1)
+
+
 def test_self_calibration_bound_equals_brute_force_fisher(rng):
     """Against a finite-difference Fisher information with a different gauge: each P_j's
     last entry held fixed, the other 11 perturbed in proportion to their size (P_j + S ⊙ δ;
@@ -111,20 +130,15 @@ def test_self_calibration_bound_equals_brute_force_fisher(rng):
     cameras = paper_cameras(2)
     P0 = _projections(cameras)
     S = np.maximum(np.abs(P0), 1e-2 * np.abs(P0).max(axis=2, keepdims=True))
-    g = rng.uniform(-50, 50, 3)
-    tool = np.concatenate([g + rng.uniform(-150, 150, (8, 3)), g + rng.normal(0, 5, (3, 3))])
+    g, tool = _small_case(rng)
     n_t, sigma = 3, 1.7
-
-    def project(P, X):
-        h = np.c_[X, np.ones(len(X))] @ P.T
-        return (h[:, :2] / h[:, 2:]).ravel()
 
     def mean(theta):
         out = []
         for j in range(2):
             delta = np.append(theta[11 * j : 11 * (j + 1)], 0.0).reshape(3, 4)
             P = P0[j] + S[j] * delta
-            out += [project(P, tool), project(P, np.repeat(theta[22:][None], n_t, axis=0))]
+            out += [_images(P, tool), _images(P, np.repeat(theta[22:][None], n_t, axis=0))]
         return np.concatenate(out)
 
     F = _fisher(mean, np.concatenate([np.zeros(22), g]), eps=1e-5) / sigma**2
@@ -139,10 +153,7 @@ def test_unknown_cameras_know_less_than_calibrated_ones(rng):
         cameras = _random_cameras(rng, int(rng.integers(2, 5)))
         rig = CameraRig(cameras)
         B, T, K = 4, 10, 6
-        g = rng.uniform(-50, 50, (B, 3))
-        tool = g[:, None] + np.concatenate(
-            [rng.uniform(-200, 200, (B, T, 3)), rng.normal(0, 10, (B, K, 3))], axis=1
-        )
+        g, tool = _spread_frames(rng, B, T, K)
         ns = np.array([1, 3, K])
         P = np.broadcast_to(_projections(cameras), (B, len(cameras), 3, 4))
         own = self_calibration_bound(P, tool, g, ns, 2.0)
@@ -219,19 +230,14 @@ def test_constrained_pinhole_bound_equals_brute_force_fisher(rng, model):
     in θ = (intrinsics, rotation vector, centre) per camera and g, P(θ) built from scratch."""
     cameras = _random_cameras(rng, 2)
     n_theta = PINHOLE_MODELS[model]
-    g = rng.uniform(-50, 50, 3)
-    tool = np.concatenate([g + rng.uniform(-150, 150, (8, 3)), g + rng.normal(0, 5, (3, 3))])
+    g, tool = _small_case(rng)
     n_t, sigma = 3, 1.7
-
-    def project(P, X):
-        h = np.c_[X, np.ones(len(X))] @ P.T
-        return (h[:, :2] / h[:, 2:]).ravel()
 
     def mean(theta):
         out = []
         for j, camera in enumerate(cameras):
             P = _constrained_projection(camera, theta[n_theta * j : n_theta * (j + 1)], model)
-            out += [project(P, tool), project(P, np.repeat(theta[-3:][None], n_t, axis=0))]
+            out += [_images(P, tool), _images(P, np.repeat(theta[-3:][None], n_t, axis=0))]
         return np.concatenate(out)
 
     F = _fisher(mean, np.concatenate([np.zeros(2 * n_theta), g]), eps=1e-5) / sigma**2
@@ -251,10 +257,7 @@ def test_constrained_pinholes_lie_between_the_calibrated_and_free_bounds(rng):
         cameras = _random_cameras(rng, int(rng.integers(2, 5)))
         rig = CameraRig(cameras)
         B, T, K = 3, 10, 6
-        g = rng.uniform(-50, 50, (B, 3))
-        tool = g[:, None] + np.concatenate(
-            [rng.uniform(-200, 200, (B, T, 3)), rng.normal(0, 10, (B, K, 3))], axis=1
-        )
+        g, tool = _spread_frames(rng, B, T, K)
         ns = np.array([1, 3, K])
         P = np.broadcast_to(_projections(cameras), (B, len(cameras), 3, 4))
         _, A = rig.project(g)
