@@ -124,7 +124,10 @@ class FakeRobot:
         stop_after: answer only this many commands, then stop answering (None: all).
         alarm_after: after answering this many commands, publish "halted" unasked.
         refuse: command seqs to refuse.
-        commands: every command received, in order; halts: every halt received.
+        cannot: (position, delta) -> whether a "check" is answered not feasible (None:
+            every move is).
+        commands: every move or guarded move received, in order; checks: every "check";
+        halts: every halt received.
     """
 
     def __init__(
@@ -149,7 +152,9 @@ class FakeRobot:
         self.stop_after: int | None = None
         self.alarm_after: int | None = None
         self.refuse: set[int] = set()
+        self.cannot: Callable[[np.ndarray, np.ndarray], bool] | None = None
         self.commands: list[Command] = []
+        self.checks: list[Command] = []
         self.halts: list[Halt] = []
         self.heartbeats = 0
         self.halted = False
@@ -179,6 +184,7 @@ class FakeRobot:
         reason: str,
         settled_ns: int,
         force_n: float = math.nan,
+        feasible: bool = True,
     ) -> RobotState:
         with self._lock:
             self._seq += 1
@@ -198,6 +204,7 @@ class FakeRobot:
                 force_n=force_n,
                 paired=self.paired,
                 repeatability_mm=self.repeatability_mm,
+                feasible=feasible,
             )
             state = sign(state, self.key)  # as the robot node signs its state
             self._state = state
@@ -238,6 +245,9 @@ class FakeRobot:
         )
 
     def _execute(self, c: Command) -> None:
+        if c.kind == "check":
+            self._check(c)
+            return
         self.commands.append(c)
         if self.stop_after is not None and len(self.commands) > self.stop_after:
             self.answering = False
@@ -270,6 +280,20 @@ class FakeRobot:
             self._publish(c.seq, c.servo, "ready", "", time.time_ns(), force)
             if self.alarm_after is not None and len(self.commands) == self.alarm_after:
                 self.alarm("an operator pressed halt")
+
+    def _check(self, c: Command) -> None:
+        """Answer a check as the robot node does: "ready", `feasible` from `cannot`."""
+        self.checks.append(c)
+        if not self.answering:
+            return
+        settled = self._state.settled_ns
+        if not verify(c, self.key) or c.seq <= self._last_seq:
+            self._publish(c.seq, c.servo, "refused", "bad signature or seq", settled)
+            return
+        self._last_seq = c.seq
+        no = self.cannot is not None and self.cannot(self.position, np.asarray(c.delta_mm))
+        reason = "out of reach" if no else ""
+        self._publish(c.seq, c.servo, "ready", reason, settled, feasible=not no)
 
 
 class FakeCamera:

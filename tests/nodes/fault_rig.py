@@ -37,8 +37,10 @@ BOUND_S = 60.0
 START_MM = "120,-90,60"
 TARGET_MM = "0,0,50"  # the hole; the goal is 50 mm above it (the default dc): the origin
 BOX = ("-300,-300,-300", "300,300,300")  # the procedure's, and the robot node's own
-FIRST_CORRECTION = 4
-"""The servo's first command after its three test moves."""
+TEST_MOVES = 3
+FIRST_CORRECTION = 2 * TEST_MOVES + 1
+"""The seq of the servo's first command after its three test moves, each of which it
+first asks the robot about (a "check" command, `World.can_move`)."""
 
 GEOMETRY = """\
 [scene]

@@ -129,7 +129,7 @@ def test_a_run_whose_robot_stopped_answering_replays_exactly(tmp_path: Path) -> 
     report = replay(path)
     assert report.equal, report.mismatch
     assert report.status == report.recorded["status"] == "ROBOT_MISMATCH"
-    assert report.recorded["stop_reason"] == "the robot did not answer command 7 within 1000 ms"
+    assert report.recorded["stop_reason"] == "the robot did not answer command 10 within 1000 ms"
 
 
 def test_a_run_stopped_by_a_halt_the_robot_published_unasked_replays_exactly(
@@ -140,11 +140,12 @@ def test_a_run_stopped_by_a_halt_the_robot_published_unasked_replays_exactly(
 
     report = replay(_record(tmp_path, prepare=halts))
     assert report.equal, report.mismatch
-    # the halt normally arrives before the next move is sent (8 commands); on a loaded
-    # machine the ninth may go out first and be answered "halted": replayed as exactly
+    # the halt normally arrives before the next move is sent (8 moves and the 3 checks
+    # before the test moves); on a loaded machine the ninth move may go out first and be
+    # answered "halted": replayed as exactly
     reasons = {
-        8: "the robot reported 'halted': an operator pressed halt",
-        9: "the robot answered command 9 'halted': halted by the servo",
+        11: "the robot reported 'halted': an operator pressed halt",
+        12: "the robot answered command 12 'halted': halted by the servo",
     }
     assert report.recorded["stop_reason"] == reasons[report.recorded_commands]
     assert report.replayed_commands == report.recorded_commands

@@ -35,7 +35,14 @@ from eyefuse.nodes.schema import (
 )
 
 from . import fault_rig as fr
-from .fault_rig import FIRST_CORRECTION, fault_rig, running_rig, servo_exit, summary
+from .fault_rig import (
+    FIRST_CORRECTION,
+    TEST_MOVES,
+    fault_rig,
+    running_rig,
+    servo_exit,
+    summary,
+)
 
 
 def converged(data: dict[str, Any]) -> bool:
@@ -56,7 +63,9 @@ def undisturbed(tmp_path_factory: pytest.TempPathFactory) -> list[Command]:
         assert servo_exit(launcher) == 0, launcher.tail("servo")
         sent = commands(watcher)
     data = summary(out)
-    assert converged(data) and data["network"]["robot"]["commands"] == len(sent)
+    robot = data["network"]["robot"]
+    assert converged(data) and robot["commands"] + robot["checks"] == len(sent)
+    assert robot["checks"] >= TEST_MOVES and robot["cannot"] == 0
     return sent
 
 
@@ -77,7 +86,7 @@ def test_a_killed_camera_is_left_out_and_the_servo_finishes_with_the_others(
     frames = [s.message for s in watcher.frames()]
     before = [f for s, f in zip(watcher.frames(), frames, strict=True) if s.at < killed]
     assert converged(data), data
-    assert all(f.used[1] >= 0 for f in before) and len(before) >= FIRST_CORRECTION
+    assert all(f.used[1] >= 0 for f in before) and len(before) >= TEST_MOVES + 1
     assert all(f.used[1] == -1 and not f.tool_valid[1] for f in frames[len(before) :])
     cams = data["network"]["cameras"]
     assert cams["cam1"]["used"] == len(before) and cams["cam1"]["missed"] == data["frames"] - len(
@@ -184,12 +193,14 @@ def test_a_killed_robot_stops_the_servo_saying_so_with_no_command_pending(
     assert data["stop_reason"] == data["reason"] == reason
     assert data["status"] == "ROBOT_MISMATCH"
     robot = data["network"]["robot"]
-    assert robot["commands"] == FIRST_CORRECTION and robot["timeouts"] == 1
+    assert robot["commands"] == TEST_MOVES + 1 and robot["timeouts"] == 1
     assert max(c.seq for c in commands(watcher)) == FIRST_CORRECTION
     recording = read_recording(record)
     assert recording.complete
     recorded = recording.decoded("robot/command")
-    assert [c.seq for c in recorded if isinstance(c, Command)] == [1, 2, 3, 4]
+    assert [c.seq for c in recorded if isinstance(c, Command)] == list(
+        range(1, FIRST_CORRECTION + 1)
+    )
     last_command = [m for m in recording.messages if m.key == "robot/command"][-1]
     halts = [m for m in recording.messages if m.key == "robot/halt"]
     first_halt = halts[0].decode()
@@ -295,7 +306,7 @@ def test_commands_without_the_rig_key_are_refused_reported_and_the_run_goes_on(
     assert converged(data)
     assert [c.delta_mm for c in sent] == [c.delta_mm for c in undisturbed]  # unaffected
     robot = data["network"]["robot"]
-    assert robot["answered"] == robot["commands"] == len(undisturbed)
+    assert robot["answered"] == robot["commands"] == sum(c.kind != "check" for c in undisturbed)
     assert robot["refused"] == robot["late_answers"] == robot["halted"] == 0
     not_signed = [s for s in refusals() if "not signed with this rig's key" in s.reason]
     unsigned = [s for s in refusals() if s.reason.startswith("an unsigned command from")]

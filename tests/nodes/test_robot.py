@@ -232,6 +232,50 @@ def test_refuses_what_it_must_and_says_why() -> None:
         assert sum(node.bus.stats.refused.values()) >= 2
 
 
+class _Reach(KinematicDriver):
+    """Cannot move up; its arm cannot be asked once (a lost link)."""
+
+    def __init__(self, start_mm: tuple[float, float, float]) -> None:
+        super().__init__(start_mm)
+        self.lost_once = True
+
+    def reach_problem(self, delta_mm: np.ndarray) -> str | None:
+        if delta_mm[2] < 0 and self.lost_once:
+            self.lost_once = False
+            raise DriverError("the link to the arm is lost")
+        return "above the arm's reach" if delta_mm[2] > 0 else None
+
+
+def test_answers_a_check_without_moving_and_says_why_it_could_not() -> None:
+    """A "check" moves nothing and says whether the move would be made: the box from where
+    the driver says it is, and the driver's reach; a check longer than a step is not
+    refused (the servo makes a long move in pieces); it is authorized as a move is."""
+    limits = RobotLimits(20.0, (-100.0, -100.0, -100.0), (100.0, 100.0, 100.0), 150.0)
+    with robot_node(_Reach((90.0, 0.0, 0.0)), limits) as (_, servo):
+        servo.pair()
+        can = servo.command((-50.0, 0.0, 0.0), kind="check")
+        assert can.status == "ready" and can.feasible and can.reason == ""
+        cases = [
+            ((15.0, 0.0, 0.0), r"x = 105\.00 is outside \[-100, 100\]"),
+            ((0.0, 0.0, 5.0), r"^above the arm's reach$"),
+            ((math.nan, 0.0, 0.0), r"the move \(nan, 0\.00, 0\.00\) mm is not finite"),
+        ]
+        for delta, reason in cases:
+            state = servo.command(delta, kind="check")
+            assert state.status == "ready" and not state.feasible, (delta, state)
+            assert re.search(reason, state.reason), (delta, state.reason)
+        lost = servo.command((0.0, 0.0, -5.0), kind="check")
+        assert lost.status == "fault" and "the link to the arm is lost" in lost.reason
+        assert servo.command((0.0, 0.0, -5.0), kind="check").feasible
+        forged = servo.command((1.0, 0.0, 0.0), kind="check", key=new_key())
+        assert forged.status == "refused" and forged.servo == "?"
+        stale = servo.command((1.0, 0.0, 0.0), kind="check", seq=1)
+        assert stale.status == "refused" and "is not above" in stale.reason
+        assert all(s.position_mm == (90.0, 0.0, 0.0) for _, s in servo.states)  # none moved
+        moved = servo.command((1.0, 0.0, 0.0))
+        assert moved.status == "ready" and moved.feasible and moved.position_mm == (91.0, 0.0, 0.0)
+
+
 def test_a_state_names_the_servo_whose_command_it_answers() -> None:
     """So that no servo takes the answer to another sender's command with its seq for its
     own; a command whose signature does not verify has no known sender: "?"."""
@@ -368,6 +412,9 @@ def test_the_scene_driver_behind_the_node() -> None:
     config = SceneConfig()
     with robot_node(SceneDriver(config)) as (_, servo):
         servo.pair()
+        far = servo.command((0.0, 0.0, 2000.0), kind="check")  # 2 m up: beyond the PUMA
+        assert far.status == "ready" and not far.feasible and "cannot reach" in far.reason
+        assert servo.command((5.0, 0.0, -3.0), kind="check").feasible
         state = servo.command((5.0, 0.0, -3.0))
         assert state.status == "ready" and len(state.joints) == 6
         np.testing.assert_allclose(
@@ -397,6 +444,13 @@ def test_the_ur_driver_behind_the_node_faults_and_recovers() -> None:
             state = servo.command((5.0, 0.0, 0.0))
             assert state.status == "ready" and state.repeatability_mm == 0.1
             np.testing.assert_allclose(state.position_mm, (405.0, -100.0, 300.0), atol=0.2)
+            # the controller's safety limits answer a check (the stand-in's: |z| < 1.5 m)
+            moves = sum(call[1] == "moveL" for call in fake_rtde.CALLS)
+            assert servo.command((0.0, 0.0, 100.0), kind="check").feasible
+            far = servo.command((0.0, 0.0, 1300.0), kind="check")
+            assert far.status == "ready" and not far.feasible
+            assert "outside its safety limits" in far.reason
+            assert sum(call[1] == "moveL" for call in fake_rtde.CALLS) == moves  # none moved
             controller.protective_stop(after_s=0.1)
             stopped = servo.command((0.0, 50.0, 0.0))
             assert stopped.status == "fault" and "protective stop" in stopped.reason

@@ -57,9 +57,9 @@ def test_a_robot_that_stops_answering_exits_non_zero_saying_why(tmp_path: Path) 
     data = json.loads((out / "summary.json").read_text())
     assert rc == 1 and data["status"] == "ROBOT_MISMATCH" and data["inserted"] is None
     assert (
-        data["stop_reason"] == data["reason"] == "the robot did not answer command 5 within 1000 ms"
+        data["stop_reason"] == data["reason"] == "the robot did not answer command 8 within 1000 ms"
     )
-    assert len(robot.commands) == 5  # the insertion was never sent
+    assert len(robot.commands) == 5 and len(robot.checks) == 3  # no insertion was sent
 
 
 def test_an_incomplete_rig_exits_2_naming_the_missing_camera(

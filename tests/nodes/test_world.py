@@ -199,10 +199,11 @@ def test_a_robot_that_stops_answering_stops_the_servo_with_a_reason_and_no_pendi
             assert np.isnan(world.position_mm()).all()
             world.move(np.ones((1, 3)), np.array([True]))  # stopped: nothing is sent
     assert Status(int(result.status[0])) == Status.ROBOT_MISMATCH
-    reason = "the robot did not answer command 6 within 1000 ms"
+    reason = "the robot did not answer command 9 within 1000 ms"  # checks 1, 3, 5
     assert result.reasons[0] == world.stop_reason == reason
     # one command in flight at most: the sixth was the last the servo sent, then a halt
-    assert [c.seq for c in robot.commands] == [1, 2, 3, 4, 5, 6]
+    assert [c.seq for c in robot.commands] == [2, 4, 6, 7, 8, 9]
+    assert [c.seq for c in robot.checks] == [1, 3, 5] and world.stats.robot.checks == 3
     assert world.stats.robot.timeouts == 1 and world.stats.robot.commands == 6
     assert eventually(lambda: bool(robot.halts)) and robot.halts[0].reason == reason
 
@@ -216,7 +217,30 @@ def test_a_refused_command_stops_the_servo_saying_why() -> None:
             result = approach(world, ProcedureConfig())
     assert Status(int(result.status[0])) == Status.ROBOT_MISMATCH
     assert result.reasons[0] == "the robot answered command 4 'refused': step beyond the limit"
-    assert [c.seq for c in robot.commands] == [1, 2, 3, 4]
+    assert [c.seq for c in robot.commands] == [2, 4]  # the test moves, each asked first
+
+
+def test_a_test_move_the_robot_says_it_cannot_make_is_made_the_other_way() -> None:
+    """The servo asks before every test move (a "check" command, `World.can_move`); the
+    robot cannot move up, so the z test move goes down, and the run converges."""
+    key = new_key()
+    with scene_rig(key) as (bus, robot, _cams):
+        robot.cannot = lambda position, delta: bool(delta[2] > 0)
+        with NetworkWorld(
+            bus, CAMERAS, key, settings=NetworkSettings(frame_deadline_s=2.0)
+        ) as world:
+            world.wait_ready(20)
+            result = approach(world, ProcedureConfig())
+            residual = _residual(world)
+    assert Status(int(result.status[0])).converged, result.reasons
+    assert residual < 3.0
+    first_z = next(c for c in robot.checks if c.delta_mm[2] != 0)
+    assert first_z.delta_mm[2] > 0  # asked up first, answered "cannot" ...
+    made = next(c for c in robot.commands if c.seq == first_z.seq + 2)  # ... asked down, made
+    assert made.kind == "move" and made.delta_mm == (0.0, 0.0, -first_z.delta_mm[2])
+    s = world.stats.robot
+    assert s.cannot >= 1 and s.checks == len(robot.checks) and s.refused == 0
+    assert s.commands == s.answered == len(robot.commands)
 
 
 def test_a_halt_published_unasked_stops_the_servo_before_its_next_move() -> None:
@@ -374,8 +398,9 @@ def test_network_world_drives_the_robot_node_of_this_package() -> None:
     assert Status(int(stopped.status[0])) == Status.ROBOT_MISMATCH
     # its last "halted" state normally arrives before the next move, which is then not
     # sent; if the move went out first, nobody answers it
+    sent = dead.stats.robot.commands + dead.stats.robot.checks  # the last seq: moves and checks
     reasons = {
         5: "the robot reported 'halted': the robot node is shutting down",
-        6: "the robot did not answer command 6 within 2000 ms",
+        6: f"the robot did not answer command {sent} within 2000 ms",
     }
     assert stopped.reasons[0] == reasons[dead.stats.robot.commands]

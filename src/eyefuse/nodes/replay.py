@@ -59,7 +59,7 @@ __all__ = [
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
-Kind = Literal["move", "guarded"]
+Kind = Literal["move", "guarded", "check"]
 
 
 class ReplayMismatch(EyefuseError):
@@ -259,6 +259,13 @@ class ReplayWorld:
         if bool(np.asarray(active).reshape(-1)[0]):
             self._command(np.asarray(delta_mm, dtype=float).reshape(3), "move", 0.0)
 
+    def can_move(self, delta_mm: FloatArray, active: BoolArray) -> BoolArray:
+        """The recorded robot's answer to the replayed check (open loop: it can)."""
+        if not bool(np.asarray(active).reshape(-1)[0]):
+            return np.ones(1, dtype=bool)
+        answer = self._command(np.asarray(delta_mm, dtype=float).reshape(3), "check", 0.0)
+        return np.array([answer is not None and answer.feasible])
+
     def guarded_move(self, delta_mm: FloatArray, force_n: float) -> GuardedMove | None:
         delta = np.asarray(delta_mm, dtype=float).reshape(3)
         answer = self._command(delta, "guarded", float(force_n))
@@ -276,7 +283,8 @@ class ReplayWorld:
         issued = Issued(seq, kind, (float(delta[0]), float(delta[1]), float(delta[2])), force_n)
         if self.open_loop:
             self.issued.append(issued)
-            self._position = self._position + delta
+            if kind != "check":
+                self._position = self._position + delta
             p = self._position
             return RobotState(
                 seq=seq,
@@ -460,7 +468,8 @@ def _open_loop(path: str, run: RecordedRun, method: str) -> ReplayReport:
         pass
     differences, first = [], None
     moves = [c for c in run.commands if c.kind == "move"]  # the approach's, not the insertion
-    for issued, recorded in zip(world.issued, moves, strict=False):
+    issued_moves = [i for i in world.issued if i.kind == "move"]  # not the checks
+    for issued, recorded in zip(issued_moves, moves, strict=False):
         differences.append(float(np.linalg.norm(np.subtract(issued.delta_mm, recorded.delta_mm))))
         if first is None and first_difference(issued, Issued.of(recorded)):
             first = issued.seq

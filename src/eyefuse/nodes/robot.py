@@ -13,6 +13,12 @@ late joiners). What it executes, whatever the sender says:
   reports + the delta) lies in the workspace box, at a speed (the driver's, for this move)
   no higher than `--max-speed-mm-s`. It refuses, it never clips.
 
+A "check" command (authorized the same way) moves nothing: its answer is a "ready" state
+whose `feasible` says whether the move's target lies in the workspace box and the driver
+can reach it (`Driver.reach_problem`: the scene's inverse kinematics, the UR controller's
+`isPoseWithinSafetyLimits`), and `reason` why not. The servo asks before every test move
+and makes it the other way where the robot cannot (`World.can_move`).
+
 Pairing: the first servo whose signed heartbeat arrives is paired. The node halts the arm
 on a signed `Halt` and when the paired servo's heartbeats stop for `--watchdog-ms`
 (interrupting a move in progress); after a halt nothing executes until a servo pairs
@@ -110,21 +116,30 @@ class RobotLimits:
                 return "a guarded move needs a direction: its delta is 0 mm long"
             if not (math.isfinite(force_n) and force_n > 0):
                 return f"a guarded move needs a contact force > 0 N, not {force_n!r}"
-        if self.workspace_min_mm is not None and self.workspace_max_mm is not None:
-            target = position + delta
-            lo, hi = np.asarray(self.workspace_min_mm), np.asarray(self.workspace_max_mm)
-            for axis in range(3):
-                if not lo[axis] <= target[axis] <= hi[axis]:
-                    return (
-                        f"the target {_mm(target)} mm leaves the workspace box "
-                        f"{_mm(lo)}..{_mm(hi)} mm: {'xyz'[axis]} = {target[axis]:.2f} is "
-                        f"outside [{lo[axis]:g}, {hi[axis]:g}]"
-                    )
+        outside = self.outside_box(position, delta)
+        if outside is not None:
+            return outside
         if not speed <= self.max_speed_mm_s:
             return (
                 f"the driver would move at {speed:.1f} mm/s, above the limit "
                 f"{self.max_speed_mm_s:g} mm/s"
             )
+        return None
+
+    def outside_box(self, position: np.ndarray, delta: np.ndarray) -> str | None:
+        """Why the target `position` + `delta` is not in the workspace box (None: it is,
+        or there is no box); both finite."""
+        if self.workspace_min_mm is None or self.workspace_max_mm is None:
+            return None
+        target = position + delta
+        lo, hi = np.asarray(self.workspace_min_mm), np.asarray(self.workspace_max_mm)
+        for axis in range(3):
+            if not lo[axis] <= target[axis] <= hi[axis]:
+                return (
+                    f"the target {_mm(target)} mm leaves the workspace box "
+                    f"{_mm(lo)}..{_mm(hi)} mm: {'xyz'[axis]} = {target[axis]:.2f} is "
+                    f"outside [{lo[axis]:g}, {hi[axis]:g}]"
+                )
         return None
 
 
@@ -352,15 +367,19 @@ class RobotNode:
         signed = bool(command.signature) and verify(command, self._key)
         sender = command.servo if signed else UNVERIFIED
         refusal = self._authorize(command, signed)
-        if refusal is None:
+        kind = command.kind
+        if refusal is None and kind == "check":
+            self._check(command)
+            return
+        if refusal is None and kind != "check":
             try:
                 position = np.asarray(self.driver.position_mm(), dtype=float)
-                speed = self.driver.speed_mm_s(delta, command.kind)
+                speed = self.driver.speed_mm_s(delta, kind)
             except Exception as error:
                 reason = f"the driver cannot say where it is: {error}"
                 self._publish("fault", reason, seq, servo=sender)
                 return
-            refusal = self.limits.refusal(position, delta, command.kind, command.force_n, speed)
+            refusal = self.limits.refusal(position, delta, kind, command.force_n, speed)
         with self._lock:
             if refusal is None and (self._halted or self._paired != command.servo):
                 refusal = f"halted before it started: {self._halt_reason}"
@@ -392,6 +411,34 @@ class RobotNode:
         else:
             self._publish("ready", "", seq, force, sender)
 
+    def _check(self, command: Command) -> None:
+        """Answer an authorized "check": would the move be made now (the workspace box from
+        where the driver says the tool is, the driver's `reach_problem`)? Nothing moves.
+        The step and speed limits are not asked: they apply to each command, and the
+        servo makes a long move in pieces."""
+        delta = np.asarray(command.delta_mm, dtype=float)
+        try:
+            position = np.asarray(self.driver.position_mm(), dtype=float)
+            if not np.all(np.isfinite(delta)):
+                problem: str | None = f"the move {_mm(delta)} mm is not finite"
+            elif not np.all(np.isfinite(position)):
+                problem = f"the driver reports the position {_mm(position)} mm, which is not finite"
+            else:
+                problem = self.limits.outside_box(position, delta) or self.driver.reach_problem(
+                    delta
+                )
+        except Exception as error:
+            reason = f"the driver cannot say whether it can make the move: {error}"
+            self._publish("fault", reason, command.seq, servo=command.servo)
+            return
+        with self._lock:
+            self._executed[command.servo] = command.seq
+        if problem is not None:
+            log.info("check %d: cannot: %s", command.seq, problem)
+        self._publish(
+            "ready", problem or "", command.seq, servo=command.servo, feasible=problem is None
+        )
+
     def _publish(
         self,
         status: Status,
@@ -399,9 +446,11 @@ class RobotNode:
         command_seq: int | None = None,
         force: float = math.nan,
         servo: str = "",
+        feasible: bool = True,
     ) -> None:
         """Publish the state now (from the worker; before it starts, from `run`); a state
-        answering command `command_seq` of `servo` says so (the others, the last answered)."""
+        answering command `command_seq` of `servo` says so (the others, the last answered);
+        `feasible` answers a "check"."""
         if command_seq is not None:
             self._answered, self._answered_servo = command_seq, servo
         try:
@@ -426,6 +475,7 @@ class RobotNode:
                 joints=joints,
                 paired=self._paired or "",
                 repeatability_mm=self.driver.repeatability_mm,
+                feasible=feasible,
             )
             state = sign(state, self._key)
             self.latest = state

@@ -184,8 +184,11 @@ class Command(_Message, frozen=True, tag="command"):
         servo: the sending servo's id.
         deadline_ns: the robot refuses the command after this time, `time.time_ns()`.
         delta_mm: (3,) move of the tool point, task frame, mm.
-        kind: "move" (a Cartesian move, then settle) or "guarded" (move along `delta_mm`
-            until the contact force exceeds `force_n` or the whole delta is travelled).
+        kind: "move" (a Cartesian move, then settle), "guarded" (move along `delta_mm`
+            until the contact force exceeds `force_n` or the whole delta is travelled) or
+            "check" (move nothing; answer whether the robot would make the move `delta_mm`
+            from where it is now: `RobotState.feasible`; the servo asks before each test
+            move, `World.can_move`).
         force_n: the contact force that ends a guarded move, N.
         signature: HMAC-SHA256 of the message with an empty signature (`sign`).
     """
@@ -194,7 +197,7 @@ class Command(_Message, frozen=True, tag="command"):
     servo: str
     deadline_ns: int
     delta_mm: tuple[float, float, float]
-    kind: Literal["move", "guarded"] = "move"
+    kind: Literal["move", "guarded", "check"] = "move"
     force_n: float = 0.0
     signature: bytes = b""
 
@@ -255,6 +258,9 @@ class RobotState(_Message, frozen=True, tag="robot_state"):
             with its first signed heartbeat).
         repeatability_mm: the arm's stated repeatability (ISO 9283 RP), mm, for the
             servo's motion check (`World.repeatability_mm`; NaN: not stated).
+        feasible: in the answer to a "check" command, whether the robot would make its
+            move now (False: `reason` says why not: the workspace box, the arm's reach or
+            the controller's safety limits); nothing moved either way. True otherwise.
         signature: as in `Command`.
     """
 
@@ -270,6 +276,7 @@ class RobotState(_Message, frozen=True, tag="robot_state"):
     joints: tuple[float, ...] = ()
     paired: str = ""
     repeatability_mm: float = math.nan
+    feasible: bool = True
     signature: bytes = b""
 
 

@@ -173,8 +173,10 @@ class RobotStats:
     """What the servo sent the robot and how it answered.
 
     Attributes:
-        commands: commands sent.
+        commands: commands sent (moves and guarded moves).
         answered: commands answered "ready" (executed).
+        checks: "check" commands sent (would the robot make a test move: `can_move`).
+        cannot: checks the robot answered that it would not make the move.
         refused: commands answered "refused".
         halted: commands answered "halted" or "fault", and such states published unasked.
         timeouts: commands without an answer in time.
@@ -184,6 +186,8 @@ class RobotStats:
 
     commands: int = 0
     answered: int = 0
+    checks: int = 0
+    cannot: int = 0
     refused: int = 0
     halted: int = 0
     timeouts: int = 0
@@ -569,6 +573,20 @@ class NetworkWorld:
         delta = np.asarray(delta_mm, dtype=float).reshape(3)
         self._command(delta, "move", 0.0, self.settings.command_timeout_s)
 
+    def can_move(self, delta_mm: FloatArray, active: BoolArray) -> BoolArray:
+        """(1,) whether the robot says it would make the move `delta_mm` (1, 3) mm from where
+        it is (a "check" command: its workspace box, the arm's reach, the controller's
+        safety limits; nothing moves); True where not `active`. False once the robot is
+        stopped (`stop_reason`), as after a check it does not answer in time."""
+        if not bool(np.asarray(active).reshape(-1)[0]):
+            return np.ones(1, dtype=bool)
+        delta = np.asarray(delta_mm, dtype=float).reshape(3)
+        answer = self._command(delta, "check", 0.0, self.settings.command_timeout_s)
+        if answer is not None and not answer.feasible:
+            self.stats.robot.cannot += 1
+            log.info("the robot cannot move by %s mm: %s", delta.round(2).tolist(), answer.reason)
+        return np.array([answer is not None and answer.feasible])
+
     def guarded_move(self, delta_mm: FloatArray, force_n: float) -> GuardedMove | None:
         """Move by `delta_mm` (3,) mm until the contact force exceeds `force_n` N; where the
         robot says the arm stopped (None: it did not make the move, `stop_reason` says why)."""
@@ -672,10 +690,15 @@ class NetworkWorld:
     # --- commands ----------------------------------------------------------------------
 
     def _command(
-        self, delta: FloatArray, kind: Literal["move", "guarded"], force_n: float, timeout_s: float
+        self,
+        delta: FloatArray,
+        kind: Literal["move", "guarded", "check"],
+        force_n: float,
+        timeout_s: float,
     ) -> RobotState | None:
         """Send one command and wait for its answer; None (and the robot halted) if the
-        robot was stopped before, or does not execute this one."""
+        robot was stopped before, or does not execute this one (a "check" it answers
+        "ready" either way, `RobotState.feasible`)."""
         with self._cond:
             if self.stop_reason:
                 return None
@@ -698,16 +721,20 @@ class NetworkWorld:
             ),
             self._key,
         )
-        self.stats.robot.commands += 1
+        if kind == "check":
+            self.stats.robot.checks += 1
+        else:
+            self.stats.robot.commands += 1
         handed_perf = time.perf_counter_ns()
         self.bus.publish("robot/command", command)
-        self._sent(time.perf_counter_ns())
+        if kind != "check":  # the latencies are those of the moves answering frames
+            self._sent(time.perf_counter_ns())
         with self._cond:
             self._cond.wait_for(lambda: self._answer is not None, timeout=timeout_s)
             answer, self._answer, self._pending = self._answer, None, 0
             if answer is not None:  # from now on a state for `seq` is no late answer
                 self._answered = seq
-        if answer is not None:
+        if answer is not None and kind != "check":
             latency = self.stats.latency
             latency.add(latency.command_to_answer, self._answer_perf_ns - handed_perf)
         if answer is None:
@@ -722,7 +749,8 @@ class NetworkWorld:
                 self.stats.robot.halted += 1
             self._stop(reason)
             return None
-        self.stats.robot.answered += 1
+        if kind != "check":
+            self.stats.robot.answered += 1
         with self._cond:
             self._position = answer.position_mm
         return answer

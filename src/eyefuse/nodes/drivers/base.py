@@ -67,6 +67,16 @@ class Driver(Protocol):
         """
         ...
 
+    def reach_problem(self, delta_mm: FloatArray) -> str | None:
+        """Why the arm could not move the tool point by (3,) `delta_mm` from where it is now
+        (out of reach, a joint limit, the controller's safety limits), None if it could;
+        nothing moves. The robot node answers a "check" command with it.
+
+        Raises:
+            DriverError: the arm cannot be asked (a lost link).
+        """
+        ...
+
     def speed_mm_s(self, delta_mm: FloatArray, kind: MoveKind) -> float:
         """The top tool speed this move would reach at the driver's settings, mm/s."""
         ...

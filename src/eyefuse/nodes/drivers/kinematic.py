@@ -119,6 +119,10 @@ class KinematicDriver:
         self._travel(as_delta(delta_mm))
         return 0.0
 
+    def reach_problem(self, delta_mm: FloatArray) -> str | None:
+        as_delta(delta_mm)
+        return None  # a point arm reaches everywhere (the robot node's box still applies)
+
     def speed_mm_s(self, delta_mm: FloatArray, kind: MoveKind) -> float:
         return self._speed
 

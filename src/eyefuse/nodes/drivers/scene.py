@@ -141,6 +141,13 @@ class SceneDriver:
             raise DriverError(str(error)) from None
         return float(result.force_n)
 
+    def reach_problem(self, delta_mm: FloatArray) -> str | None:
+        delta = as_delta(delta_mm)
+        if self.arm.can_move_by(R_TASK @ delta / 1000.0):
+            return None
+        target = np.round(self.position_mm() + delta, 2).tolist()
+        return f"the arm cannot reach {target} mm along a straight line (inverse kinematics)"
+
     def speed_mm_s(self, delta_mm: FloatArray, kind: MoveKind) -> float:
         return self.guarded_speed_mm_s if kind == "guarded" else self.arm.speed_m_s * 1000.0
 

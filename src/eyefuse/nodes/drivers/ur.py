@@ -11,6 +11,8 @@ or URSim yet. Try it first in URSim, then on the arm with the speed slider low.
   `acceleration_mm_s2`), after `isPoseWithinSafetyLimits` has accepted the target; the
   driver polls until the controller reports the move done and the tool at rest at the
   target. `halt` is `stopL` (from any thread; every RTDE call goes through one lock).
+- A check (the servo asking before a test move, `Driver.reach_problem`) asks
+  `isPoseWithinSafetyLimits` for the target and moves nothing.
 - A guarded move is the same `moveL` at `guarded_speed_mm_s`, stopped by `stopL` once the
   norm of `getActualTCPForce` (zeroed by `zeroFtSensor` at its start) exceeds the force.
 - Safety: before and during every move the safety status bits (`getSafetyStatusBits`:
@@ -181,6 +183,10 @@ class URDriver:
             raise DriverError(f"a guarded move needs a force threshold > 0 N, not {force_n!r}")
         return self._run(delta, self.guarded_speed_mm_s, force_n)
 
+    def reach_problem(self, delta_mm: FloatArray) -> str | None:
+        self._connect()
+        return self._limits_problem(self._target(as_delta(delta_mm)))
+
     def speed_mm_s(self, delta_mm: FloatArray, kind: MoveKind) -> float:
         if kind == "guarded":
             return self.guarded_speed_mm_s
@@ -222,12 +228,10 @@ class URDriver:
             return math.nan
         self._ready()
         control, receive = self._control, self._receive
-        target = [*(self._tcp_m() + delta / 1000.0), *self._orientation]
-        if not self._call(control.isPoseWithinSafetyLimits, target):
-            raise DriverError(
-                f"the controller refuses the target {np.round(self._task(target), 2).tolist()} "
-                "mm: outside its safety limits (safety planes, reach)"
-            )
+        target = self._target(delta)
+        problem = self._limits_problem(target)
+        if problem is not None:
+            raise DriverError(problem)
         if force_n is not None:
             self._call(control.zeroFtSensor)
         acceleration = self.acceleration_mm_s2 / 1000.0
@@ -274,6 +278,20 @@ class URDriver:
                     "stopped it"
                 )
             time.sleep(self.poll_s)
+
+    def _target(self, delta: FloatArray) -> list[float]:
+        """The pose (base frame, m, rotation vector) `delta` mm from the tool's, in the
+        orientation it had at connection."""
+        return [*(self._tcp_m() + delta / 1000.0), *self._orientation]
+
+    def _limits_problem(self, target: list[float]) -> str | None:
+        """Why the controller would refuse the pose `target` (`isPoseWithinSafetyLimits`)."""
+        if self._call(self._control.isPoseWithinSafetyLimits, target):
+            return None
+        return (
+            f"the controller refuses the target {np.round(self._task(target), 2).tolist()} "
+            "mm: outside its safety limits (safety planes, reach)"
+        )
 
     def _wait_still(self, until: float) -> None:
         while self._speed_mm_s() >= _AT_REST_MM_S and time.monotonic() < until:
