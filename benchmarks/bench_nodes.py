@@ -19,6 +19,9 @@ over the runs:
   trigger_to_frame    the trigger published → the frame complete (cameras' round trip)
   capture_to_arrival  per points used: captured in the camera node → arrived at the servo
   command_to_answer   the command published → the robot's answer arrived
+  check_to_answer     a check (would the robot make this test move?) published → its
+                      answer: the round trip asked before each test move (in a test
+                      move's frame_to_command, not in its observed_to_move)
 
 "correction moves" are the commands whose `observed_to_move` is at least
 `--compute-us` (default 300 µs; a test move's is about 70 µs, a loop iteration's several
@@ -57,6 +60,7 @@ SERIES = (
     "trigger_to_frame",
     "capture_to_arrival",
     "command_to_answer",
+    "check_to_answer",
 )
 
 

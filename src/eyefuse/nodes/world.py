@@ -219,11 +219,14 @@ class Latency:
         frame_to_observed: the frame complete → `observe()` returned (the servo's thread
             woken, the `Frame` built and published, the `Observation` made).
         observed_to_move: `observe()` returned → `move()` called: the servo loop's own
-            compute (for a test move, next to none).
+            compute (for a test move, next to none; the check before it, `check_to_answer`,
+            not counted here, though `frame_to_command` includes it).
         move_to_command: `move()` called → the command published (signed, encoded, sent).
         command_to_answer: the command handed to the transport → the robot's answer
             arrived (the transport both ways and the robot's move; per command answered;
             it can arrive before the publishing call returns).
+        check_to_answer: a "check" command handed to the transport → the robot's answer
+            (what asking before a test move costs, `can_move`; per check answered).
         partial: frames completed by the frame deadline (a camera missed).
     """
 
@@ -234,6 +237,7 @@ class Latency:
     observed_to_move: list[int] = field(default_factory=list)
     move_to_command: list[int] = field(default_factory=list)
     command_to_answer: list[int] = field(default_factory=list)
+    check_to_answer: list[int] = field(default_factory=list)
     partial: int = 0
 
     SERIES: ClassVar[tuple[str, ...]] = (
@@ -244,6 +248,7 @@ class Latency:
         "observed_to_move",
         "move_to_command",
         "command_to_answer",
+        "check_to_answer",
     )
 
     @staticmethod
@@ -581,7 +586,9 @@ class NetworkWorld:
         if not bool(np.asarray(active).reshape(-1)[0]):
             return np.ones(1, dtype=bool)
         delta = np.asarray(delta_mm, dtype=float).reshape(3)
+        asked = time.perf_counter_ns()
         answer = self._command(delta, "check", 0.0, self.settings.command_timeout_s)
+        self._observed_perf_ns += time.perf_counter_ns() - asked  # not the loop's compute
         if answer is not None and not answer.feasible:
             self.stats.robot.cannot += 1
             log.info("the robot cannot move by %s mm: %s", delta.round(2).tolist(), answer.reason)
@@ -734,9 +741,10 @@ class NetworkWorld:
             answer, self._answer, self._pending = self._answer, None, 0
             if answer is not None:  # from now on a state for `seq` is no late answer
                 self._answered = seq
-        if answer is not None and kind != "check":
+        if answer is not None:
             latency = self.stats.latency
-            latency.add(latency.command_to_answer, self._answer_perf_ns - handed_perf)
+            series = latency.check_to_answer if kind == "check" else latency.command_to_answer
+            latency.add(series, self._answer_perf_ns - handed_perf)
         if answer is None:
             self.stats.robot.timeouts += 1
             self._stop(no_answer_reason(seq, timeout_s))
