@@ -371,7 +371,7 @@ class RobotNode:
         if refusal is None and kind == "check":
             self._check(command)
             return
-        if refusal is None and kind != "check":
+        if refusal is None and kind != "check":  # (a move: the check returned; for mypy)
             try:
                 position = np.asarray(self.driver.position_mm(), dtype=float)
                 speed = self.driver.speed_mm_s(delta, kind)

@@ -76,8 +76,10 @@ __all__ = [
     "verify",
 ]
 
-SCHEMA_VERSION = 1
-"""Bumped on every change a node of the previous version would misread."""
+SCHEMA_VERSION = 2
+"""Bumped on every change a node of the previous version would misread. 2 (2026-12-25):
+the "check" kind of `Command` and `RobotState.feasible` (a version-1 robot node cannot
+decode a check; a version-1 recording's servo asked none, so it would not replay)."""
 
 
 class SchemaError(EyefuseError):
@@ -311,7 +313,7 @@ class Frame(_Message, frozen=True, tag="frame"):
     repeatability_mm: float = math.nan
 
 
-# --- the operator's page (`eyefuse.ui`): additions, so version 1 still ---------------------
+# --- the operator's page (`eyefuse.ui`): additions of version 1 ------------------------------
 
 
 class ServoStatus(_Message, frozen=True, tag="servo_status"):
