@@ -9,6 +9,7 @@ from eyefuse.core.termination import Termination
 from eyefuse.methods import make_estimator
 from eyefuse.servo import ServoConfig, servo
 from eyefuse.sim import SimWorld, paper_cameras, sample_scenario
+from eyefuse.world import WorldWrapper
 
 
 class Poses(EstimatorWrapper):
@@ -21,10 +22,19 @@ class Poses(EstimatorWrapper):
         super().test_poses(offsets_mm, tool_px, valid)
 
 
-def run(tour: bool) -> tuple[Poses, SimWorld]:
+class NoLowerCorners(WorldWrapper):
+    """Run 0's robot says it cannot move down (below where the test moves ended)."""
+
+    def can_move(self, delta_mm, active):
+        return ~((np.arange(len(active)) == 0) & (delta_mm[:, 2] < 0)) | ~active
+
+
+def run(tour: bool, world_type: type | None = None) -> tuple[Poses, SimWorld]:
     rng = np.random.default_rng(2)
     cams = paper_cameras(2)
     world = SimWorld(cams, sample_scenario(3, rng), 0.0, rng)
+    if world_type is not None:
+        world = world_type(world)
     est = Poses()
     cfg = ServoConfig(termination=Termination((), 3), health=None, calibration_moves=tour,
                       test_move_growth=0)  # fmt: skip
@@ -48,3 +58,15 @@ def test_the_calibration_tour_adds_six_poses_and_comes_back() -> None:
     assert np.allclose(offsets[3], 0.0) and np.allclose(offsets[-1], 0.0)
     corners = {tuple(np.rint(o / 50).astype(int)) for o in (offsets[:, 0] - offsets[0, 0])}
     assert len(corners) == 8  # every corner of the test moves' box
+
+
+def test_a_run_whose_robot_cannot_reach_a_corner_skips_the_tour() -> None:
+    """The tour is asked about corner by corner (`World.can_move`); run 0 cannot reach the
+    lower corners, so it stays where the test moves ended; the others make it."""
+    est, _ = run(True, NoLowerCorners)
+    ((offsets, _, valid),) = est.got
+    assert offsets.shape[0] == 10 and valid.all()
+    assert np.allclose(offsets[3:, 0], 0.0)  # run 0: no tour
+    for b in (1, 2):
+        corners = {tuple(np.rint(o / 50).astype(int)) for o in (offsets[:, b] - offsets[0, b])}
+        assert len(corners) == 8

@@ -59,7 +59,9 @@ class ServoConfig:
             other four corners of the parallelepiped the test moves span and end where
             they began (`core.selfcal.spread_moves`): the tool's positions then determine
             a pinhole camera (self-calibration, docs/selfcal.md); the frames there reach
-            the estimator through `Estimator.test_poses`. Off by default.
+            the estimator through `Estimator.test_poses`. A run whose corners leave the
+            box, or whose robot says it cannot reach one (`World.can_move`), skips it.
+            Off by default.
         require_evidence: a criterion's claim of convergence stands only on a frame
             that is evidence for it: the image error a move can remove has shrunk by 90 %
             since the first frame, or to within the measured noise (`servo.evidence`). False:

@@ -290,8 +290,11 @@ def calibration_tour(
     last: Observation,
 ) -> Observation:  # fmt: skip
     """`ServoConfig.calibration_moves`: the six moves of `spread_moves` from where the test
-    moves ended (the runs whose corners all lie in the workspace box make them), a frame
-    at every corner; the tool ends where it began, and that frame is the new `last`."""
+    moves ended, a frame at every corner; the tool ends where it began, and that frame is
+    the new `last`. The runs whose corners all lie in the workspace box and that the
+    robot says it can reach from here (`World.can_move`, asked corner by corner; the
+    tour runs along the edges of the test moves' small box between them) make it; the
+    others skip it (their estimator has the test poses only)."""
     D = config.D
     signs = np.sign(np.linalg.solve(D, (robot.position - begin_mm).T).T)  # (B, 3)
     signs = np.where(signs == 0, 1.0, signs)
@@ -299,6 +302,8 @@ def calibration_tour(
     corners = robot.position[None] + np.cumsum(tours, axis=0)
     go = runs & (robot.stopped == 0)
     go &= np.all([inside_box(c, config.safety) for c in corners], axis=0)
+    for corner in corners[:-1]:  # the last is where the tour began
+        go &= robot.can_move(corner - robot.position, go)
     for move in tours:
         robot.move_in_pieces(np.where(go[:, None], move, 0.0), go)
         here = robot.observe_averaged(config.frames_per_pose)
