@@ -102,3 +102,43 @@ def test_bad_options_are_refused_before_the_rig(
     monkeypatch.delenv("EYEFUSE_RIG_KEY", raising=False)
     assert main(["node", "servo", "--out", str(tmp_path)]) == 2
     assert "rig key" in capsys.readouterr().err
+
+
+def test_the_check_task_asks_the_rig_moves_nothing_and_says_it_is_ready(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "out"
+    with servo_node_rig(tmp_path) as (rig, robot, _cams):
+        robot.cannot = lambda position, delta: bool(delta[2] > 0)  # nothing up from here
+        rc = main(["node", "servo", *rig, "--task", "check", "--out", str(out),
+                   "--wait-s", "20", "--frame-deadline-ms", "2000"])  # fmt: skip
+        assert eventually(lambda: bool(robot.halts))
+    printed = capsys.readouterr().out
+    assert rc == 0, printed
+    data = json.loads((out / "preflight.json").read_text())
+    assert data["ready"] and data["problems"] == [] and data["inside_box"]
+    assert all(c["tool"] and c["target"] for c in data["cameras"].values())
+    assert len(data["cameras"]) == 3
+    ways = {tuple(m["move_mm"]): m for m in data["test_moves"]}
+    z = next(m for d, m in ways.items() if d[2] != 0)
+    assert z["ways"] == "−" and z["why_not_plus"] == "out of reach" and z["why_not_minus"] == ""
+    assert [m["ways"] for m in data["test_moves"]].count("±") == 2
+    assert robot.commands == [] and len(robot.checks) == 6  # asked, nothing moved
+    assert robot.halts[-1].reason == "the check finished (nothing was moved)"
+    assert "ready: the run can start as configured" in printed
+
+
+def test_the_check_task_says_what_keeps_the_run_from_starting(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "out"
+    with servo_node_rig(tmp_path) as (rig, robot, _cams):
+        robot.cannot = lambda position, delta: bool(delta[2] != 0)  # no vertical move at all
+        rc = main(["node", "servo", *rig, "--task", "check", "--out", str(out),
+                   "--wait-s", "20", "--frame-deadline-ms", "2000"])  # fmt: skip
+    printed = capsys.readouterr().out
+    assert rc == 1, printed
+    data = json.loads((out / "preflight.json").read_text())
+    assert not data["ready"] and robot.commands == []
+    assert len(data["problems"]) == 1 and "can be made neither way" in data["problems"][0]
+    assert "NOT ready: the test move" in printed

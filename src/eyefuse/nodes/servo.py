@@ -15,10 +15,16 @@ clicked in each camera and holds while paused (`nodes.operator`); with --survey-
 the operator's "survey" makes the survey before the start (`nodes.survey`: the cameras
 self-calibrated from it, for marking the target in one view).
 
+--task check moves nothing: it waits for the rig as above, takes one frame and asks the
+robot about each test move both ways (`nodes.preflight`), prints what every camera sees
+and which test moves the robot can make, and writes preflight.json; run it first on a
+new rig.
+
 Exit status: 0 the goal was reached (the approach converged, and for peg-in-hole the peg
-went in); 1 the procedure ran but did not reach it (summary.json says how it ended and,
-where the robot was stopped, why); 2 a configuration or an incomplete rig (nothing moved);
-130 or 143 on SIGINT or SIGTERM (the robot halted, the recording completed).
+went in; for check: the run could start); 1 the procedure ran but did not reach it
+(summary.json says how it ended and, where the robot was stopped, why; for check: what
+keeps it from starting); 2 a configuration or an incomplete rig (nothing moved); 130 or
+143 on SIGINT or SIGTERM (the robot halted, the recording completed).
 """
 
 from __future__ import annotations
@@ -61,8 +67,9 @@ SURVEYED = "eyefuse.survey"
 """The metadata record in which a recording keeps how many commands the survey sent before
 the procedure (`{"commands": N}`; the procedure's commands are numbered after them)."""
 
-TASKS = ("peg-in-hole", "servo")
-"""peg-in-hole: approach then insertion; servo: the approach alone (to the configured goal)."""
+TASKS = ("peg-in-hole", "servo", "check")
+"""peg-in-hole: approach then insertion; servo: the approach alone (to the configured goal);
+check: ask the rig whether the run could start, moving nothing (`nodes.preflight`)."""
 
 
 class Interrupted(Exception):
@@ -118,7 +125,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         choices=list(PROCEDURES),
         help="the procedure's estimator, gain and stopping rule (default: the config's)",
     )
-    parser.add_argument("--task", choices=TASKS, default="peg-in-hole", help="default peg-in-hole")
+    parser.add_argument(
+        "--task",
+        choices=TASKS,
+        default="peg-in-hole",
+        help="default peg-in-hole; check: move nothing, ask every camera and the robot whether "
+        "the run could start (each test move both ways), write preflight.json",
+    )
     parser.add_argument("--record", type=Path, metavar="FILE.mcap", help="record the run")
     parser.add_argument("--out", type=Path, default=Path("out/servo"), help="summary.json here")
     parser.add_argument(
@@ -351,16 +364,44 @@ def _camera_names(args: argparse.Namespace, n: int) -> list[str]:
     return names
 
 
+def _settings(args: argparse.Namespace) -> NetworkSettings:
+    return NetworkSettings(
+        frame_deadline_s=args.frame_deadline_ms / 1000,
+        command_timeout_s=args.command_timeout_ms / 1000,
+        silent_after=args.silent_after,
+    )
+
+
+def _preflight(args: argparse.Namespace, config: DemoConfig, network: Any) -> int:
+    """--task check: wait for the rig, ask it (`nodes.preflight`), write preflight.json;
+    0 ready, 1 not."""
+    from ..experiments.common import write_json
+    from .preflight import preflight
+
+    for flag, given in (("--record", args.record), ("--operator", args.operator)):
+        if given:
+            log.warning("%s is not used by --task check (it moves nothing)", flag)
+    cameras = _camera_names(args, config.scene.n_cameras)
+    key = load_key(args.key_file)
+    with Bus(network) as bus:
+        world = NetworkWorld(bus, cameras, key, args.servo_id or new_servo_id(), _settings(args))
+        try:
+            world.wait_ready(args.wait_s)
+            found = preflight(world, config)
+        finally:
+            world.close("the check finished (nothing was moved)")
+    path = write_json(args.out, "preflight", found.as_dict())
+    print(found.text())
+    print(f"wrote {path}")
+    return 0 if found.ready else 1
+
+
 def _on_rig(bus: Bus, args: argparse.Namespace, config: DemoConfig, signals: _Signals) -> _Run:
     """Wait for the rig, run the task, halt the robot and complete the recording."""
     from .record import Recorder
 
     t0 = time.perf_counter()
-    settings = NetworkSettings(
-        frame_deadline_s=args.frame_deadline_ms / 1000,
-        command_timeout_s=args.command_timeout_ms / 1000,
-        silent_after=args.silent_after,
-    )
+    settings = _settings(args)
     cameras = _camera_names(args, config.scene.n_cameras)
     servo_id = args.servo_id or new_servo_id()
     recorder = None
@@ -465,6 +506,8 @@ def run(args: argparse.Namespace) -> int:
     load_key(args.key_file)  # a missing key is refused before the rig, too
     network = network_from_args(args)
     check_out(args.out)
+    if args.task == "check":
+        return _preflight(args, config, network)
     t0 = time.perf_counter()
     signals = _Signals()
     try:

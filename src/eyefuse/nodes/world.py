@@ -404,6 +404,8 @@ class NetworkWorld:
         self._cams = {n: _Camera(n) for n in names}
         self.stats = NetworkStats({n: c.stats for n, c in self._cams.items()})
         self.stop_reason = ""
+        self.cannot_reason = ""
+        """Why the robot answered the last check (`can_move`) that it cannot ("" if it can)."""
         self.frames: list[Frame] = []
         self._cond = threading.Condition()
         self._state: RobotState | None = None  # the latest robot state (highest seq)
@@ -582,16 +584,20 @@ class NetworkWorld:
         """(1,) whether the robot says it would make the move `delta_mm` (1, 3) mm from where
         it is (a "check" command: its workspace box, the arm's reach, the controller's
         safety limits; nothing moves); True where not `active`. False once the robot is
-        stopped (`stop_reason`), as after a check it does not answer in time."""
+        stopped (`stop_reason`), as after a check it does not answer in time. The robot's
+        reason for the last "cannot" is `cannot_reason`."""
         if not bool(np.asarray(active).reshape(-1)[0]):
             return np.ones(1, dtype=bool)
         delta = np.asarray(delta_mm, dtype=float).reshape(3)
         asked = time.perf_counter_ns()
         answer = self._command(delta, "check", 0.0, self.settings.command_timeout_s)
         self._observed_perf_ns += time.perf_counter_ns() - asked  # not the loop's compute
-        if answer is not None and not answer.feasible:
+        self.cannot_reason = "" if answer is None or answer.feasible else answer.reason
+        if self.cannot_reason:
             self.stats.robot.cannot += 1
-            log.info("the robot cannot move by %s mm: %s", delta.round(2).tolist(), answer.reason)
+            log.info(
+                "the robot cannot move by %s mm: %s", delta.round(2).tolist(), self.cannot_reason
+            )
         return np.array([answer is not None and answer.feasible])
 
     def guarded_move(self, delta_mm: FloatArray, force_n: float) -> GuardedMove | None:
