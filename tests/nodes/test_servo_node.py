@@ -109,7 +109,8 @@ def test_the_check_task_asks_the_rig_moves_nothing_and_says_it_is_ready(
 ) -> None:
     out = tmp_path / "out"
     with servo_node_rig(tmp_path) as (rig, robot, _cams):
-        robot.cannot = lambda position, delta: bool(delta[2] > 0)  # nothing up from here
+        # the robot cannot make the +z test move (the goal, up and aside, it can reach)
+        robot.cannot = lambda position, delta: bool(delta[2] > 0 and not delta[0] and not delta[1])
         rc = main(["node", "servo", *rig, "--task", "check", "--out", str(out),
                    "--wait-s", "20", "--frame-deadline-ms", "2000"])  # fmt: skip
         assert eventually(lambda: bool(robot.halts))
@@ -123,7 +124,8 @@ def test_the_check_task_asks_the_rig_moves_nothing_and_says_it_is_ready(
     z = next(m for d, m in ways.items() if d[2] != 0)
     assert z["ways"] == "−" and z["why_not_plus"] == "out of reach" and z["why_not_minus"] == ""
     assert [m["ways"] for m in data["test_moves"]].count("±") == 2
-    assert robot.commands == [] and len(robot.checks) == 6  # asked, nothing moved
+    assert data["goal_reachable"] and data["why_not_goal"] == ""
+    assert robot.commands == [] and len(robot.checks) == 7  # asked, nothing moved
     assert robot.halts[-1].reason == "the check finished (nothing was moved)"
     assert "ready: the run can start as configured" in printed
 
@@ -140,5 +142,8 @@ def test_the_check_task_says_what_keeps_the_run_from_starting(
     assert rc == 1, printed
     data = json.loads((out / "preflight.json").read_text())
     assert not data["ready"] and robot.commands == []
-    assert len(data["problems"]) == 1 and "can be made neither way" in data["problems"][0]
+    first, second = data["problems"]
+    assert "the test move [0.0, 0.0, 35.0] mm can be made neither way" in first
+    assert second.startswith("the robot cannot reach the goal [-30.0, 340.0, 113.0] mm: out of")
+    assert not data["goal_reachable"]
     assert "NOT ready: the test move" in printed

@@ -11,14 +11,18 @@ prints what it found and writes preflight.json to --out:
   repeatability it states;
 - per test move: which ways the servo could make it (+, −) and, where not, why (the
   box, or the robot's reason);
-- `ready`: at least two cameras see both marks, the start lies in the box, and every
-  test move can be made one way at least; `problems` lists what is missing otherwise.
+- the goal as configured (the hole + the goal offset Δc): whether the robot says it can
+  move the tool there from the start along a straight line, and why not;
+- `ready`: at least two cameras see both marks, the start lies in the box, every test
+  move can be made one way at least, and the robot can reach the configured goal;
+  `problems` lists what is missing otherwise.
 
 The servo decides the same way when it runs (a test move possible one way only is made
 that way; docs/safety.md, "Moves the robot cannot make"); the check only says so before.
 What it cannot tell: whether the correction moves towards the target will be reachable
-(they depend on the estimate), and whether a camera that sees both marks now keeps them
-in view along the way.
+(they depend on the estimate, and the hole's configured position is only roughly where
+the hole is), and whether a camera that sees both marks now keeps them in view along the
+way.
 """
 
 from __future__ import annotations
@@ -81,6 +85,9 @@ class Preflight:
         inside_box: whether that lies in the procedure's workspace box.
         repeatability_mm: what the robot states (the servo's default where it states none).
         test_moves: one per test move.
+        goal_mm: the configured goal, hole + Δc, task frame, mm.
+        goal_reachable: whether the robot says it can move the tool there from the start.
+        why_not_goal: why not ("" where it can).
         problems: what keeps the run from starting as configured (empty: ready).
     """
 
@@ -89,6 +96,9 @@ class Preflight:
     inside_box: bool
     repeatability_mm: float
     test_moves: list[TestMoveCheck]
+    goal_mm: list[float]
+    goal_reachable: bool
+    why_not_goal: str
     problems: list[str]
 
     @property
@@ -118,6 +128,8 @@ class Preflight:
                 if reason
             )
             lines.append(f"{c.move_mm!s:23s} {c.ways:5s} {why}".rstrip())
+        goal = "reachable" if self.goal_reachable else f"NOT reachable: {self.why_not_goal}"
+        lines.append(f"goal {self.goal_mm} mm (hole + offset): {goal}")
         if self.ready:
             lines.append("ready: the run can start as configured")
         else:
@@ -157,6 +169,9 @@ def preflight(world: NetworkWorld, config: DemoConfig) -> Preflight:
             TestMoveCheck(_triple(d), answers[1.0][0], answers[-1.0][0], answers[1.0][1],
                           answers[-1.0][1])
         )  # fmt: skip
+    goal = np.asarray(config.scene.hole_mm, float) + np.asarray(config.procedure.goal_offset_mm)
+    reach = bool(world.can_move(goal[None] - position, np.ones(1, dtype=bool))[0])
+    why_not_goal = "" if reach else world.cannot_reason or world.stop_reason or "the robot says no"
     problems = []
     both = [n for n, c in cameras.items() if c["tool"] and c["target"]]
     if len(both) < MIN_CAMERAS:
@@ -170,8 +185,11 @@ def preflight(world: NetworkWorld, config: DemoConfig) -> Preflight:
     for c in moves:
         if c.ways == "neither":
             problems.append(f"the test move {c.move_mm} mm can be made neither way")
+    if not reach:
+        problems.append(f"the robot cannot reach the goal {_triple(goal)} mm: {why_not_goal}")
     if world.stop_reason:
         problems.append(f"the robot was stopped: {world.stop_reason}")
     return Preflight(
-        cameras, _triple(position), inside, float(world.repeatability_mm), moves, problems
-    )
+        cameras, _triple(position), inside, float(world.repeatability_mm), moves,
+        _triple(goal), reach, why_not_goal, problems,
+    )  # fmt: skip
