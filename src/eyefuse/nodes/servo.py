@@ -415,7 +415,7 @@ def _on_rig(bus: Bus, args: argparse.Namespace, config: DemoConfig, signals: _Si
         try:
             world.wait_ready(args.wait_s)
             live, rig = _live(bus, args, config, world, cameras)
-            before = world.stats.robot.commands  # the survey's
+            before = world.stats.robot.commands + world.stats.robot.checks  # the survey's
             if recorder is not None and before:
                 recorder.note(SURVEYED, {"commands": str(before)})
             setup_s = time.perf_counter() - t0

@@ -16,7 +16,9 @@ suggestions in the others from them (`ui.marking.EpipolarSuggester`).
 Why in the servo node, on the operator's request, before the start: the survey's moves
 are robot moves, and only the servo is paired with the robot; it sends them as it sends
 every move (`NetworkWorld.move`: signed, one at a time, the robot node's limits and
-watchdog apply, a refusal or a halt stops the servo), and its frames are gathered as the
+watchdog apply, a refusal or a halt stops the servo; before the first, the robot is asked
+whether it can reach each corner from the start, and a corner it cannot reach fails the
+survey with the robot's reason before anything moves), and its frames are gathered as the
 loop's are (captured after the arm settled). The page's process holds no robot pairing and
 should not move the arm; it shows the survey and uses its models. The arm ends where it
 started, so the servo's procedure then begins as without the survey; its frames are not
@@ -61,7 +63,9 @@ class SurveyResult:
         tool_px: (K, J, 2) the tool in every frame (NaN: not found).
         cameras: (J,) each camera's calibration, as published.
         reason: why the survey stopped early ("" it did not).
-        commands: moves sent to the robot.
+        commands: commands sent to the robot: its moves, and the checks asked first
+            (the survey's corners, `NetworkWorld.can_move`: one out of the robot's reach
+            fails the survey before anything moves).
     """
 
     positions_mm: FloatArray
@@ -216,17 +220,29 @@ def run_survey(
         box not fitting) says why in `reason`, and its cameras are not calibrated.
     """
     from ..core.selfcal import calibrate
-    from ..scene.survey import SURVEY_CALIBRATION
+    from ..scene.survey import SURVEY_CALIBRATION, survey_moves
 
     names = world.cameras
     start = world.position_mm()[0].copy()
-    commands0 = world.stats.robot.commands
+    robot = world.stats.robot
+    commands0 = robot.commands + robot.checks
     try:
         steps = survey_steps(side_mm, start, limits)
     except ConfigError as error:
         reason = f"the survey box does not fit: {error}"
         publish("failed", reason=reason)
         return SurveyResult(np.zeros((0, 3)), np.zeros((0, len(names), 2)), (), reason, 0)
+    for corner in np.cumsum(survey_moves(side_mm, start, limits), axis=0)[:-1]:
+        if not bool(world.can_move(corner[None], np.array([True]))[0]):
+            why = world.cannot_reason or world.stop_reason
+            reason = (
+                f"the robot cannot reach the survey's corner {(start + corner).round(1).tolist()}"
+                f" mm from the start: {why} (a smaller survey box, or another start)"
+            )
+            log.error("survey: %s", reason)
+            publish("failed", reason=reason)
+            issued = robot.commands + robot.checks - commands0
+            return SurveyResult(np.zeros((0, 3)), np.zeros((0, len(names), 2)), (), reason, issued)
     K = len(steps) + 1
     log.info("survey: %d moves of a %g mm box from %s mm", len(steps), side_mm, start.round(1))
     positions, tool = [np.zeros(3)], [_tool(world)]
@@ -244,7 +260,7 @@ def run_survey(
         tool.append(_tool(world))
         publish("moving", step=len(positions), steps=K)
     X, px = np.array(positions), np.array(tool)
-    commands = world.stats.robot.commands - commands0
+    commands = robot.commands + robot.checks - commands0
     if reason:
         log.error("survey: %s", reason)
         publish("failed", step=len(positions), steps=K, reason=reason)
