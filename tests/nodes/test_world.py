@@ -243,6 +243,20 @@ def test_a_test_move_the_robot_says_it_cannot_make_is_made_the_other_way() -> No
     assert s.commands == s.answered == len(robot.commands)
 
 
+def test_a_robot_that_does_not_answer_a_check_stops_the_servo_before_anything_moves() -> None:
+    key = new_key()
+    with scene_rig(key) as (bus, robot, _cams):
+        settings = NetworkSettings(command_timeout_s=1.0)
+        with NetworkWorld(bus, CAMERAS, key, settings=settings) as world:
+            world.wait_ready(20)
+            robot.answering = False
+            result = approach(world, ProcedureConfig())
+    reason = "the robot did not answer command 1 within 1000 ms"
+    assert Status(int(result.status[0])) == Status.ROBOT_MISMATCH
+    assert result.reasons[0] == world.stop_reason == reason
+    assert len(robot.checks) == 1 and robot.commands == []
+
+
 def test_a_halt_published_unasked_stops_the_servo_before_its_next_move() -> None:
     key = new_key()
     with scene_rig(key) as (bus, robot, _cams):
