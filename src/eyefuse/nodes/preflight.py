@@ -137,9 +137,18 @@ class Preflight:
         return "\n".join(lines)
 
 
+def _ask(world: NetworkWorld, delta: Any) -> tuple[bool, str]:
+    """Whether the robot says it can move the tool by `delta` (3,) mm from where it is,
+    and why not ("" where it can)."""
+    if bool(world.can_move(np.asarray(delta, dtype=float)[None], np.ones(1, dtype=bool))[0]):
+        return True, ""
+    return False, world.cannot_reason or world.stop_reason or "the robot says no"
+
+
 def preflight(world: NetworkWorld, config: DemoConfig) -> Preflight:
     """Ask the rig `world` (ready: `wait_ready` returned) what the run of `config` needs,
-    moving nothing: one frame, and a `check` of each test move both ways."""
+    moving nothing: one frame, a `check` of each test move both ways and of the move
+    to the configured goal."""
     safety = config.procedure.safety()
     D = config.procedure.servo_config().D
     frame = world.observe()
@@ -155,23 +164,15 @@ def preflight(world: NetworkWorld, config: DemoConfig) -> Preflight:
     position = world.position_mm()  # (1, 3)
     moves = []
     for d in D.T:
-        answers = {}
-        for sign in (1.0, -1.0):
-            delta = sign * d[None, :]
-            if not bool(inside_box(position + delta, safety)[0]):
-                answers[sign] = (False, "the target leaves the procedure's workspace box")
-            elif bool(world.can_move(delta, np.ones(1, dtype=bool))[0]):
-                answers[sign] = (True, "")
-            else:
-                why = world.cannot_reason or world.stop_reason or "the robot says no"
-                answers[sign] = (False, why)
-        moves.append(
-            TestMoveCheck(_triple(d), answers[1.0][0], answers[-1.0][0], answers[1.0][1],
-                          answers[-1.0][1])
-        )  # fmt: skip
+        (plus, why_plus), (minus, why_minus) = (
+            _ask(world, s * d)
+            if inside_box(position + s * d, safety)[0]
+            else (False, "the target leaves the procedure's workspace box")
+            for s in (1.0, -1.0)
+        )
+        moves.append(TestMoveCheck(_triple(d), plus, minus, why_plus, why_minus))
     goal = np.asarray(config.scene.hole_mm, float) + np.asarray(config.procedure.goal_offset_mm)
-    reach = bool(world.can_move(goal[None] - position, np.ones(1, dtype=bool))[0])
-    why_not_goal = "" if reach else world.cannot_reason or world.stop_reason or "the robot says no"
+    reach, why_not_goal = _ask(world, goal - position[0])
     problems = []
     both = [n for n, c in cameras.items() if c["tool"] and c["target"]]
     if len(both) < MIN_CAMERAS:
