@@ -23,6 +23,7 @@ pytest.importorskip("zenoh")
 from eyefuse.core.status import Status
 from eyefuse.nodes.launch import Launcher, NodeSpec
 from eyefuse.nodes.schema import (
+    SCHEMA_VERSION,
     Command,
     Frame,
     Halt,
@@ -148,8 +149,9 @@ def test_garbage_and_a_wrong_schema_version_are_refused_counted_and_logged(
     with running_rig(rig, out, new_key()) as (launcher, watcher):
         watcher.command_sent(FIRST_CORRECTION)
         now = time.time_ns()
-        points = Points(camera="cam1", seq=10**6, capture_ns=now, trigger=-1, points=(), v=2)
-        command = Command(seq=10**6, servo="x", deadline_ns=now, delta_mm=(1.0, 0.0, 0.0), v=2)
+        wrong = SCHEMA_VERSION + 1
+        points = Points(camera="cam1", seq=10**6, capture_ns=now, trigger=-1, points=(), v=wrong)
+        command = Command(seq=10**6, servo="x", deadline_ns=now, delta_mm=(1.0, 0.0, 0.0), v=wrong)
         for _ in range(3):
             watcher.bus.publish_bytes("camera/cam1/points", garbage)
             watcher.bus.publish_bytes("camera/cam1/points", encode(points))
