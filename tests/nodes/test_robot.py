@@ -276,6 +276,60 @@ def test_answers_a_check_without_moving_and_says_why_it_could_not() -> None:
         assert moved.status == "ready" and moved.feasible and moved.position_mm == (91.0, 0.0, 0.0)
 
 
+def test_random_commands_never_move_it_wrongly_and_each_is_answered() -> None:
+    """200 commands drawn at random (seeded): every kind, finite and not, long and short,
+    good and bad forces, seqs, deadlines, keys and senders. Each is answered; a check or
+    a refused command moves nothing; an executed move moves by exactly its delta to a
+    target inside the box, no longer than the step limit; the node serves on."""
+    rng = np.random.default_rng(12)
+    lo, hi = (-100.0, -100.0, -100.0), (100.0, 100.0, 100.0)
+    limits = RobotLimits(40.0, lo, hi, 150.0)
+    counts = {"ready": 0, "refused": 0, "checks": 0, "cannot": 0}
+    with robot_node(KinematicDriver((0.0, 0.0, 0.0)), limits) as (_, servo):
+        position = np.asarray(servo.pair().position_mm)
+        for i in range(200):
+            delta = rng.normal(0.0, 30.0, 3)
+            if rng.random() < 0.1:
+                delta[rng.integers(3)] = rng.choice([np.nan, np.inf, -np.inf, 1e9])
+            kind = str(rng.choice(["move", "move", "guarded", "check", "check"]))
+            change: dict = {}
+            draw = rng.random()
+            if draw < 0.05:
+                change = {"key": new_key()}
+            elif draw < 0.08:
+                change = {"signed": False}
+            elif draw < 0.11:
+                change = {"servo": "intruder"}
+            elif draw < 0.14:
+                change = {"seq": max(servo.seq, 1)}  # a replay of the last seq
+            elif draw < 0.17:
+                change = {"deadline_s": float(rng.choice([-1.0, 60.0]))}
+            force = float(rng.choice([5.0, 5.0, 0.0, -1.0, np.nan]))
+            sent = (float(delta[0]), float(delta[1]), float(delta[2]))
+            state = servo.command(sent, kind=kind, force_n=force, **change)
+            moved = np.asarray(state.position_mm) - position
+            if kind == "check" and state.status == "ready":
+                counts["checks"] += 1
+                counts["cannot"] += not state.feasible
+                inside = np.all(np.isfinite(delta)) and np.all(np.abs(position + delta) <= 100.0)
+                assert state.feasible == inside, (i, delta, state)
+            if state.status == "ready" and kind != "check":
+                counts["ready"] += 1
+                # a guarded move too: the point arm travels its whole delta, touching nothing
+                np.testing.assert_allclose(moved, delta, atol=1e-9, err_msg=str(i))
+                assert np.linalg.norm(delta) <= 40.0 and np.all(np.abs(state.position_mm) <= 100.0)
+            else:
+                counts["refused"] += state.status == "refused"
+                assert np.all(moved == 0.0), (i, kind, change, state)
+            position = np.asarray(state.position_mm)
+        final = servo.command((0.0, 0.0, 0.0), kind="check")
+        assert final.status == "ready" and final.feasible  # still serving
+    # the draw exercised every branch (a seed that did not would say so here)
+    assert counts["ready"] >= 10 and counts["refused"] >= 20
+    assert counts["checks"] >= 20 and counts["cannot"] >= 3, counts
+    print(f"\nrandom commands: {counts}")
+
+
 def test_a_state_names_the_servo_whose_command_it_answers() -> None:
     """So that no servo takes the answer to another sender's command with its seq for its
     own; a command whose signature does not verify has no known sender: "?"."""
