@@ -116,6 +116,20 @@ def _small_case(rng):
     return g, np.concatenate([g + rng.uniform(-150, 150, (8, 3)), g + rng.normal(0, 5, (3, 3))])
 
 
+def _random_geometry(rng, B, T=10, K=6):
+    """2-4 random cameras, their projections P (B, J, 3, 4), B targets g with T spread and
+    K near tool frames (`_spread_frames`), checkpoints n_t = (1, 3, K) and CRB_cal there."""
+    cameras = _random_cameras(rng, int(rng.integers(2, 5)))
+    rig = CameraRig(cameras)
+    g, tool = _spread_frames(rng, B, T, K)
+    ns = np.array([1, 3, K])
+    P = np.broadcast_to(_projections(cameras), (B, len(cameras), 3, 4))
+    _, A = rig.project(g)
+    _, TJ = rig.project(tool.reshape(-1, 3))
+    cal = calibrated_bound(A, TJ.reshape(B, T + K, *A.shape[1:]), ns, 2.0)
+    return cameras, P, g, tool, ns, cal
+
+
 def _spread_frames(rng, B, T, K):
     """B targets (B, 3) and their tool frames (B, T + K, 3): T spread ±200 mm, K near g."""
     g = rng.uniform(-50, 50, (B, 3))
@@ -150,16 +164,8 @@ def test_self_calibration_bound_equals_brute_force_fisher(rng):
 def test_unknown_cameras_know_less_than_calibrated_ones(rng):
     """CRB_self ⪰ CRB_cal (PSD difference) on random geometries, for every n_t."""
     for _ in range(5):
-        cameras = _random_cameras(rng, int(rng.integers(2, 5)))
-        rig = CameraRig(cameras)
-        B, T, K = 4, 10, 6
-        g, tool = _spread_frames(rng, B, T, K)
-        ns = np.array([1, 3, K])
-        P = np.broadcast_to(_projections(cameras), (B, len(cameras), 3, 4))
+        _, P, g, tool, ns, cal = _random_geometry(rng, 4)
         own = self_calibration_bound(P, tool, g, ns, 2.0)
-        _, A = rig.project(g)
-        _, TJ = rig.project(tool.reshape(-1, 3))
-        cal = calibrated_bound(A, TJ.reshape(B, T + K, *A.shape[1:]), ns, 2.0)
         scale = np.linalg.eigvalsh(cal).max()
         assert np.all(np.linalg.eigvalsh(own - cal) > -1e-9 * scale)
 
@@ -254,15 +260,9 @@ def test_constrained_pinholes_lie_between_the_calibrated_and_free_bounds(rng):
     geometries and for every n_t; the 6-dof one strictly above CRB_cal (the calibrated
     model is its sub-model with the rotations known and one shift shared by all centres)."""
     for _ in range(5):
-        cameras = _random_cameras(rng, int(rng.integers(2, 5)))
-        rig = CameraRig(cameras)
-        B, T, K = 3, 10, 6
-        g, tool = _spread_frames(rng, B, T, K)
-        ns = np.array([1, 3, K])
-        P = np.broadcast_to(_projections(cameras), (B, len(cameras), 3, 4))
-        _, A = rig.project(g)
-        _, TJ = rig.project(tool.reshape(-1, 3))
-        chain = [calibrated_bound(A, TJ.reshape(B, T + K, *A.shape[1:]), ns, 2.0)]
+        cameras, P, g, tool, ns, cal = _random_geometry(rng, 3)
+        B = len(g)
+        chain = [cal]
         for model in ("known-intrinsics", "known-principal-point", "square-pixels"):
             tangents = _tangents(cameras, model)
             tangents = np.broadcast_to(tangents, (B, *tangents.shape))
