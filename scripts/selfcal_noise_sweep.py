@@ -5,7 +5,9 @@ in the worst cell").
 The experiment's own cell runner (`experiments.beyond.selfcal.run_block`: the same frames
 for every method, the bounds for the frames `selfcal` is given) with `ml-selfcal` added,
 two cameras, 1000 + 100 σ + the seed · 10⁴ as the cell seed. Prints per σ: CRB_self /
-CRB_cal and every method's d̄50 / CRB_self with its standard error.
+CRB_cal, every method's d̄50 / CRB_self with its standard error, and every method's
+d̄50 over the calibrated oracle's on the same runs, paired (its standard error from the
+per-run differences: the noise sample's luck, common to both, cancels).
 
     MUJOCO_GL=egl PYTHONPATH=src python scripts/selfcal_noise_sweep.py --distance-mm 3000 \\
         --baseline-deg 30 --sigma 0.25 0.5 1 2 --runs 500
@@ -44,14 +46,19 @@ def main() -> None:
             own.append(out["self"][MOVES])
             cal.append(out["calibrated"][MOVES])
         bound = float(np.concatenate(own).mean())
-        ratios = []
+        oracle = np.concatenate(residual["calibrated"])
+        ratios, paired = [], []
         for m in METHODS:
             d = np.concatenate(residual[m])
             ratios.append(f"{m} {d.mean() / bound:.3f} ± {d.std() / np.sqrt(d.size) / bound:.3f}")
+            if m != "calibrated":  # the same frames as the oracle: its noise luck cancels
+                diff = (d - oracle) / oracle.mean()
+                paired.append(f"{m} {1 + diff.mean():.3f} ± {diff.std() / np.sqrt(d.size):.3f}")
         print(
             f"{args.distance_mm / 1000:g} m {args.baseline_deg:g}° σ = {sigma:g} px, "
             f"{args.runs} runs: CRB_self / CRB_cal {bound / np.concatenate(cal).mean():.4f}; "
-            f"d̄50 / CRB_self: {', '.join(ratios)} ({time.perf_counter() - t0:.0f} s)",
+            f"d̄50 / CRB_self: {', '.join(ratios)}; d̄50 / the oracle's (paired): "
+            f"{', '.join(paired)} ({time.perf_counter() - t0:.0f} s)",
             flush=True,
         )
 
