@@ -16,9 +16,9 @@ the operator's "survey" makes the survey before the start (`nodes.survey`: the c
 self-calibrated from it, for marking the target in one view).
 
 --task check moves nothing: it waits for the rig as above, takes one frame and asks the
-robot about each test move both ways (`nodes.preflight`), prints what every camera sees
-and which test moves the robot can make, and writes preflight.json; run it first on a
-new rig.
+robot about each test move both ways and about the configured goal (`nodes.preflight`),
+prints what every camera sees, which test moves the robot can make and whether it can
+reach the goal, and writes preflight.json; run it first on a new rig.
 
 Exit status: 0 the goal was reached (the approach converged, and for peg-in-hole the peg
 went in; for check: the run could start); 1 the procedure ran but did not reach it
@@ -130,7 +130,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         choices=TASKS,
         default="peg-in-hole",
         help="default peg-in-hole; check: move nothing, ask every camera and the robot whether "
-        "the run could start (each test move both ways), write preflight.json",
+        "the run could start (each test move both ways, the goal), write preflight.json",
     )
     parser.add_argument("--record", type=Path, metavar="FILE.mcap", help="record the run")
     parser.add_argument("--out", type=Path, default=Path("out/servo"), help="summary.json here")
