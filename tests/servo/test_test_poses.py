@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from eyefuse.core.estimators import EstimatorWrapper
 from eyefuse.core.termination import Termination
@@ -70,3 +71,46 @@ def test_a_run_whose_robot_cannot_reach_a_corner_skips_the_tour() -> None:
     for b in (1, 2):
         corners = {tuple(np.rint(o / 50).astype(int)) for o in (offsets[:, b] - offsets[0, b])}
         assert len(corners) == 8
+
+
+class Lengths(WorldWrapper):
+    """The largest displacement along an axis between two frames (a test move and the
+    way back are made in pieces of at most `max_step_mm`, a frame after the last)."""
+
+    def __init__(self, world):
+        super().__init__(world)
+        self.since = np.zeros(3)
+        self.largest = 0.0
+
+    def move(self, delta_mm, active):
+        self.since = self.since + np.abs(delta_mm).max(axis=0)
+        super().move(delta_mm, active)
+
+    def observe(self):
+        self.largest, self.since = max(self.largest, float(self.since.max())), np.zeros(3)
+        return super().observe()
+
+
+def _grown(cap: float | None) -> float:
+    """The longest move of a servo whose H is far too noisy for its 20 mm test moves (so
+    they are made again, twice as long each time), with the cap `cap`."""
+    from eyefuse.core.safety import SafetyLimits
+
+    rng = np.random.default_rng(5)
+    world = Lengths(SimWorld(paper_cameras(2), sample_scenario(8, rng), 10.0, rng))
+    D = ((20.0, 0.0, 0.0), (0.0, 20.0, 0.0), (0.0, 0.0, 20.0))
+    cfg = ServoConfig(test_moves_mm=D, termination=Termination((), 5), health=None,
+                      safety=SafetyLimits(max_step_mm=30.0, max_test_move_mm=cap))  # fmt: skip
+    servo(world, make_estimator("km-rls"), cfg)
+    return world.largest
+
+
+def test_grown_test_moves_stop_at_their_cap() -> None:
+    """20 mm test moves grow to 160 mm (three doublings) without a cap, to 80 mm under a
+    cap of 90 mm (a doubling more would pass it); the orientation stage caps its test
+    turns at a quarter turn."""
+    from eyefuse.servo.pose import MAX_TEST_TURN_DEG, orientation_config
+
+    assert _grown(None) == pytest.approx(160.0)
+    assert _grown(90.0) == pytest.approx(80.0)
+    assert orientation_config().safety.longest_test_move_mm == MAX_TEST_TURN_DEG == 90.0

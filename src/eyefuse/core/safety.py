@@ -62,6 +62,9 @@ class SafetyLimits:
             with status UNDETERMINED (0: stop at once).
         max_pieces: the most pieces of at most `max_step_mm` a test move may be cut into
             (`pieces_needed` refuses limits that need more).
+        max_test_move_mm: the longest a test move may grow to where H is too noisy
+            (`ServoConfig.test_move_growth` doubles it), mm (degrees for the orientation
+            stage's test turns); None: as long as `max_pieces` pieces of `max_step_mm`.
     """
 
     max_step_mm: float = 250.0
@@ -73,6 +76,7 @@ class SafetyLimits:
     min_conditioning: float = 0.1
     hold_iterations: int = 10
     max_pieces: int = 1000
+    max_test_move_mm: float | None = None
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.max_step_mm) and self.max_step_mm >= MIN_STEP_MM):
@@ -111,6 +115,18 @@ class SafetyLimits:
             raise ConfigError("safety.hold_iterations", self.hold_iterations, "an integer >= 0")
         if not (isinstance(self.max_pieces, int) and self.max_pieces >= 1):
             raise ConfigError("safety.max_pieces", self.max_pieces, "an integer >= 1")
+        longest = self.max_test_move_mm
+        if longest is not None and not (np.isfinite(longest) and longest > 0):
+            raise ConfigError(
+                "safety.max_test_move_mm", longest, "a finite length in mm > 0 (None: no cap)"
+            )
+
+    @property
+    def longest_test_move_mm(self) -> float:
+        """How long a grown test move may be: `max_test_move_mm`, and never more than
+        `max_pieces` pieces of `max_step_mm`."""
+        pieces = self.max_step_mm * self.max_pieces
+        return pieces if self.max_test_move_mm is None else min(pieces, self.max_test_move_mm)
 
 
 def pieces_needed(length_mm: float, limits: SafetyLimits) -> int:

@@ -46,11 +46,11 @@ def measure_test_moves(
         return H, valid, last, runs & t.failed, None, h_noise
     quality = judge_h(H, valid.astype(float), monitor.sigma_px, h_noise, config.D)
     longest = float(np.linalg.norm(config.D, axis=0).max())
-    reach = config.safety.max_step_mm * config.safety.max_pieces / longest
+    reach = config.safety.longest_test_move_mm / longest
     for r in range(1, config.test_move_growth + 1):
         redo = runs & (quality.remedy == Remedy.LONGER_MOVES) & (robot.stopped == 0)
         factor = 2.0**r  # ε falls in proportion to the test moves' length
-        if not redo.any() or factor > reach:  # (no more pieces than `max_pieces`)
+        if not redo.any() or factor > reach:  # (the cap, or no more than `max_pieces`)
             break
         back_to = robot.position.copy()
         longer = robot.test_moves(

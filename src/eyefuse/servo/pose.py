@@ -46,6 +46,7 @@ FloatArray = NDArray[np.float64]
 
 __all__ = [
     "ORIENTATION_HEALTH",
+    "MAX_TEST_TURN_DEG",
     "ROTATION_CURVATURE",
     "PoseResult",
     "orientation_config",
@@ -79,6 +80,14 @@ def turn_rls() -> Estimator:
     from ..methods import make_estimator
 
     return make_estimator("km-rls-turn")
+
+
+MAX_TEST_TURN_DEG = 90.0
+"""The largest a test turn may grow to where the orientation stage's H is too noisy
+(`SafetyLimits.max_test_move_mm`): a quarter turn, the bound a configured test turn has.
+Without it 20° test turns could double three times, to 160°, that the robot would be
+asked to make about the tool's axes (the arm's reach refuses only what its joints cannot
+do; cables and collisions are not asked)."""
 
 
 def orientation_config(
@@ -117,6 +126,7 @@ def orientation_config(
             max_step_mm=max_turn_deg,
             divergence_margin_mm=5.0,  # deg: the estimate may grow by noise this much
             max_pieces=8,
+            max_test_move_mm=MAX_TEST_TURN_DEG,
         ),
         health=health,
     )
