@@ -45,8 +45,8 @@ from .result import ServoResult
 FloatArray = NDArray[np.float64]
 
 __all__ = [
-    "ORIENTATION_HEALTH",
     "MAX_TEST_TURN_DEG",
+    "ORIENTATION_HEALTH",
     "ROTATION_CURVATURE",
     "PoseResult",
     "orientation_config",
