@@ -111,6 +111,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .core.orientation.views import skew
+from .core.selfcal.batch import pinhole_jacobians
 from .errors import ConfigError
 
 __all__ = [
@@ -223,19 +224,16 @@ def calibrated_bound(
 
 
 def _pinhole_gradients(P: FloatArray, X: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """The gradients of the pinhole images of points X (..., 3) under P (..., 3, 4) with
-    respect to vec P (row-major, (..., 2, 12)) and to X ((..., 2, 3)), module docstring."""
-    Xh = np.concatenate([X, np.ones((*X.shape[:-1], 1))], axis=-1)
-    h = np.einsum("...ri,...i->...r", P, Xh)
-    Xh = np.broadcast_to(Xh, (*h.shape[:-1], 4))
-    w = h[..., 2:]
-    uv = h[..., :2] / w
-    zero = np.zeros_like(Xh)
-    row_u = np.concatenate([Xh, zero, -uv[..., :1] * Xh], axis=-1)
-    row_v = np.concatenate([zero, Xh, -uv[..., 1:] * Xh], axis=-1)
-    J_P = np.stack([row_u, row_v], axis=-2) / w[..., None]
-    J_X = (P[..., :2, :3] - uv[..., :, None] * P[..., 2:, :3]) / w[..., None]
-    return J_P, J_X
+    """The gradients of the pinhole images of points X (B, N, 3) under every camera's P
+    (B, J, 3, 4) with respect to vec P (row-major, (B, N, J, 2, 12)) and to X ((B, N, J,
+    2, 3)), module docstring (`core.selfcal.batch.pinhole_jacobians`)."""
+    B, J, N = P.shape[0], P.shape[1], X.shape[1]
+    points = np.broadcast_to(X[:, None], (B, J, N, 3)).reshape(B * J, N, 3)
+    J_P, J_X = pinhole_jacobians(P.reshape(B * J, 3, 4), points)
+    return (
+        np.moveaxis(J_P.reshape(B, J, N, 2, 12), 2, 1),
+        np.moveaxis(J_X.reshape(B, J, N, 2, 3), 2, 1),
+    )
 
 
 PINHOLE_MODELS = {"square-pixels": 9, "known-principal-point": 7, "known-intrinsics": 6}
@@ -327,9 +325,9 @@ def self_calibration_bound(
     else:  # the same map as P's, then an orthonormal basis of their span (conditioning)
         moved = np.einsum("bjrin,bik->bjrkn", tangents, shift) / norm[..., None]
         Q = np.linalg.svd(moved.reshape(*P.shape[:2], 12, -1), full_matrices=False)[0]
-    J_tool, _ = _pinhole_gradients(P[:, None], X[:, :, None])  # (B, T + K, J, 2, 12)
+    J_tool, _ = _pinhole_gradients(P, X)  # (B, T + K, J, 2, 12)
     J_tool = J_tool @ Q[:, None]  # (B, T + K, J, 2, n), n = 11 or n_θ
-    J_Pg, A = _pinhole_gradients(P, g[:, None])  # (B, J, 2, 12), (B, J, 2, 3)
+    J_Pg, A = (a[:, 0] for a in _pinhole_gradients(P, g[:, None]))  # (B, J, 2, 12), (B, J, 2, 3)
     J_Pg = J_Pg @ Q
     per_frame = np.einsum("btjui,btjuk->btjik", J_tool, J_tool)
     tool_info = np.cumsum(per_frame, axis=1)[:, T + n_targets - 1]  # (B, K', J, n, n)

@@ -36,9 +36,8 @@ from scipy.stats import chi2
 from ..selfcal.batch import (
     dlt,
     normalise,
-    parameter_jacobian,
     pinhole,
-    point_jacobian,
+    pinhole_jacobians,
     spread_ratios,
     tangent_basis,
 )
@@ -54,10 +53,7 @@ __all__ = ["MaximumLikelihoodSelfCalibration"]
 def _project(P: FloatArray, X: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Images (M, N, 2), parameter Jacobians (M, N, 2, 12) and point Jacobians (M, N, 2, 3)
     of points X (M, N, 3) through P (M, 3, 4), no distortion."""
-    M = P.shape[0]
-    k, c, s = np.zeros((M, 2)), np.zeros((M, 2)), np.ones(M)
-    G = parameter_jacobian(P, k, c, s, X)[..., :12]
-    A = point_jacobian(P, k, c, s, X)
+    G, A = pinhole_jacobians(P, X)
     return pinhole(P, X), G, A
 
 

@@ -28,6 +28,7 @@ __all__ = [
     "intrinsics",
     "parameter_jacobian",
     "pinhole",
+    "pinhole_jacobians",
     "point_jacobian",
     "tangent_basis",
 ]
@@ -115,6 +116,15 @@ def _parameter_jacobian(
     G[..., :, 12] = d * rho2
     G[..., :, 13] = d * rho2**2
     return G
+
+
+def pinhole_jacobians(P: FloatArray, X: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """(M, N, 2, 12) ∂px/∂vec P (row-major) and (M, N, 2, 3) ∂px/∂X of the undistorted
+    images of X (M, N, 3) through P (M, 3, 4): `parameter_jacobian` and `point_jacobian`
+    of a camera without distortion."""
+    M = P.shape[0]
+    k, c, s = np.zeros((M, 2)), np.zeros((M, 2)), np.ones(M)
+    return parameter_jacobian(P, k, c, s, X)[..., :12], point_jacobian(P, k, c, s, X)
 
 
 def tangent_basis(P: FloatArray, distortion: bool = True) -> FloatArray:
