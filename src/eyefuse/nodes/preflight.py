@@ -142,7 +142,7 @@ def _ask(world: NetworkWorld, delta: Any) -> tuple[bool, str]:
     and why not ("" where it can)."""
     if bool(world.can_move(np.asarray(delta, dtype=float)[None], np.ones(1, dtype=bool))[0]):
         return True, ""
-    return False, world.cannot_reason or world.stop_reason or "the robot says no"
+    return False, world.cannot_reason
 
 
 def preflight(world: NetworkWorld, config: DemoConfig) -> Preflight:

@@ -226,23 +226,25 @@ def run_survey(
     start = world.position_mm()[0].copy()
     robot = world.stats.robot
     commands0 = robot.commands + robot.checks
+
+    def unmoved(reason: str) -> SurveyResult:
+        """A survey that failed before its first move, and says why."""
+        log.error("survey: %s", reason)
+        publish("failed", reason=reason)
+        issued = robot.commands + robot.checks - commands0
+        return SurveyResult(np.zeros((0, 3)), np.zeros((0, len(names), 2)), (), reason, issued)
+
     try:
         steps = survey_steps(side_mm, start, limits)
     except ConfigError as error:
-        reason = f"the survey box does not fit: {error}"
-        publish("failed", reason=reason)
-        return SurveyResult(np.zeros((0, 3)), np.zeros((0, len(names), 2)), (), reason, 0)
+        return unmoved(f"the survey box does not fit: {error}")
     for corner in np.cumsum(survey_moves(side_mm, start, limits), axis=0)[:-1]:
         if not bool(world.can_move(corner[None], np.array([True]))[0]):
-            why = world.cannot_reason or world.stop_reason
-            reason = (
+            return unmoved(
                 f"the robot cannot reach the survey's corner {(start + corner).round(1).tolist()}"
-                f" mm from the start: {why} (a smaller survey box, or another start)"
+                f" mm from the start: {world.cannot_reason} (a smaller survey box, or another"
+                " start)"
             )
-            log.error("survey: %s", reason)
-            publish("failed", reason=reason)
-            issued = robot.commands + robot.checks - commands0
-            return SurveyResult(np.zeros((0, 3)), np.zeros((0, len(names), 2)), (), reason, issued)
     K = len(steps) + 1
     log.info("survey: %d moves of a %g mm box from %s mm", len(steps), side_mm, start.round(1))
     positions, tool = [np.zeros(3)], [_tool(world)]

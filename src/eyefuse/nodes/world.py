@@ -405,7 +405,8 @@ class NetworkWorld:
         self.stats = NetworkStats({n: c.stats for n, c in self._cams.items()})
         self.stop_reason = ""
         self.cannot_reason = ""
-        """Why the robot answered the last check (`can_move`) that it cannot ("" if it can)."""
+        """Why the last check (`can_move`) said no: the robot's reason, or why the robot
+        stopped ("" if it can)."""
         self.frames: list[Frame] = []
         self._cond = threading.Condition()
         self._state: RobotState | None = None  # the latest robot state (highest seq)
@@ -584,16 +585,20 @@ class NetworkWorld:
         """(1,) whether the robot says it would make the move `delta_mm` (1, 3) mm from where
         it is (a "check" command: its workspace box, the arm's reach, the controller's
         safety limits; nothing moves); True where not `active`. False once the robot is
-        stopped (`stop_reason`), as after a check it does not answer in time. The robot's
-        reason for the last "cannot" is `cannot_reason`."""
+        stopped (`stop_reason`), as after a check it does not answer in time. Why not:
+        `cannot_reason`."""
         if not bool(np.asarray(active).reshape(-1)[0]):
             return np.ones(1, dtype=bool)
         delta = np.asarray(delta_mm, dtype=float).reshape(3)
         asked = time.perf_counter_ns()
         answer = self._command(delta, "check", 0.0, self.settings.command_timeout_s)
         self._observed_perf_ns += time.perf_counter_ns() - asked  # not the loop's compute
-        self.cannot_reason = "" if answer is None or answer.feasible else answer.reason
-        if self.cannot_reason:
+        if answer is None:
+            self.cannot_reason = self.stop_reason
+        elif answer.feasible:
+            self.cannot_reason = ""
+        else:
+            self.cannot_reason = answer.reason or "the robot gave no reason"
             self.stats.robot.cannot += 1
             log.info(
                 "the robot cannot move by %s mm: %s", delta.round(2).tolist(), self.cannot_reason
