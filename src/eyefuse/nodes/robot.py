@@ -104,10 +104,9 @@ class RobotLimits:
         self, position: np.ndarray, delta: np.ndarray, kind: MoveKind, force_n: float, speed: float
     ) -> str | None:
         """Why the move `delta` from the reported `position` is refused (None: it is not)."""
-        if not np.all(np.isfinite(delta)):
-            return f"the move {_mm(delta)} mm is not finite"
-        if not np.all(np.isfinite(position)):
-            return f"the driver reports the position {_mm(position)} mm, which is not finite"
+        not_finite = self.not_finite(position, delta)
+        if not_finite is not None:
+            return not_finite
         length = float(np.linalg.norm(delta))
         if length > self.max_step_mm:
             return f"the step of {length:.2f} mm exceeds the limit {self.max_step_mm:g} mm"
@@ -124,6 +123,16 @@ class RobotLimits:
                 f"the driver would move at {speed:.1f} mm/s, above the limit "
                 f"{self.max_speed_mm_s:g} mm/s"
             )
+        return None
+
+    @staticmethod
+    def not_finite(position: np.ndarray, delta: np.ndarray) -> str | None:
+        """Why the move `delta` from the reported `position` cannot even be judged (None:
+        both are finite)."""
+        if not np.all(np.isfinite(delta)):
+            return f"the move {_mm(delta)} mm is not finite"
+        if not np.all(np.isfinite(position)):
+            return f"the driver reports the position {_mm(position)} mm, which is not finite"
         return None
 
     def outside_box(self, position: np.ndarray, delta: np.ndarray) -> str | None:
@@ -419,14 +428,11 @@ class RobotNode:
         delta = np.asarray(command.delta_mm, dtype=float)
         try:
             position = np.asarray(self.driver.position_mm(), dtype=float)
-            if not np.all(np.isfinite(delta)):
-                problem: str | None = f"the move {_mm(delta)} mm is not finite"
-            elif not np.all(np.isfinite(position)):
-                problem = f"the driver reports the position {_mm(position)} mm, which is not finite"
-            else:
-                problem = self.limits.outside_box(position, delta) or self.driver.reach_problem(
-                    delta
-                )
+            problem = (
+                self.limits.not_finite(position, delta)
+                or self.limits.outside_box(position, delta)
+                or self.driver.reach_problem(delta)
+            )
         except Exception as error:
             reason = f"the driver cannot say whether it can make the move: {error}"
             self._publish("fault", reason, command.seq, servo=command.servo)
