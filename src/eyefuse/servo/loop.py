@@ -59,13 +59,14 @@ BoolArray = NDArray[np.bool_]
 # an IntEnum member only after looking its type up for array hooks (about 1.5 µs a use)
 _RUNNING = int(Status.RUNNING)
 _ABORTED = int(Status.ABORTED)
+_UNDETERMINED = int(Status.UNDETERMINED)
+_DIVERGED = int(Status.DIVERGED)
+
 NO_TEST_MOVE = (
     "a test move was possible neither way: it would leave the workspace box, or the robot "
     "said it cannot make it (World.can_move); a start farther from the box's walls and the "
     "arm's limits, or shorter test moves, would help"
 )
-_UNDETERMINED = int(Status.UNDETERMINED)
-_DIVERGED = int(Status.DIVERGED)
 
 
 def servo(world: World, estimator: Estimator, config: ServoConfig | None = None) -> ServoResult:
